@@ -1,0 +1,211 @@
+"""The ``orl`` command line: a thin layer over the library (no math here).
+
+Library errors (``OrlError``) become one-line messages on stderr with exit status 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.text import Text
+
+from . import __version__
+from .errors import OrlError
+
+app = typer.Typer(
+    help="Observational RL: estimate transition models by sharing data between regions with "
+    "similar observations, plan with them, and reproduce the paper's experiments.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+world_app = typer.Typer(help="Show or make grid worlds.", no_args_is_help=True)
+app.add_typer(world_app, name="world")
+
+out = Console()
+err = Console(stderr=True)
+
+CELL_STYLE = {"#": "bold white on grey30", ".": "black on white", "~": "black on cyan",
+              "S": "bold black on green", "G": "bold black on yellow"}
+
+
+def user_errors(fn):
+    """Turn library errors into a one-line message and exit status 2 (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except OrlError as exc:
+            err.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+def _version(value: bool):
+    if value:
+        print(f"orl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+):
+    pass
+
+
+def _world(layout: Path | None, random_size: int | None, layout_seed: int, gamma: float,
+           fail_slippery: float, fail_normal: float):
+    from .worlds import World, load_world, random_layout
+
+    if layout is not None and random_size is not None:
+        raise OrlError("give either --layout or --random-size, not both")
+    if random_size is not None:
+        return World(random_layout(random_size, layout_seed), gamma, fail_slippery, fail_normal,
+                     name=f"random-{random_size}-{layout_seed}")
+    return load_world(layout, gamma, fail_slippery, fail_normal)
+
+
+def _render(world) -> Text:
+    text = Text()
+    for row in world.layout:
+        for ch in row:
+            text.append(f" {ch} ", style=CELL_STYLE[ch])
+        text.append("\n")
+    return text
+
+
+@world_app.command("show")
+@user_errors
+def world_show(
+    layout: Path | None = typer.Argument(None, help="Layout file (default: the paper-like map)."),
+    random_size: int | None = typer.Option(None, help="Show a seeded random KxK layout instead."),
+    layout_seed: int = typer.Option(0, help="Seed of the random layout."),
+    gamma: float = typer.Option(0.99, help="Discount factor."),
+    fail_slippery: float = typer.Option(0.8, help="Failure probability on slippery cells."),
+    fail_normal: float = typer.Option(0.15, help="Failure probability on normal cells."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of the map."),
+):
+    """Print a world's map, its slippery fraction and the optimal value from S.
+
+    Example: orl world show data/worlds/default.txt
+    """
+    from .metrics import optimal_value
+
+    w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    info = {"height": w.height, "width": w.width, "slippery_fraction": w.slippery_fraction,
+            "optimal_value": optimal_value(w), "gamma": w.gamma, "layout": list(w.layout)}
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(_render(w), end="")
+    out.print("legend: grey edge, white normal, cyan slippery, S start, G goal")
+    out.print(f"size {w.height}x{w.width}, slippery fraction {w.slippery_fraction:.3f}, "
+              f"gamma {w.gamma}, optimal value {info['optimal_value']:.4f}")
+
+
+@world_app.command("random")
+@user_errors
+def world_random(
+    size: int = typer.Option(15, help="Grid size K (KxK, at least 5)."),
+    seed: int = typer.Option(0, help="Layout seed."),
+    slippery_fraction: float = typer.Option(0.3, help="Fraction of interior cells slippery."),
+    out_file: Path | None = typer.Option(None, "--out", help="Write the layout file here."),
+):
+    """Make a seeded random layout and print it (or write it with --out).
+
+    Example: orl world random --size 11 --seed 3 --out my_world.txt
+    """
+    from .worlds import random_layout
+
+    rows = random_layout(size, seed, slippery_fraction)
+    text = "\n".join(rows) + "\n"
+    if out_file is None:
+        sys.stdout.write(text)
+        return
+    try:
+        out_file.write_text(text)
+    except OSError as exc:
+        raise OrlError(f"cannot write {out_file}: {exc.strerror}") from None
+    err.print(f"wrote {out_file}")
+
+
+@app.command("data")
+@user_errors
+def data(
+    out_dir: Path = typer.Option(..., "--out", help="Directory to write the dataset into."),
+    layout: Path | None = typer.Option(None, help="Layout file (default: the paper-like map)."),
+    random_size: int | None = typer.Option(None, help="Use a seeded random KxK layout."),
+    layout_seed: int = typer.Option(0, help="Seed of the random layout."),
+    obs_dim: int = typer.Option(2, help="Observation dimension (2 or 10 in the paper)."),
+    obs_kind: str = typer.Option("gaussian", help="gaussian or discrete observations."),
+    n: int = typer.Option(200, "-n", "--n", help="Number of transitions."),
+    seed: int = typer.Option(0, help="Seed of observations and transitions."),
+    gamma: float = typer.Option(0.99, help="Discount factor."),
+    fail_slippery: float = typer.Option(0.8, help="Failure probability on slippery cells."),
+    fail_normal: float = typer.Option(0.15, help="Failure probability on normal cells."),
+):
+    """Sample N transitions uniformly over learnable state-action pairs, with observations.
+
+    Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
+    (schemas in docs/formats.md).
+
+    Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1
+    """
+    from .datasets import sample_dataset, save_dataset
+
+    if n < 0:
+        raise OrlError(f"-n {n}: the number of transitions must be non-negative")
+    w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind)
+    save_dataset(ds, out_dir)
+    err.print(f"wrote {ds.n} transitions, {len(ds.observations)} regions "
+              f"({obs_dim}-D {obs_kind}) to {out_dir}")
+
+
+@app.command("eval")
+@user_errors
+def evaluate(
+    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """KL of a model to the true one, and the value of the policy planned on it.
+
+    The policy is planned on the model and evaluated exactly on the true world from S.
+
+    Example: orl eval runs/d1 --model true --json
+    """
+    from .datasets import load_dataset
+    from .metrics import evaluate_model
+    from .modelfile import read_model
+    from .planning import PLANNERS
+
+    if planner not in PLANNERS:
+        raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
+    ds = load_dataset(directory)
+    info: dict = {"model": model}
+    if model == "true":
+        probs = ds.world.true_outcome_probs
+    else:
+        probs, meta = read_model(Path(model), ds.world)
+        info.update({k: meta[k] for k in ("method", "params") if k in meta})
+    info.update(evaluate_model(ds.world, probs, planner))
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
+              f"(optimal {info['optimal_value']:.4f})")
+
+
+def main():
+    app()

@@ -1,0 +1,268 @@
+"""Transition datasets with their world, observations and region map (files: docs/formats.md).
+
+A dataset directory holds ``world.json``, ``transitions.parquet``, ``observations.parquet`` and
+(optionally) ``regions.parquet``. Data is collected uniformly over learnable state-action
+pairs, as in the paper's experiments.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .errors import OrlError
+from .observations import sample_observations
+from .regions import RegionMap
+from .worlds import N_ACTIONS, World, world_from_dict
+
+SCHEMA_VERSION = 1
+META_VERSION = b"orl.schema_version"
+META_KIND = b"orl.kind"
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Transitions ``(state, action, next_state)`` of a world plus the observational data."""
+
+    world: World
+    states: np.ndarray
+    actions: np.ndarray
+    next_states: np.ndarray
+    observations: np.ndarray  # (n_regions, dim)
+    regions: RegionMap
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @cached_property
+    def outcomes(self) -> np.ndarray:
+        """Displacement index (0..8) of every transition."""
+        return self.world.outcome_of(self.states, self.next_states)
+
+    @cached_property
+    def tasks(self) -> np.ndarray:
+        """Task id (see ``regions``) of every transition."""
+        return self.regions.tasks[self.world.learnable_index[self.states], self.actions]
+
+    @property
+    def X(self) -> np.ndarray:
+        """Estimator input: one row ``(task, action)`` per transition."""
+        return np.column_stack([self.tasks, self.actions])
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.outcomes
+
+    def pair_tasks(self) -> np.ndarray:
+        """(n_learnable * 4, 2) rows ``(task, action)`` of every learnable pair, state-major."""
+        t = self.regions.tasks
+        return np.column_stack([t.ravel(), np.tile(np.arange(N_ACTIONS), len(t))])
+
+
+def sample_transitions(world: World, n: int, rng: np.random.Generator):
+    """n transitions, pairs drawn uniformly over learnable pairs, next states from the truth."""
+    if n < 0:
+        raise OrlError(f"number of transitions {n} must be non-negative")
+    pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
+    l, a = np.divmod(pair, N_ACTIONS)
+    cum = world.true_outcome_probs[l, a].cumsum(axis=1)
+    o = (rng.random((n, 1)) > cum).sum(axis=1)
+    return world.learnable_states[l], a, world.outcome_next_state[l, o]
+
+
+def sample_dataset(
+    world: World,
+    n: int,
+    seed: int | np.random.SeedSequence,
+    obs_dim: int = 2,
+    obs_kind: str = "gaussian",
+    regions: RegionMap | None = None,
+) -> Dataset:
+    """Draw observations and n transitions; independent streams, so N does not move phi."""
+    regions = regions if regions is not None else RegionMap.per_state(world)
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    obs_seed, trans_seed = ss.spawn(2)
+    obs = sample_observations(
+        regions.region_class(world), obs_dim, obs_kind, np.random.default_rng(obs_seed)
+    )
+    s, a, s2 = sample_transitions(world, n, np.random.default_rng(trans_seed))
+    return Dataset(world, s, a, s2, obs, regions)
+
+
+# --- files ------------------------------------------------------------------------------------
+def _table_with_meta(table: pa.Table, kind: str) -> pa.Table:
+    meta = {META_VERSION: str(SCHEMA_VERSION).encode(), META_KIND: kind.encode()}
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
+
+
+def write_parquet_atomic(table: pa.Table, path: Path, kind: str) -> None:
+    """Write a Parquet file through a temporary file in the same directory and os.replace."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        pq.write_table(_table_with_meta(table, kind), tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_dataset(ds: Dataset, out: str | Path) -> Path:
+    """Write the dataset's four files into directory ``out`` (created if needed)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
+    w = ds.world
+    trans = pa.table(
+        {
+            "state": pa.array(ds.states, pa.int64()),
+            "action": pa.array(ds.actions, pa.int64()),
+            "next_state": pa.array(ds.next_states, pa.int64()),
+        }
+    )
+    obs_type = pa.int64() if ds.observations.dtype.kind in "iu" else pa.float64()
+    obs = {"region": pa.array(np.arange(len(ds.observations)), pa.int64())}
+    for k in range(ds.observations.shape[1]):
+        obs[f"obs_{k}"] = pa.array(ds.observations[:, k], obs_type)
+    reg = ds.regions.region.ravel()
+    regions = pa.table(
+        {
+            "state": pa.array(np.repeat(w.learnable_states, N_ACTIONS), pa.int64()),
+            "action": pa.array(np.tile(np.arange(N_ACTIONS), w.n_learnable), pa.int64()),
+            "region": pa.array(reg, pa.int64(), mask=reg < 0),
+        }
+    )
+    try:
+        write_parquet_atomic(trans, out / "transitions.parquet", "transitions")
+        write_parquet_atomic(pa.table(obs), out / "observations.parquet", "observations")
+        write_parquet_atomic(regions, out / "regions.parquet", "regions")
+        tmp = out / ".world.json.tmp"
+        tmp.write_text(json.dumps(w.to_dict(), indent=2) + "\n")
+        os.replace(tmp, out / "world.json")
+    except OSError as exc:
+        raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
+    return out
+
+
+def read_parquet(path: Path) -> pa.Table:
+    """Read a Parquet file, or raise a one-line OrlError naming it."""
+    if not path.exists():
+        raise OrlError(f"{path}: file not found")
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise OrlError(f"{path}: not a readable Parquet file ({exc.__class__.__name__})") from None
+    version = (table.schema.metadata or {}).get(META_VERSION)
+    if version is not None and int(version) > SCHEMA_VERSION:
+        raise OrlError(
+            f"{path}: schema version {int(version)} is newer than this orl reads "
+            f"({SCHEMA_VERSION}): upgrade orl"
+        )
+    return table
+
+
+def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -> np.ndarray:
+    """An integer column as int64 (nulls -> -1 when allowed), else a one-line OrlError."""
+    if name not in table.column_names:
+        raise OrlError(f"{path}: missing column {name!r} (have {', '.join(table.column_names)})")
+    col = table.column(name)
+    if not (pa.types.is_integer(col.type) or pa.types.is_null(col.type)):
+        raise OrlError(f"{path}: column {name!r} must hold integers, found {col.type}")
+    if col.null_count and not nullable:
+        raise OrlError(f"{path}: column {name!r} has {col.null_count} missing value(s)")
+    return np.asarray(col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
+
+
+def _load_world(path: Path) -> World:
+    if not path.exists():
+        raise OrlError(f"{path}: file not found")
+    try:
+        d = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return world_from_dict(d, source=str(path))
+
+
+def _load_transitions(path: Path, world: World):
+    t = read_parquet(path)
+    s, a, s2 = (int_column(t, c, path) for c in ("state", "action", "next_state"))
+    if len(s) and ((s < 0).any() or (s >= world.n_states).any()):
+        raise OrlError(f"{path}: column 'state' has ids outside 0..{world.n_states - 1}")
+    if len(s) and (world.learnable_index[s] < 0).any():
+        raise OrlError(f"{path}: column 'state' holds terminal cells (edge or goal)")
+    if len(a) and ((a < 0) | (a >= N_ACTIONS)).any():
+        raise OrlError(f"{path}: column 'action' must be 0..3 (up, down, left, right)")
+    if (world.outcome_of(s, s2) < 0).any() or ((s2 < 0) | (s2 >= world.n_states)).any():
+        raise OrlError(f"{path}: column 'next_state' must be a cell next to (or equal to) state")
+    return s, a, s2
+
+
+def _load_observations(path: Path) -> np.ndarray:
+    t = read_parquet(path)
+    region = int_column(t, "region", path)
+    cols = [c for c in t.column_names if c != "region"]
+    if not cols:
+        raise OrlError(f"{path}: no observation columns besides 'region'")
+    if sorted(region.tolist()) != list(range(len(region))):
+        raise OrlError(f"{path}: column 'region' must number the regions 0..{len(region) - 1}")
+    types = [t.column(c).type for c in cols]
+    if not all(pa.types.is_integer(x) or pa.types.is_floating(x) for x in types):
+        bad = next(c for c, x in zip(cols, types, strict=True) if not pa.types.is_integer(x)
+                   and not pa.types.is_floating(x))
+        raise OrlError(f"{path}: column {bad!r} must be numeric")
+    discrete = all(pa.types.is_integer(x) for x in types)
+    data = np.column_stack(
+        [t.column(c).to_numpy(zero_copy_only=False).astype(float) for c in cols]
+    )
+    if not np.isfinite(data).all():
+        bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
+        raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")
+    data = data[np.argsort(region)]
+    return data.astype(np.int64) if discrete else data
+
+
+def _load_regions(path: Path, world: World, n_regions: int) -> RegionMap:
+    if not path.exists():
+        if n_regions != world.n_learnable:
+            raise OrlError(
+                f"{path}: missing, and the {n_regions} observed regions are not one per "
+                f"learnable state ({world.n_learnable}): write regions.parquet"
+            )
+        return RegionMap.per_state(world)
+    t = read_parquet(path)
+    s, a = int_column(t, "state", path), int_column(t, "action", path)
+    r = int_column(t, "region", path, nullable=True)
+    li = world.learnable_index[np.clip(s, 0, world.n_states - 1)]
+    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or ((a < 0) | (a >= N_ACTIONS)).any():
+        raise OrlError(f"{path}: columns 'state'/'action' must name learnable pairs")
+    if (r >= n_regions).any() or (r < -1).any():
+        raise OrlError(f"{path}: column 'region' names regions absent from observations.parquet")
+    region = np.full((world.n_learnable, N_ACTIONS), -1, dtype=np.int64)
+    if len(np.unique(li * N_ACTIONS + a)) != len(li):
+        raise OrlError(f"{path}: a state-action pair is listed twice")
+    region[li, a] = r
+    return RegionMap(region, n_regions)
+
+
+def load_dataset(directory: str | Path) -> Dataset:
+    """Load and validate a dataset directory (one made by ``orl data`` or by hand)."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise OrlError(f"dataset directory {d} not found: make one with 'orl data --out {d}'")
+    world = _load_world(d / "world.json")
+    s, a, s2 = _load_transitions(d / "transitions.parquet", world)
+    obs = _load_observations(d / "observations.parquet")
+    regions = _load_regions(d / "regions.parquet", world, len(obs))
+    return Dataset(world, s, a, s2, obs, regions)

@@ -1,0 +1,37 @@
+"""Observation vectors phi(u) of observed regions (paper sections 3 and 5.1, DESIGN.md).
+
+Gaussian: slippery and non-slippery regions draw their first two dimensions from two well
+separated Gaussians (means (4, 4) and (1, 1), std 0.5; the paper's Figure 2); every further
+dimension is N(0, 1) noise for all regions (the 10-D case of section 5.2).
+Discrete: integer-coded features for Naive Bayes gating (eq. 6); the first two are informative
+(levels 0..2, skewed towards 2 on slippery regions), the rest uniform noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import OrlError
+
+GAUSS_MEANS = np.array([[1.0, 1.0], [4.0, 4.0]])  # row = class (0 normal, 1 slippery)
+GAUSS_STD = 0.5
+DISCRETE_PROBS = np.array([[0.7, 0.2, 0.1], [0.1, 0.2, 0.7]])
+OBS_KINDS = ("gaussian", "discrete")
+
+
+def sample_observations(classes: np.ndarray, dim: int, kind: str, rng: np.random.Generator):
+    """(n_regions, dim) observations for regions of the given classes (0/1)."""
+    if kind not in OBS_KINDS:
+        raise OrlError(f"unknown observation kind {kind!r}: use one of {', '.join(OBS_KINDS)}")
+    if dim < 1:
+        raise OrlError(f"observation dimension {dim} must be at least 1")
+    classes = np.asarray(classes, dtype=np.int64)
+    n, k = len(classes), min(2, dim)
+    if kind == "gaussian":
+        info = GAUSS_MEANS[classes, :k] + GAUSS_STD * rng.standard_normal((n, k))
+        noise = rng.standard_normal((n, dim - k))
+        return np.hstack([info, noise])
+    cum = DISCRETE_PROBS[classes].cumsum(axis=1)
+    info = (rng.random((n, k, 1)) > cum[:, None, :]).sum(axis=2)
+    noise = rng.integers(0, 3, size=(n, dim - k))
+    return np.hstack([info, noise]).astype(np.int64)

@@ -1,0 +1,107 @@
+"""Planning on a (true or estimated) model: value iteration, policy iteration, exact evaluation.
+
+The model of a world is kept sparse: ``P`` has one row per learnable pair (state-major,
+``l * 4 + a``) and one column per learnable state; probability mass that enters a terminal cell
+leaves the chain (the episode ends there), and its reward is folded into the expected reward
+``r[l * 4 + a] = sum_s' P(s'|s,a) R(s')``. Terminal values are 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from .worlds import N_ACTIONS, World
+
+TIE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class SparseModel:
+    """Sub-stochastic transition matrix among learnable states and expected rewards."""
+
+    P: sp.csr_matrix  # (n_learnable * 4, n_learnable)
+    r: np.ndarray  # (n_learnable * 4,)
+    gamma: float
+    start: int  # index of S among learnable states
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[1]
+
+
+def sparse_model(world: World, outcome_probs: np.ndarray) -> SparseModel:
+    """Build the sparse model from (n_learnable, 4, 9) displacement probabilities."""
+    n = world.n_learnable
+    probs = np.asarray(outcome_probs, dtype=float).reshape(n * N_ACTIONS, -1)
+    nxt = np.repeat(world.outcome_next_state, N_ACTIONS, axis=0)  # (n*4, 9)
+    r = (probs * world.rewards[nxt]).sum(axis=1)
+    col = world.learnable_index[nxt]
+    keep = (col >= 0) & (probs > 0)
+    rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
+    P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))
+    return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]))
+
+
+def q_values(model: SparseModel, V: np.ndarray) -> np.ndarray:
+    """(n_states, 4) action values of V."""
+    return (model.r + model.gamma * (model.P @ V)).reshape(-1, N_ACTIONS)
+
+
+def greedy_policy(Q: np.ndarray) -> np.ndarray:
+    """Greedy action per state; near-ties (within TIE_TOL) go to the lowest action index."""
+    return np.argmax(Q >= Q.max(axis=1, keepdims=True) - TIE_TOL, axis=1)
+
+
+def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
+    """Exact value of a deterministic policy: solve (I - gamma P_pi) V = r_pi."""
+    n = model.n_states
+    rows = np.arange(n) * N_ACTIONS + np.asarray(policy)
+    A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
+    return np.asarray(spsolve(A, model.r[rows]))
+
+
+def value_iteration(model: SparseModel, tol: float = 1e-10, max_iter: int = 100_000):
+    """Bellman optimality iteration until the sup-norm change is below ``tol``.
+
+    Returns (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
+    """
+    V = np.zeros(model.n_states)
+    for _ in range(max_iter):
+        V_new = q_values(model, V).max(axis=1)
+        done = np.max(np.abs(V_new - V)) < tol
+        V = V_new
+        if done:
+            break
+    return V, greedy_policy(q_values(model, V))
+
+
+def policy_iteration(model: SparseModel, max_iter: int = 1000):
+    """Howard's policy iteration: exact evaluation then greedy improvement until stable.
+
+    Returns (V, policy) with V the exact value of the returned policy.
+    """
+    policy = np.zeros(model.n_states, dtype=np.int64)
+    for _ in range(max_iter):
+        V = evaluate_policy(model, policy)
+        Q = q_values(model, V)
+        # keep the current action unless another is better by more than the tie tolerance
+        current = Q[np.arange(model.n_states), policy]
+        better = Q.max(axis=1) > current + TIE_TOL
+        if not better.any():
+            # the same tie rule as value iteration, so both planners return one policy
+            final = greedy_policy(Q)
+            return (V if np.array_equal(final, policy) else evaluate_policy(model, final)), final
+        policy = np.where(better, greedy_policy(Q), policy)
+    return evaluate_policy(model, policy), policy
+
+
+PLANNERS = {"policy-iteration": policy_iteration, "value-iteration": value_iteration}
+
+
+def plan(model: SparseModel, planner: str = "policy-iteration") -> np.ndarray:
+    """Optimal (greedy) policy of a model."""
+    return PLANNERS[planner](model)[1]
