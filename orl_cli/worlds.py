@@ -233,6 +233,8 @@ def read_layout(path: str | Path) -> tuple[str, ...]:
         text = path.read_text()
     except OSError as exc:
         raise OrlError(f"cannot read layout file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise OrlError(f"cannot read layout file {path}: not a UTF-8 text file") from None
     rows = [ln.rstrip("\n").rstrip() for ln in text.splitlines()]
     rows = tuple(r for r in rows if r and not r.startswith(";"))
     validate_layout(rows, source=str(path))
@@ -267,7 +269,7 @@ def random_layout(size: int, seed: int, slippery_fraction: float = 0.3) -> tuple
     start = (size - 2, 1)
     lo = 1 + n // 2
     goal = (int(rng.integers(1, max(2, lo))), int(rng.integers(lo, size - 1)))
-    target = int(round(slippery_fraction * n * n))
+    target = min(int(round(slippery_fraction * n * n)), n * n - 2)  # S and G stay normal
     placed = 0
     while placed < target:
         r, c = (int(x) for x in rng.integers(1, size - 1, size=2))
