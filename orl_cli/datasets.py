@@ -165,6 +165,8 @@ def read_parquet(path: Path) -> pa.Table:
     except (pa.ArrowException, OSError) as exc:
         raise OrlError(f"{path}: not a readable Parquet file ({exc.__class__.__name__})") from None
     version = (table.schema.metadata or {}).get(META_VERSION)
+    if version is not None and not version.strip().isdigit():
+        raise OrlError(f"{path}: metadata orl.schema_version {version!r} is not an integer")
     if version is not None and int(version) > SCHEMA_VERSION:
         raise OrlError(
             f"{path}: schema version {int(version)} is newer than this orl reads "
@@ -182,6 +184,10 @@ def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -
         raise OrlError(f"{path}: column {name!r} must hold integers, found {col.type}")
     if col.null_count and not nullable:
         raise OrlError(f"{path}: column {name!r} has {col.null_count} missing value(s)")
+    try:  # unsigned and null-typed columns cannot be filled with -1 before the cast
+        col = col.cast(pa.int64())
+    except pa.ArrowInvalid:
+        raise OrlError(f"{path}: column {name!r} has values beyond the int64 range") from None
     return np.asarray(col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
 
 
@@ -192,6 +198,10 @@ def _load_world(path: Path) -> World:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except UnicodeDecodeError:
+        raise OrlError(f"{path}: not valid JSON (not UTF-8 text)") from None
+    except OSError as exc:
+        raise OrlError(f"{path}: cannot read ({exc.strerror})") from None
     return world_from_dict(d, source=str(path))
 
 
