@@ -43,13 +43,21 @@ def read_model(path: Path, world: World):
     """Read a model file for ``world``; returns ((n_learnable, 4, 9) probs, metadata)."""
     t = read_parquet(path)
     raw = (t.schema.metadata or {}).get(META_MODEL)
-    meta = json.loads(raw) if raw else {}
+    try:
+        meta = json.loads(raw) if raw else {}
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise OrlError(f"{path}: metadata orl.model is not valid JSON") from None
+    if not isinstance(meta, dict):
+        raise OrlError(f"{path}: metadata orl.model must be a JSON object")
     if meta.get("world") not in (None, world.fingerprint):
         raise OrlError(f"{path}: the model was fitted on another world than this dataset's "
                        "(fingerprints differ): fit it again on this dataset")
     s, a, s2 = (int_column(t, c, path) for c in ("state", "action", "next_state"))
     if "prob" not in t.column_names:
         raise OrlError(f"{path}: missing column 'prob'")
+    ptype = t.column("prob").type
+    if not (pa.types.is_floating(ptype) or pa.types.is_integer(ptype)):
+        raise OrlError(f"{path}: column 'prob' must hold numbers, found {ptype}")
     p = np.asarray(t.column("prob").to_numpy(zero_copy_only=False), dtype=float)
     if not np.isfinite(p).all() or (p < 0).any():
         raise OrlError(f"{path}: column 'prob' must hold finite non-negative numbers")
