@@ -12,6 +12,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.text import Text
 
 from . import __version__
@@ -30,8 +31,13 @@ app.add_typer(world_app, name="world")
 out = Console()
 err = Console(stderr=True)
 
-CELL_STYLE = {"#": "bold white on grey30", ".": "black on white", "~": "black on cyan",
-              "S": "bold black on green", "G": "bold black on yellow"}
+CELL_STYLE = {
+    "#": "bold white on grey30",
+    ".": "black on white",
+    "~": "black on cyan",
+    "S": "bold black on green",
+    "G": "bold black on yellow",
+}
 
 
 def user_errors(fn):
@@ -42,7 +48,7 @@ def user_errors(fn):
         try:
             return fn(*args, **kwargs)
         except OrlError as exc:
-            err.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper
@@ -56,21 +62,33 @@ def _version(value: bool):
 
 @app.callback()
 def _root(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                 help="Print the version and exit."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
 ):
     pass
 
 
-def _world(layout: Path | None, random_size: int | None, layout_seed: int, gamma: float,
-           fail_slippery: float, fail_normal: float):
+def _world(
+    layout: Path | None,
+    random_size: int | None,
+    layout_seed: int,
+    gamma: float,
+    fail_slippery: float,
+    fail_normal: float,
+):
     from .worlds import World, load_world, random_layout
 
     if layout is not None and random_size is not None:
         raise OrlError("give either --layout or --random-size, not both")
     if random_size is not None:
-        return World(random_layout(random_size, layout_seed), gamma, fail_slippery, fail_normal,
-                     name=f"random-{random_size}-{layout_seed}")
+        return World(
+            random_layout(random_size, layout_seed),
+            gamma,
+            fail_slippery,
+            fail_normal,
+            name=f"random-{random_size}-{layout_seed}",
+        )
     return load_world(layout, gamma, fail_slippery, fail_normal)
 
 
@@ -101,15 +119,23 @@ def world_show(
     from .metrics import optimal_value
 
     w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
-    info = {"height": w.height, "width": w.width, "slippery_fraction": w.slippery_fraction,
-            "optimal_value": optimal_value(w), "gamma": w.gamma, "layout": list(w.layout)}
+    info = {
+        "height": w.height,
+        "width": w.width,
+        "slippery_fraction": w.slippery_fraction,
+        "optimal_value": optimal_value(w),
+        "gamma": w.gamma,
+        "layout": list(w.layout),
+    }
     if as_json:
         print(json.dumps(info, indent=2))
         return
     out.print(_render(w), end="")
     out.print("legend: grey edge, white normal, cyan slippery, S start, G goal")
-    out.print(f"size {w.height}x{w.width}, slippery fraction {w.slippery_fraction:.3f}, "
-              f"gamma {w.gamma}, optimal value {info['optimal_value']:.4f}")
+    out.print(
+        f"size {w.height}x{w.width}, slippery fraction {w.slippery_fraction:.3f}, "
+        f"gamma {w.gamma}, optimal value {info['optimal_value']:.4f}"
+    )
 
 
 @world_app.command("random")
@@ -167,8 +193,10 @@ def data(
     w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
     ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind)
     save_dataset(ds, out_dir)
-    err.print(f"wrote {ds.n} transitions, {len(ds.observations)} regions "
-              f"({obs_dim}-D {obs_kind}) to {out_dir}")
+    err.print(
+        f"wrote {ds.n} transitions, {len(ds.observations)} regions "
+        f"({obs_dim}-D {obs_kind}) to {out_dir}"
+    )
 
 
 @app.command("eval")
@@ -203,8 +231,10 @@ def evaluate(
     if as_json:
         print(json.dumps(info, indent=2))
         return
-    out.print(f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
-              f"(optimal {info['optimal_value']:.4f})")
+    out.print(
+        f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
+        f"(optimal {info['optimal_value']:.4f})"
+    )
 
 
 def main():

@@ -73,10 +73,10 @@ def sample_transitions(world: World, n: int, rng: np.random.Generator):
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
     pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
-    l, a = np.divmod(pair, N_ACTIONS)
-    cum = world.true_outcome_probs[l, a].cumsum(axis=1)
+    li, a = np.divmod(pair, N_ACTIONS)
+    cum = world.true_outcome_probs[li, a].cumsum(axis=1)
     o = (rng.random((n, 1)) > cum).sum(axis=1)
-    return world.learnable_states[l], a, world.outcome_next_state[l, o]
+    return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
 def sample_dataset(
@@ -229,13 +229,14 @@ def _load_observations(path: Path) -> np.ndarray:
         raise OrlError(f"{path}: column 'region' must number the regions 0..{len(region) - 1}")
     types = [t.column(c).type for c in cols]
     if not all(pa.types.is_integer(x) or pa.types.is_floating(x) for x in types):
-        bad = next(c for c, x in zip(cols, types, strict=True) if not pa.types.is_integer(x)
-                   and not pa.types.is_floating(x))
+        bad = next(
+            c
+            for c, x in zip(cols, types, strict=True)
+            if not pa.types.is_integer(x) and not pa.types.is_floating(x)
+        )
         raise OrlError(f"{path}: column {bad!r} must be numeric")
     discrete = all(pa.types.is_integer(x) for x in types)
-    data = np.column_stack(
-        [t.column(c).to_numpy(zero_copy_only=False).astype(float) for c in cols]
-    )
+    data = np.column_stack([t.column(c).to_numpy(zero_copy_only=False).astype(float) for c in cols])
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")

@@ -23,15 +23,16 @@ META_MODEL = b"orl.model"
 def write_model(path: Path, world: World, outcome_probs: np.ndarray, method: str, params: dict):
     """Write (n_learnable, 4, 9) displacement probabilities as next-state rows."""
     probs = np.asarray(outcome_probs).reshape(world.n_learnable, N_ACTIONS, N_OUTCOMES)
-    l, a, o = np.nonzero(probs > 0)
-    table = pa.table({
-        "state": pa.array(world.learnable_states[l], pa.int64()),
-        "action": pa.array(a, pa.int64()),
-        "next_state": pa.array(world.outcome_next_state[l, o], pa.int64()),
-        "prob": pa.array(probs[l, a, o], pa.float64()),
-    })
-    meta = {"method": method, "params": params, "version": __version__,
-            "world": world.fingerprint}
+    li, a, o = np.nonzero(probs > 0)
+    table = pa.table(
+        {
+            "state": pa.array(world.learnable_states[li], pa.int64()),
+            "action": pa.array(a, pa.int64()),
+            "next_state": pa.array(world.outcome_next_state[li, o], pa.int64()),
+            "prob": pa.array(probs[li, a, o], pa.float64()),
+        }
+    )
+    meta = {"method": method, "params": params, "version": __version__, "world": world.fingerprint}
     table = table.replace_schema_metadata({META_MODEL: json.dumps(meta).encode()})
     try:
         write_parquet_atomic(table, Path(path), "model")
@@ -50,8 +51,10 @@ def read_model(path: Path, world: World):
     if not isinstance(meta, dict):
         raise OrlError(f"{path}: metadata orl.model must be a JSON object")
     if meta.get("world") not in (None, world.fingerprint):
-        raise OrlError(f"{path}: the model was fitted on another world than this dataset's "
-                       "(fingerprints differ): fit it again on this dataset")
+        raise OrlError(
+            f"{path}: the model was fitted on another world than this dataset's "
+            "(fingerprints differ): fit it again on this dataset"
+        )
     s, a, s2 = (int_column(t, c, path) for c in ("state", "action", "next_state"))
     if "prob" not in t.column_names:
         raise OrlError(f"{path}: missing column 'prob'")
@@ -72,6 +75,8 @@ def read_model(path: Path, world: World):
     sums = probs.sum(axis=2)
     if not np.allclose(sums, 1.0, atol=1e-6):
         bad = int(np.sum(~np.isclose(sums, 1.0, atol=1e-6)))
-        raise OrlError(f"{path}: {bad} state-action pair(s) missing or not summing to 1: "
-                       "a model must cover every learnable pair of the dataset's world")
+        raise OrlError(
+            f"{path}: {bad} state-action pair(s) missing or not summing to 1: "
+            "a model must cover every learnable pair of the dataset's world"
+        )
     return probs, meta

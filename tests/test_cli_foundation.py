@@ -227,11 +227,6 @@ def test_bad_input_is_a_one_line_user_error(tmp_path, case):
     assert not (tmp_path / "d").exists()  # nothing written on error
 
 
-@pytest.mark.xfail(
-    reason="cli.py prints messages as Rich markup: '[/x]' in a path raises "
-    "MarkupError (use markup=False or rich.markup.escape)",
-    strict=False,
-)
 def test_error_message_with_brackets_in_path(tmp_path):
     res = run("eval", tmp_path / "runs[/bold]")
     assert res.exit_code == 2

@@ -1,0 +1,34 @@
+"""Transition estimators of the paper's section 4, all with one scikit-learn-style interface."""
+
+from __future__ import annotations
+
+from ..worlds import N_ACTIONS, N_OUTCOMES
+from .base import TransitionEstimator
+from .components import ComponentModel
+from .crossval import ComponentCV, SimilarityCV
+from .methods import PAPER_ORDER, Method, parse_method
+from .similarity import Similarity
+from .single import Pooled, SingleTask
+
+__all__ = [
+    "ComponentCV",
+    "ComponentModel",
+    "Method",
+    "PAPER_ORDER",
+    "Pooled",
+    "Similarity",
+    "SimilarityCV",
+    "SingleTask",
+    "TransitionEstimator",
+    "fit_dataset",
+    "parse_method",
+]
+
+
+def fit_dataset(dataset, method: str | Method, seed=None):
+    """Fit a method on a dataset; returns ((n_learnable, 4, 9) probabilities, estimator)."""
+    m = parse_method(method) if isinstance(method, str) else method
+    est = m.make(dataset.observations, n_tasks=dataset.regions.n_tasks, seed=seed)
+    est.fit(dataset.X, dataset.y)
+    probs = est.predict_proba(dataset.pair_tasks())
+    return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES), est

@@ -1,0 +1,134 @@
+"""The interface shared by every transition estimator (scikit-learn style).
+
+Rows of ``X`` are transitions ``(task, action)``; ``y`` is the 9-way displacement outcome. A
+*task* is an observed region (ids ``0..n_regions-1``, one row of ``observations`` each) or a
+state-action pair in no region (ids from ``n_regions`` on; estimated by single task alone,
+paper section 3.2). Observation vectors of every region reach the estimator through the
+``observations`` parameter, so that regions without data still get a shared estimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import BaseEstimator
+
+from ..errors import OrlError
+from ..worlds import N_ACTIONS, N_OUTCOMES
+
+N_CELLS = N_ACTIONS * N_OUTCOMES
+
+
+def smooth(counts: np.ndarray, lam: float) -> np.ndarray:
+    """(c + lambda) / (sum_o c + 9 lambda) along the last axis (DESIGN.md smoothing)."""
+    counts = np.asarray(counts, dtype=float)
+    return (counts + lam) / (counts.sum(axis=-1, keepdims=True) + counts.shape[-1] * lam)
+
+
+def task_counts(tasks: np.ndarray, actions: np.ndarray, outcomes: np.ndarray, n_tasks: int):
+    """(n_tasks, 4, 9) transition counts per task."""
+    flat = (tasks * N_ACTIONS + actions) * N_OUTCOMES + outcomes
+    c = np.bincount(flat, minlength=n_tasks * N_CELLS)
+    return c.reshape(n_tasks, N_ACTIONS, N_OUTCOMES).astype(float)
+
+
+def check_observations(observations, name: str = "observations") -> np.ndarray:
+    """A (n_regions, dim) finite numeric array, or an OrlError saying what is wrong."""
+    if observations is None:
+        return np.zeros((0, 0))
+    obs = np.asarray(observations)
+    if obs.ndim != 2:
+        raise OrlError(f"{name} must be a 2-D array (regions x dimensions), got {obs.ndim}-D")
+    if obs.dtype.kind not in "iufb":
+        raise OrlError(f"{name} must be numeric, got dtype {obs.dtype}")
+    if not np.isfinite(obs.astype(float)).all():
+        raise OrlError(f"{name} has NaN or infinite values: drop or impute those regions")
+    return obs
+
+
+def check_positive(value, name: str, strict: bool = True, integer: bool = False):
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and np.isfinite(value)
+    ok = ok and (value > 0 if strict else value >= 0)
+    if integer:
+        ok = ok and float(value).is_integer()
+    if not ok:
+        kind = ("a positive" if strict else "a non-negative") + (" integer" if integer else "")
+        raise OrlError(f"{name} = {value!r} is invalid: give {kind} value")
+
+
+class TransitionEstimator(BaseEstimator):
+    """Base class: validation, counting, prediction and scoring; subclasses estimate tables.
+
+    Subclasses implement ``_estimate(counts, obs)`` returning the (n_tasks, 4, 9) table of
+    probabilities from (n_tasks, 4, 9) counts; tasks below ``len(obs)`` are observed regions.
+    """
+
+    def _check_params(self):
+        check_positive(self.smoothing, "smoothing", strict=True)
+
+    def _validate_data(self, X, y=None):
+        X = np.asarray(X)
+        if X.ndim != 2 or X.shape[1] != 2:
+            raise OrlError(f"X must have shape (n, 2) with columns task, action; got {X.shape}")
+        if X.size and (not np.all(np.isfinite(X.astype(float))) or np.any(X % 1)):
+            raise OrlError("X must hold integer task and action ids")
+        X = X.astype(np.int64)
+        if X.size and (X.min(axis=0) < 0).any():
+            raise OrlError("X has negative task or action ids")
+        if X.size and X[:, 1].max() >= N_ACTIONS:
+            raise OrlError(f"X column 'action' must be in 0..{N_ACTIONS - 1}")
+        if y is None:
+            return X, None
+        y = np.asarray(y)
+        if y.shape != (len(X),):
+            raise OrlError(f"y must have shape ({len(X)},), got {y.shape}")
+        if y.size and (np.any(y % 1) or y.min() < 0 or y.max() >= N_OUTCOMES):
+            raise OrlError(f"y must hold outcome indices 0..{N_OUTCOMES - 1}")
+        return X, y.astype(np.int64)
+
+    def _n_tasks(self, X, obs) -> int:
+        n = max(len(obs), int(self.n_tasks or 0))
+        return max(n, int(X[:, 0].max()) + 1) if len(X) else n
+
+    def fit(self, X, y):
+        """Estimate the transition table from transitions X (task, action) and outcomes y."""
+        self._check_params()
+        obs = check_observations(self.observations)
+        X, y = self._validate_data(X, y)
+        self.n_tasks_ = self._n_tasks(X, obs)
+        self.n_regions_ = len(obs)
+        counts = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.table_ = self._estimate(counts, obs)
+        return self
+
+    def _check_fitted(self):
+        if not hasattr(self, "table_"):
+            raise OrlError(f"{type(self).__name__} is not fitted yet: call fit(X, y) first")
+
+    def predict_proba(self, X) -> np.ndarray:
+        """(n, 9) outcome probabilities of each row (task, action)."""
+        self._check_fitted()
+        X, _ = self._validate_data(X)
+        if len(X) and X[:, 0].max() >= self.n_tasks_:
+            raise OrlError(f"X names task {X[:, 0].max()}, the model knows 0..{self.n_tasks_ - 1}")
+        return self.table_[X[:, 0], X[:, 1]]
+
+    def score(self, X, y) -> float:
+        """Mean log-likelihood of the transitions (X, y)."""
+        X, y = self._validate_data(X, y)
+        p = self.predict_proba(X)[np.arange(len(y)), y]
+        return float(np.mean(np.log(p))) if len(y) else 0.0
+
+    def transition_table(self) -> np.ndarray:
+        """(n_tasks, 4, 9) estimated outcome distribution of every task and action."""
+        self._check_fitted()
+        return self.table_
+
+    def chosen_params(self) -> dict:
+        """Hyper-parameters in effect after fitting (CV estimators report their choice)."""
+        return {}
+
+
+def single_task_rows(table: np.ndarray, counts: np.ndarray, n_regions: int, lam: float):
+    """Tasks in no region (ids >= n_regions) get their own smoothed counts (eq. 1)."""
+    table[n_regions:] = smooth(counts[n_regions:], lam)
+    return table

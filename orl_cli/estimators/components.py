@@ -1,0 +1,302 @@
+"""Component-based ORL (paper section 4.2, eq. 4-10): a mixture of M transition models with
+observation-based gating, fitted by (generalized) EM with random restarts.
+
+The latent component z is per region: all transitions of a region share it. EM climbs
+
+    sum_u w_u log sum_m P(m | phi(u)) prod_{t in D_u} beta_m[a_t, o_t]
+        + log prior(alpha) + lambda sum_m,a,o log beta_m[a, o]
+
+(the Dirichlet log-prior matches the pseudo-count lambda; see ``gating.py`` for the gating's
+part). ``em_fit`` runs one EM loop over batched arrays with leading axes (F, P): F data folds
+(one for a plain fit) and P = grid points x restarts, so that cross-validation costs one loop.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+
+from ..errors import OrlError
+from ..worlds import N_ACTIONS, N_OUTCOMES
+from .base import (
+    N_CELLS,
+    TransitionEstimator,
+    check_observations,
+    check_positive,
+    single_task_rows,
+    smooth,
+)
+from .gating import gating_class, put
+
+PREDICTIVES = ("prior", "posterior")
+
+
+@dataclass
+class EMResult:
+    """Best restart per (fold, grid point): arrays with leading axes (F, G)."""
+
+    beta: np.ndarray  # (F, G, M, 36) component models
+    log_gate: np.ndarray  # (F, G, M, U) predictive (prior) gating log P(m | phi(u))
+    posterior: np.ndarray  # (F, G, M, U) P(m | phi(u), D_u)
+    lower_bound: np.ndarray  # (F, G) penalised log-likelihood
+    converged: np.ndarray  # (F, G)
+    n_iter: np.ndarray  # (F, G)
+    history: list  # objective per iteration, (F, P) arrays (for monotonicity checks)
+
+    def region_tables(self, predictive: str) -> np.ndarray:
+        """(F, G, U, 36) eq. 4 mixture per observed region: sum_m beta_m P(m | .)."""
+        gate = np.exp(self.log_gate) if predictive == "prior" else self.posterior
+        return np.swapaxes(gate, -1, -2) @ self.beta
+
+
+def initial_responsibilities(seed, n_init: int, n_regions: int, n_components: int):
+    """(n_init, M, U) random responsibilities, a function of (seed, U, M) only, so that a
+    batched fit and a one-by-one fit on the same data start from the same points."""
+    rng = np.random.default_rng(seed)
+    r = rng.dirichlet(np.ones(n_components), size=(n_init, n_regions))
+    return np.swapaxes(r, -1, -2)
+
+
+def em_fit(
+    counts,
+    obs,
+    n_components,
+    regs,
+    *,
+    gating="auto",
+    lam=0.25,
+    n_init=10,
+    tol=1e-6,
+    max_iter=300,
+    seed=None,
+    record=False,
+) -> EMResult:
+    """Fit Comp(M) by EM on every fold and grid point at once.
+
+    Parameters
+    ----------
+    counts : (F, U, 36) transition counts of the observed regions in each fold.
+    obs : (U, K) observations phi(u).
+    regs : sequence of G gating regularisation strengths.
+    tol : stop a restart when its objective gains less than ``tol`` per transition.
+
+    Every (fold, grid point, restart) is one problem on a shared leading axis; a converged
+    problem is frozen, and the working arrays shrink as problems finish, so the result of
+    each problem is the same as fitting it alone.
+    """
+    F, U, _ = counts.shape
+    M, regs = int(n_components), np.asarray(regs, dtype=float)
+    G, P = len(regs), len(regs) * n_init
+    cls = gating_class(gating, obs)
+    rows = np.ones(U, bool) if cls.uses_all_regions else counts.sum(axis=(0, 2)) > 0
+    fold = np.repeat(np.arange(F), P)
+    cT = counts[:, rows][fold]  # (B, Uf, 36)
+    gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT.sum(-1) > 0, M)
+    R0 = initial_responsibilities(seed, n_init, U, M)[..., rows]
+    tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
+    st = _EMState(R=np.tile(R0, (F * G, 1, 1)), cT=cT, tol_abs=tol_abs, lam=lam, M=M)
+    st.beta = st.m_step_beta()
+    gate.init(st.R)
+    full, full_gate, ids = st, gate, np.arange(F * P)
+    history = []
+    for it in range(1, max_iter + 1):
+        st.e_step(gate, it)
+        if record:
+            h = full.obj.copy()
+            h[ids] = st.obj
+            history.append(h.reshape(F, P))
+        if not st.active.any():
+            break
+        if st.active.mean() < 0.5:  # shrink the working set; frozen problems are final
+            full.put(ids, st)
+            put(full_gate, ids, gate)
+            keep = np.flatnonzero(st.active)
+            ids, st, gate = ids[keep], st.take(keep), gate.take(keep)
+        st.beta = np.where(st.active[:, None, None], st.m_step_beta(), st.beta)
+        gate.m_step(st.R, st.active)
+    full.put(ids, st)
+    put(full_gate, ids, gate)
+    log_gate = full_gate.predictive_log_gate(obs)  # (B, M, U), every region
+    post = np.exp(log_gate)
+    post[..., rows] = full.R
+    return _best_restart(full, log_gate, post, (F, G, n_init), history)
+
+
+class _EMState:
+    """Per-problem EM arrays (leading axis B) and the E- and M-steps shared by all gatings."""
+
+    fields = ("R", "cT", "tol_abs", "beta", "obj", "active", "converged", "n_iter")
+
+    def __init__(self, R, cT, tol_abs, lam, M):
+        B = len(R)
+        self.R, self.cT, self.tol_abs, self.lam, self.M = R, cT, tol_abs, lam, M
+        self.beta = None
+        self.obj = np.full(B, -np.inf)
+        self.active = np.ones(B, dtype=bool)
+        self.converged = np.zeros(B, dtype=bool)
+        self.n_iter = np.zeros(B, dtype=np.int64)
+
+    def m_step_beta(self):
+        c = (self.R @ self.cT).reshape(len(self.R), self.M, N_ACTIONS, N_OUTCOMES)
+        return smooth(c, self.lam).reshape(len(self.R), self.M, N_CELLS)
+
+    def e_step(self, gate, it):
+        """Posterior over components and the penalised objective at the current parameters."""
+        log_beta = np.log(self.beta)
+        joint = log_beta @ np.swapaxes(self.cT, -1, -2) + gate.log_gate()  # (B, M, Uf)
+        top = joint.max(axis=-2, keepdims=True)  # logsumexp over components, by hand: hot path
+        ll = top + np.log(np.exp(joint - top).sum(axis=-2, keepdims=True))
+        obj = (gate.weights * ll).sum((-2, -1)) + gate.log_prior()
+        obj = np.where(self.active, obj + self.lam * log_beta.sum((-2, -1)), self.obj)
+        a = self.active
+        self.R = np.where(a[:, None, None], np.exp(joint - ll), self.R)
+        done = a & (obj - self.obj < self.tol_abs)
+        self.converged |= done
+        self.n_iter[a] = it
+        self.active = a & ~done
+        self.obj = obj
+
+    def take(self, idx):
+        sub = copy.copy(self)
+        for f in self.fields:
+            setattr(sub, f, getattr(self, f)[idx])
+        return sub
+
+    def put(self, idx, sub):
+        for f in self.fields:
+            getattr(self, f)[idx] = getattr(sub, f)
+
+
+def _best_restart(st, log_gate, post, shape, history) -> EMResult:
+    F, G, n_init = shape
+    best = st.obj.reshape(F, G, n_init).argmax(axis=-1)  # first best restart on ties
+
+    def pick(a):
+        a = a.reshape(F, G, n_init, *a.shape[1:])
+        return np.take_along_axis(a, best.reshape(F, G, 1, *([1] * (a.ndim - 3))), 2)[:, :, 0]
+
+    return EMResult(
+        beta=pick(st.beta),
+        log_gate=pick(log_gate),
+        posterior=pick(post),
+        lower_bound=pick(st.obj),
+        converged=pick(st.converged),
+        n_iter=pick(st.n_iter),
+        history=history,
+    )
+
+
+def check_em_params(est):
+    check_positive(est.n_init, "n_init", integer=True)
+    check_positive(est.max_iter, "max_iter", integer=True)
+    check_positive(est.tol, "tol", strict=False)
+    if est.predictive not in PREDICTIVES:
+        raise OrlError(f"unknown predictive {est.predictive!r}: use prior or posterior")
+
+
+def warn_unconverged(converged: bool, max_iter: int):
+    if not converged:
+        warnings.warn(
+            f"EM did not converge in max_iter={max_iter} iterations for the best restart; "
+            "raise max_iter or tol",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
+
+
+class ComponentModel(TransitionEstimator):
+    """Comp(M): mixture of M component transition models with observation gating (eq. 4-10).
+
+    Parameters
+    ----------
+    observations : (n_regions, dim) array
+        phi(u) of every observed region; integer arrays select Naive Bayes gating under 'auto'.
+    n_components : int, default 2
+        M, the number of components.
+    reg : float, default 1e-3
+        L2 penalty of the softmax gating (intercepts unpenalised), or the pseudo-count of the
+        Naive Bayes tables.
+    gating : {'auto', 'softmax', 'naive_bayes'}
+    predictive : {'prior', 'posterior'}
+        'prior' is eq. 4, sum_m beta_m P(m | phi(u)); 'posterior' also conditions on the
+        region's own data, P(m | phi(u), D_u) (an extension, reported as its own method).
+    n_init, tol, max_iter, random_state : EM restarts and stopping (tol per transition).
+    smoothing : float, default 0.25
+        Dirichlet pseudo-count lambda of every multinomial.
+    n_tasks : int, optional
+        Total number of tasks (regions plus pairs in no region), if more than X shows.
+
+    Attributes
+    ----------
+    beta_ : (M, 4, 9) component models.  gate_ : (n_regions, M) prior gating.
+    converged_, n_iter_, lower_bound_ : of the best restart.
+    """
+
+    def __init__(
+        self,
+        observations=None,
+        n_components=2,
+        reg=1e-3,
+        gating="auto",
+        predictive="prior",
+        n_init=10,
+        tol=1e-6,
+        max_iter=300,
+        smoothing=0.25,
+        random_state=None,
+        n_tasks=None,
+    ):
+        self.observations = observations
+        self.n_components = n_components
+        self.reg = reg
+        self.gating = gating
+        self.predictive = predictive
+        self.n_init = n_init
+        self.tol = tol
+        self.max_iter = max_iter
+        self.smoothing = smoothing
+        self.random_state = random_state
+        self.n_tasks = n_tasks
+
+    def _check_params(self):
+        super()._check_params()
+        check_positive(self.n_components, "n_components (M)", integer=True)
+        check_positive(self.reg, "reg", strict=False)
+        check_em_params(self)
+
+    def _estimate(self, counts, obs):
+        U = len(obs)
+        if U == 0:
+            raise OrlError("Comp(M) needs observations of at least one region")
+        res = em_fit(
+            counts[None, :U].reshape(1, U, N_CELLS),
+            obs,
+            self.n_components,
+            [self.reg],
+            gating=self.gating,
+            lam=self.smoothing,
+            n_init=self.n_init,
+            tol=self.tol,
+            max_iter=self.max_iter,
+            seed=self.random_state,
+        )
+        self.beta_ = res.beta[0, 0].reshape(self.n_components, *counts.shape[1:])
+        self.gate_ = np.exp(res.log_gate[0, 0]).T
+        self.posterior_ = res.posterior[0, 0].T
+        self.converged_ = bool(res.converged[0, 0])
+        self.n_iter_ = int(res.n_iter[0, 0])
+        self.lower_bound_ = float(res.lower_bound[0, 0])
+        warn_unconverged(self.converged_, self.max_iter)
+        table = np.empty_like(counts)
+        table[:U] = res.region_tables(self.predictive)[0, 0].reshape(U, *counts.shape[1:])
+        return single_task_rows(table, counts, U, self.smoothing)
+
+    def chosen_params(self):
+        return {"M": int(self.n_components), "reg": float(self.reg)}
+
+
+__all__ = ["ComponentModel", "em_fit", "check_observations"]

@@ -1,0 +1,237 @@
+"""Gating models P(m | phi(u), alpha) of component-based ORL (paper eq. 6 and 7).
+
+Both are batched: every array has a leading problem axis B (one problem = one fold, grid point
+and restart), so that a whole cross-validation runs in the same arrays; the component axis
+comes before the region axis, (B, M, U), so sums over components are fast. Each offers the
+hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate``, ``m_step``,
+``log_prior``, ``predictive_log_gate``, ``weights`` and ``take`` (a subset of problems).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..errors import OrlError
+
+
+def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
+    """z - logsumexp(z) along the component axis (stable, in log space)."""
+    top = z.max(axis=axis, keepdims=True)
+    return z - (top + np.log(np.exp(z - top).sum(axis=axis, keepdims=True)))
+
+
+NEWTON_STEPS = 2
+
+
+class SoftmaxGating:
+    """Multinomial logistic regression with intercept and L2 penalty (eq. 7), continuous obs.
+
+    The M-step raises ``Q(alpha) = sum_u w_u sum_m R_mu log P(m | phi(u)) - reg/2 |W|^2`` by
+    Newton steps, each checked against a minorise-maximise step with Boehning's curvature
+    bound ``1/2 X'WX + reg D`` (a fixed matrix per fold and reg, inverted once, whose step can
+    never lower Q): the better is kept, so EM stays monotone (a generalized EM). Only regions
+    with data in some fold are fitted (weight 0 where a fold has none for them).
+    """
+
+    uses_all_regions = False
+    batch_fields = ("w", "reg", "step", "alpha", "_log_g")
+
+    def __init__(self, obs, regs, has_data, n_components, newton_steps=NEWTON_STEPS):
+        """obs (U, K); regs (B,) and has_data (B, U): each problem's reg and data mask."""
+        self.X = self._design(obs)
+        self.M = n_components
+        self.newton_steps = newton_steps
+        self.reg = np.asarray(regs, dtype=float)[:, None, None]  # (B, 1, 1)
+        self.w = has_data.astype(float)[:, None, :]  # (B, 1, U)
+        d = self.X.shape[1]
+        self.pen = np.eye(d)
+        self.pen[0, 0] = 0.0
+        self.xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
+        xtwx, inv = np.unique(has_data, axis=0, return_inverse=True)  # one X'WX per fold
+        xtwx = (xtwx.astype(float) @ self.xx).reshape(-1, d, d)[inv.ravel()]
+        self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
+        self.alpha = np.zeros((len(self.reg), n_components, d))
+        self._log_g = None
+
+    def take(self, idx):
+        return take(self, idx)
+
+    @staticmethod
+    def _design(obs):
+        return np.hstack([np.ones((len(obs), 1)), np.asarray(obs, dtype=float)])
+
+    @property
+    def weights(self):
+        return self.w  # (B, 1, U)
+
+    def _log_gate(self, alpha, X=None):
+        X = self.X if X is None else X
+        return log_normalize(alpha @ X.T)  # (B, M, U)
+
+    def log_gate(self):
+        if self._log_g is None:  # m_step leaves the gate of its accepted alpha here
+            self._log_g = self._log_gate(self.alpha)
+        return self._log_g
+
+    def predictive_log_gate(self, obs):
+        return self._log_gate(self.alpha, self._design(obs))
+
+    def init(self, R):
+        self._log_g = np.full(R.shape, -np.log(self.M))
+        self.m_step(R, np.ones(len(R), dtype=bool))
+
+    def _q(self, alpha, R, log_g):
+        w = alpha[..., 1:]
+        fit = (self.w * R * log_g).sum((-2, -1))
+        return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
+
+    def _grad(self, alpha, R, log_g):
+        return (self.w * (R - np.exp(log_g))) @ self.X - self.reg * (alpha @ self.pen)
+
+    def _newton(self, alpha, grad, log_g):
+        """alpha + H^{-1} grad, with the exact Hessian of Q ((M d) x (M d), batched)."""
+        p = np.exp(log_g)  # (B, M, U)
+        B, M, U = p.shape
+        d = self.X.shape[1]
+        s = p[:, :, None, :] * (-self.w[:, None] * p[:, None, :, :])  # (B, M, M, U)
+        idx = np.arange(M)
+        s[:, idx, idx, :] += self.w * p
+        h = s.reshape(B, M * M, U) @ self.xx  # (B, M*M, d*d)
+        h = h.reshape(B, M, M, d, d).transpose(0, 1, 3, 2, 4).reshape(B, M * d, M * d)
+        h += self._ridge(M) * self.reg
+        delta = np.linalg.solve(h, grad.reshape(B, M * d, 1))
+        return alpha + delta.reshape(B, M, d)
+
+    def _ridge(self, M):
+        if getattr(self, "_ridge_m", None) is None or self._ridge_m.shape[0] != M * len(self.pen):
+            self._ridge_m = np.kron(np.eye(M), self.pen) + 1e-9 * np.eye(M * len(self.pen))
+        return self._ridge_m
+
+    def m_step(self, R, active):
+        """Newton steps on Q; where one would lower Q, the bound step is taken instead."""
+        alpha, log_g = self.alpha, self._log_g
+        q = self._q(alpha, R, log_g)
+        for _ in range(self.newton_steps):
+            grad = self._grad(alpha, R, log_g)
+            cand = self._newton(alpha, grad, log_g)
+            cand_g = self._log_gate(cand)
+            qc = self._q(cand, R, cand_g)
+            bad = ~(qc > q)
+            if bad.any():  # rare: fall back to the bound step, which cannot lower Q
+                mm = alpha[bad] + grad[bad] @ np.swapaxes(self.step[bad], -1, -2)
+                mm_g = self._log_gate(mm)
+                sub = take(self, bad)
+                q_mm = sub._q(mm, R[bad], mm_g)
+                ok = q_mm > q[bad]
+                cand[bad] = np.where(ok[:, None, None], mm, alpha[bad])
+                cand_g[bad] = np.where(ok[:, None, None], mm_g, log_g[bad])
+                qc[bad] = np.where(ok, q_mm, q[bad])
+            alpha, log_g, q = cand, cand_g, qc
+        keep = active[:, None, None]
+        self.alpha = np.where(keep, alpha, self.alpha)
+        self._log_g = np.where(keep, log_g, self._log_g)
+
+    def log_prior(self):
+        w = self.alpha[..., 1:]
+        return -0.5 * self.reg[:, 0, 0] * np.sum(w * w, axis=(-2, -1))
+
+
+class NaiveBayesGating:
+    """Naive Bayes gating for integer-coded observations (eq. 6).
+
+    ``P(m, o) = alpha_m0 prod_k alpha_{m,k,o_k}``; EM climbs the joint likelihood of every
+    region's observation and data, so regions without transitions inform the alpha tables too.
+    ``reg`` is the Dirichlet pseudo-count added to every alpha table entry (closed-form M-step,
+    and ``log_prior`` is the matching Dirichlet log-density up to a constant).
+    """
+
+    uses_all_regions = True
+    batch_fields = ("w", "reg", "log_pi", "log_alpha")
+
+    def __init__(self, obs, regs, has_data, n_components):
+        obs = np.asarray(obs)
+        if obs.dtype.kind not in "iub" or (obs.size and obs.min() < 0):
+            raise OrlError("Naive Bayes gating needs non-negative integer-coded observations")
+        self.reg = np.asarray(regs, dtype=float)
+        if (self.reg <= 0).any():
+            raise OrlError("Naive Bayes gating needs reg > 0 (its pseudo-count)")
+        self.M, self.K = n_components, obs.shape[1]
+        self.levels = obs.max(axis=0) + 1 if obs.size else np.ones(self.K, int)
+        self.V = int(self.levels.max()) if self.K else 1
+        self.mask = (np.arange(self.V)[None, :] < self.levels[:, None]).astype(float)  # (K, V)
+        self.onehot = self._onehot(obs)
+        B = len(self.reg)
+        self.w = np.ones((B, 1, len(obs)))
+        self.log_pi = np.full((B, n_components, 1), -np.log(n_components))
+        self.log_alpha = np.zeros((B, n_components, self.K * self.V))
+
+    def take(self, idx):
+        return take(self, idx)
+
+    def _onehot(self, obs):
+        obs = np.asarray(obs)
+        if (obs >= self.levels).any():
+            raise OrlError("observations hold a level the Naive Bayes gating never saw")
+        out = np.zeros((len(obs), self.K * self.V))
+        for k in range(self.K):
+            out[np.arange(len(obs)), k * self.V + obs[:, k]] = 1.0
+        return out
+
+    @property
+    def weights(self):
+        return self.w
+
+    def log_gate(self, onehot=None):
+        onehot = self.onehot if onehot is None else onehot
+        return self.log_pi + self.log_alpha @ onehot.T  # (B, M, U)
+
+    def predictive_log_gate(self, obs):
+        return log_normalize(self.log_gate(self._onehot(obs)))
+
+    def init(self, R):
+        self.m_step(R, np.ones(len(R), dtype=bool))
+
+    def m_step(self, R, active):
+        reg = self.reg[:, None, None]
+        nm = R.sum(axis=-1, keepdims=True)  # (B, M, 1)
+        log_pi = np.log(nm + reg) - np.log(nm.sum(-2, keepdims=True) + self.M * reg)
+        nkv = (R @ self.onehot).reshape(*R.shape[:2], self.K, self.V)
+        nkv = nkv + self.reg[:, None, None, None] * self.mask
+        log_a = np.log(np.maximum(nkv, 1e-300) / nkv.sum(axis=-1, keepdims=True))
+        log_a = np.where(self.mask > 0, log_a, 0.0).reshape(*R.shape[:2], self.K * self.V)
+        self.log_pi = np.where(active[:, None, None], log_pi, self.log_pi)
+        self.log_alpha = np.where(active[:, None, None], log_a, self.log_alpha)
+
+    def log_prior(self):
+        masked = self.log_alpha * self.mask.reshape(1, -1)
+        return self.reg * (self.log_pi.sum((-2, -1)) + masked.sum(axis=(-2, -1)))
+
+
+def take(gate, idx):
+    """A shallow copy of a batched gating holding only problems ``idx``."""
+    sub = copy.copy(gate)
+    for name in gate.batch_fields:
+        value = getattr(gate, name)
+        if value is not None:
+            setattr(sub, name, value[idx])
+    return sub
+
+
+def put(gate, idx, sub):
+    """Write the parameters of ``sub`` (from ``take(gate, idx)``) back into ``gate``."""
+    for name in gate.batch_fields:
+        value = getattr(sub, name)
+        if value is not None and getattr(gate, name) is not None:
+            getattr(gate, name)[idx] = value
+
+
+def gating_class(kind: str, obs: np.ndarray):
+    """Resolve 'auto' (Naive Bayes for integer observations, softmax otherwise)."""
+    if kind == "auto":
+        kind = "naive_bayes" if np.asarray(obs).dtype.kind in "iub" else "softmax"
+    classes = {"softmax": SoftmaxGating, "naive_bayes": NaiveBayesGating}
+    if kind not in classes:
+        raise OrlError(f"unknown gating {kind!r}: use auto, softmax or naive_bayes")
+    return classes[kind]

@@ -1,0 +1,42 @@
+"""Similarity-based ORL (paper section 4.1, eq. 2-3).
+
+Region u is estimated from the counts of every observed region v weighted by the Gaussian
+kernel k_u(v) = exp(-||phi(u) - phi(v)||^2 / sigma^2), so k_u(u) = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.distance import cdist
+
+from .base import TransitionEstimator, check_positive, single_task_rows, smooth
+
+
+def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
+    """(U, U) similarities of eq. 3 (sigma = inf gives all ones)."""
+    obs = np.asarray(obs, dtype=float)
+    return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
+
+
+class Similarity(TransitionEstimator):
+    """Sim(sigma): kernel-weighted counts of all observed regions (eq. 2)."""
+
+    def __init__(self, observations=None, sigma=2.5, smoothing=0.25, n_tasks=None):
+        self.observations = observations
+        self.sigma = sigma
+        self.smoothing = smoothing
+        self.n_tasks = n_tasks
+
+    def _check_params(self):
+        super()._check_params()
+        check_positive(self.sigma, "sigma", strict=True)
+
+    def _estimate(self, counts, obs):
+        U = len(obs)
+        table = np.empty_like(counts)
+        k = gaussian_kernel(obs, self.sigma)
+        table[:U] = smooth(np.tensordot(k, counts[:U], axes=1), self.smoothing)
+        return single_task_rows(table, counts, U, self.smoothing)
+
+    def chosen_params(self):
+        return {"sigma": float(self.sigma)}
