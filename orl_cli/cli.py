@@ -17,6 +17,7 @@ from rich.text import Text
 
 from . import __version__
 from .errors import OrlError
+from .estimators.methods import VALID_FORMS
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -197,6 +198,47 @@ def data(
         f"wrote {ds.n} transitions, {len(ds.observations)} regions "
         f"({obs_dim}-D {obs_kind}) to {out_dir}"
     )
+
+
+@app.command("fit")
+@user_errors
+def fit(
+    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    method: str = typer.Option("Comp(CV)", "--method", "-m", help=f"Method: {VALID_FORMS}."),
+    seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
+    out_file: Path = typer.Option(..., "--out", help="Model file to write (Parquet)."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+):
+    """Estimate the transition model of every learnable pair and write it as Parquet.
+
+    Rows (state, action, next_state, prob) sum to 1 per pair; the method, its chosen
+    parameters and the orl version are kept in the file's metadata.
+
+    Example: orl fit runs/d1 --method "Comp(CV)" --seed 0 --out runs/d1/comp_cv.parquet
+    """
+    import time
+    import warnings
+
+    from .datasets import load_dataset
+    from .estimators import fit_dataset, parse_method
+    from .modelfile import write_model
+
+    m = parse_method(method)
+    ds = load_dataset(directory)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        probs, est = fit_dataset(ds, m, seed=seed)
+    seconds = time.perf_counter() - t0
+    params = est.chosen_params()
+    write_model(out_file, ds.world, probs, m.label, params)
+    for w in caught:
+        err.print(f"[yellow]warning:[/yellow] {escape(str(w.message))}", highlight=False)
+    info = {"method": m.label, "params": params, "fit_seconds": seconds, "out": str(out_file)}
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(f"{m.label} {params} fitted on {ds.n} transitions in {seconds:.3f} s -> {out_file}")
 
 
 @app.command("eval")
