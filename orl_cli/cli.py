@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+import time
 from pathlib import Path
 
 import typer
@@ -277,6 +278,131 @@ def evaluate(
         f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
         f"(optimal {info['optimal_value']:.4f})"
     )
+
+
+@app.command("run")
+@user_errors
+def run(
+    spec: str = typer.Argument(None, help="Spec file or shipped name (see --list)."),
+    results: Path = typer.Option(Path("results/paper"), help="Result store directory."),
+    runs: int | None = typer.Option(None, help="Override the spec's run count (quick looks)."),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="Parallel workers."),
+    backend: str = typer.Option("loky", help="loky (local joblib) or dask."),
+    scheduler: str | None = typer.Option(
+        None, help="Dask scheduler tcp://HOST:PORT (default: a local cluster)."
+    ),
+    run_id: str = typer.Option("main", help="Keep results of a changed spec apart."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    list_specs: bool = typer.Option(False, "--list", help="List the shipped specs and exit."),
+):
+    """Run an experiment sweep into a resumable Parquet result store.
+
+    One task = (obs_dim, N, run): one dataset, every method fitted and evaluated. Finished
+    tasks are never recomputed: rerun the same command to resume after Ctrl-C.
+
+    Example: orl run paper-2d --results results/paper --jobs 2
+    """
+    from .experiments import load_spec, shipped_specs
+    from .store import ResultStore
+    from .sweep import SweepInterrupted, run_sweep
+
+    if list_specs:
+        for path in shipped_specs():
+            s = load_spec(path)
+            out.print(
+                f"{s.name:10s} {len(s.tasks()):4d} tasks, {len(s.methods)} methods  "
+                f"{s.description}  ({path})",
+                highlight=False,
+            )
+        return
+    if spec is None:
+        raise OrlError("give a spec (file or shipped name), or --list to see them")
+    sp = load_spec(spec).with_runs(runs)
+    store = ResultStore(results)
+    progress, bar = _progress(quiet, sp.name)
+    t0 = time.perf_counter()
+    try:
+        with progress:
+            rep = run_sweep(
+                sp,
+                store,
+                run_id=run_id,
+                jobs=jobs,
+                backend=backend,
+                scheduler=scheduler,
+                on_start=lambda total, skipped: progress.update(
+                    bar, total=total, completed=skipped
+                ),
+                on_task=lambda key: progress.advance(bar),
+            )
+    except SweepInterrupted as exc:
+        r = exc.report
+        err.print(
+            f"interrupted: {r.skipped + r.computed}/{r.total} tasks are stored in "
+            f"{results}; run the same command again to resume"
+        )
+        raise typer.Exit(130) from None
+    err.print(
+        f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored "
+        f"(of {rep.total}) in {time.perf_counter() - t0:.1f} s -> {results}"
+    )
+
+
+def _progress(quiet: bool, name: str):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=err,
+        disable=quiet,
+        transient=False,
+    )
+    bar = progress.add_task(name, total=None, rate="")
+    return progress, bar
+
+
+@app.command("results")
+@user_errors
+def results_summary(
+    results: Path = typer.Argument(..., help="Result store directory."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """Summarise a result store: experiments, tasks done/total, methods.
+
+    Example: orl results results/paper
+    """
+    from .store import ResultStore
+
+    store = ResultStore(results)
+    if not store.manifest_path.exists():
+        raise OrlError(f"{results} is not a result store (no manifest.json): run 'orl run' first")
+    rows = store.summary()
+    if as_json:
+        print(json.dumps(rows, indent=2))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"result store {results}")
+    for col in ("experiment", "run id", "tasks", "methods"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r["experiment"], r["run_id"], f"{r['done']}/{r['total']}", ", ".join(r["methods"])
+        )
+    out.print(table)
 
 
 def main():

@@ -1,0 +1,209 @@
+"""Experiment specs (TOML in ``data/experiments/``) and their tasks.
+
+A spec names the world, the observation kind and dimensions, the sample sizes N, the number of
+runs, the methods, the metrics and a base seed. One *task* is (experiment, obs_dim, N, run): one
+dataset shared by every method (so that methods can be compared paired over runs). Seeds come
+from ``SeedSequence([base_seed, N, run])``, never from the order of execution; the observation
+dimension is left out on purpose, so a 10-D run shares its transitions and its two informative
+observation dimensions with the 2-D run of the same seed (as the paper's Tables 3-4 reuse the
+Comp(1) and Single task figures of Tables 1-2).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import OrlError
+from .estimators import parse_method
+from .observations import OBS_KINDS
+from .worlds import DEFAULT_LAYOUT, World, load_world, random_layout
+
+SPEC_DIR = Path(__file__).resolve().parent.parent / "data" / "experiments"
+WORLD_DIR = DEFAULT_LAYOUT.parent
+METRICS = ("kl", "value")
+REQUIRED = ("name", "obs_dims", "ns", "runs", "methods", "base_seed")
+OPTIONAL = {
+    "description": "",
+    "layout": "default",
+    "random_size": None,
+    "layout_seed": 0,
+    "gamma": 0.99,
+    "fail_slippery": 0.8,
+    "fail_normal": 0.15,
+    "obs_kind": "gaussian",
+    "metrics": ["kl", "value"],
+}
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    obs_dims: tuple[int, ...]
+    ns: tuple[int, ...]
+    runs: int
+    methods: tuple[str, ...]
+    base_seed: int
+    description: str = ""
+    layout: str = "default"
+    random_size: int | None = None
+    layout_seed: int = 0
+    gamma: float = 0.99
+    fail_slippery: float = 0.8
+    fail_normal: float = 0.15
+    obs_kind: str = "gaussian"
+    metrics: tuple[str, ...] = ("kl", "value")
+    source: str = ""
+
+    def world(self) -> World:
+        if self.random_size is not None:
+            rows = random_layout(self.random_size, self.layout_seed)
+            return World(rows, self.gamma, self.fail_slippery, self.fail_normal)
+        return load_world(
+            _layout_path(self.layout, self.source), self.gamma, self.fail_slippery, self.fail_normal
+        )
+
+    def tasks(self, runs: int | None = None) -> list[tuple[int, int, int]]:
+        """Task keys (obs_dim, N, run), in a fixed order."""
+        r = self.runs if runs is None else runs
+        return [(d, n, k) for d in self.obs_dims for n in self.ns for k in range(r)]
+
+    def with_runs(self, runs: int | None) -> Spec:
+        if runs is None:
+            return self
+        if runs < 1:
+            raise OrlError(f"--runs {runs}: give at least 1 run")
+        return Spec(**{**asdict(self), "runs": runs})
+
+    @property
+    def fingerprint(self) -> str:
+        """Hash of everything that decides a task's numbers (not which tasks there are)."""
+        content = asdict(self)
+        for key in ("runs", "ns", "obs_dims", "description", "source", "name"):
+            content.pop(key)
+        content["world"] = self.world().fingerprint
+        content["methods"] = [parse_method(m).label for m in self.methods]
+        content["layout"] = None
+        blob = json.dumps(content, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["version"] = __version__
+        return d
+
+
+def task_seed(spec: Spec, n: int, run: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(spec.base_seed), int(n), int(run)])
+
+
+def method_seed(spec: Spec, n: int, run: int) -> int:
+    """The integer seed of EM restarts and CV folds of a task (shared by all its methods)."""
+    return int(task_seed(spec, n, run).generate_state(1)[0])
+
+
+def _layout_path(layout: str, source: str) -> Path:
+    if layout == "default":
+        return DEFAULT_LAYOUT
+    for base in (Path(source).parent if source else None, WORLD_DIR, Path.cwd()):
+        if base is not None:
+            cand = base / layout
+            for c in (cand, cand.with_suffix(".txt")):
+                if c.is_file():
+                    return c
+    raise OrlError(f"layout {layout!r} not found (looked beside the spec, in {WORLD_DIR}, here)")
+
+
+def shipped_specs() -> list[Path]:
+    return sorted(SPEC_DIR.glob("*.toml"))
+
+
+def resolve_spec_path(spec: str) -> Path:
+    """A spec file path, or the name of a shipped spec ('paper-2d')."""
+    p = Path(spec)
+    if p.is_file():
+        return p
+    shipped = SPEC_DIR / f"{spec}.toml"
+    if shipped.is_file():
+        return shipped
+    names = ", ".join(s.stem for s in shipped_specs())
+    raise OrlError(f"experiment spec {spec!r} not found: give a TOML file or one of {names}")
+
+
+def _int_list(v, key: str, path: Path, minimum: int) -> tuple[int, ...]:
+    if not isinstance(v, list) or not v or not all(isinstance(x, int) for x in v):
+        raise OrlError(f"{path}: '{key}' must be a non-empty list of integers")
+    if any(x < minimum for x in v):
+        raise OrlError(f"{path}: every value of '{key}' must be at least {minimum}")
+    if len(set(v)) != len(v):
+        raise OrlError(f"{path}: '{key}' lists a value twice")
+    return tuple(v)
+
+
+def load_spec(spec: str | Path) -> Spec:
+    """Read and validate a spec; every problem is a one-line OrlError naming file and key."""
+    path = resolve_spec_path(str(spec))
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise OrlError(f"{path}: not valid TOML ({exc})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OrlError(f"{path}: cannot read ({exc.__class__.__name__})") from None
+    unknown = sorted(set(raw) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        valid = ", ".join((*REQUIRED, *OPTIONAL))
+        raise OrlError(f"{path}: unknown key(s) {', '.join(unknown)}; valid keys: {valid}")
+    missing = [k for k in REQUIRED if k not in raw]
+    if missing:
+        raise OrlError(f"{path}: missing key(s) {', '.join(missing)}")
+    d = {**OPTIONAL, **raw}
+    if not isinstance(d["name"], str) or not d["name"].replace("-", "").replace("_", "").isalnum():
+        raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
+    if not isinstance(d["runs"], int) or d["runs"] < 1:
+        raise OrlError(f"{path}: 'runs' must be a positive integer")
+    if not isinstance(d["base_seed"], int) or d["base_seed"] < 0:
+        raise OrlError(f"{path}: 'base_seed' must be a non-negative integer")
+    if not isinstance(d["methods"], list) or not d["methods"]:
+        raise OrlError(f"{path}: 'methods' must be a non-empty list of method names")
+    for m in d["methods"]:
+        try:
+            parse_method(m)
+        except OrlError as exc:
+            raise OrlError(f"{path}: 'methods': {exc}") from None
+    labels = [parse_method(m).label for m in d["methods"]]
+    if len(set(labels)) != len(labels):
+        raise OrlError(f"{path}: 'methods' names the same method twice")
+    if d["obs_kind"] not in OBS_KINDS:
+        raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
+    bad = [m for m in d["metrics"] if m not in METRICS]
+    if not isinstance(d["metrics"], list) or not d["metrics"] or bad:
+        raise OrlError(f"{path}: 'metrics' must be a non-empty list from {', '.join(METRICS)}")
+    spec = Spec(
+        name=d["name"],
+        obs_dims=_int_list(d["obs_dims"], "obs_dims", path, 1),
+        ns=_int_list(d["ns"], "ns", path, 1),
+        runs=d["runs"],
+        methods=tuple(labels),
+        base_seed=d["base_seed"],
+        description=str(d["description"]),
+        layout=str(d["layout"]),
+        random_size=d["random_size"],
+        layout_seed=int(d["layout_seed"]),
+        gamma=float(d["gamma"]),
+        fail_slippery=float(d["fail_slippery"]),
+        fail_normal=float(d["fail_normal"]),
+        obs_kind=d["obs_kind"],
+        metrics=tuple(d["metrics"]),
+        source=str(path),
+    )
+    try:
+        spec.world()
+    except OrlError as exc:
+        raise OrlError(f"{path}: world: {exc}") from None
+    return spec
