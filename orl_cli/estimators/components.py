@@ -30,7 +30,7 @@ from .base import (
     single_task_rows,
     smooth,
 )
-from .gating import gating_class, put
+from .gating import gating_class, mm, put
 
 PREDICTIVES = ("prior", "posterior")
 
@@ -93,12 +93,12 @@ def em_fit(
     G, P = len(regs), len(regs) * n_init
     cls = gating_class(gating, obs)
     rows = np.ones(U, bool) if cls.uses_all_regions else counts.sum(axis=(0, 2)) > 0
-    fold = np.repeat(np.arange(F), P)
-    cT = counts[:, rows][fold]  # (B, Uf, 36)
-    gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT.sum(-1) > 0, M)
+    fold = np.repeat(np.arange(F), P)  # problems are fold-major: one BLAS call per fold
+    cT = np.ascontiguousarray(counts[:, rows])  # (F, Uf, 36)
+    gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT[fold].sum(-1) > 0, M)
     R0 = initial_responsibilities(seed, n_init, U, M)[..., rows]
     tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
-    st = _EMState(R=np.tile(R0, (F * G, 1, 1)), cT=cT, tol_abs=tol_abs, lam=lam, M=M)
+    st = _EMState(R=np.tile(R0, (F * G, 1, 1)), fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M)
     st.beta = st.m_step_beta()
     gate.init(st.R)
     full, full_gate, ids = st, gate, np.arange(F * P)
@@ -129,11 +129,12 @@ def em_fit(
 class _EMState:
     """Per-problem EM arrays (leading axis B) and the E- and M-steps shared by all gatings."""
 
-    fields = ("R", "cT", "tol_abs", "beta", "obj", "active", "converged", "n_iter")
+    fields = ("R", "fold", "tol_abs", "beta", "obj", "active", "converged", "n_iter")
 
-    def __init__(self, R, cT, tol_abs, lam, M):
+    def __init__(self, R, fold, cT, tol_abs, lam, M):
         B = len(R)
-        self.R, self.cT, self.tol_abs, self.lam, self.M = R, cT, tol_abs, lam, M
+        self.R, self.fold, self.tol_abs, self.lam, self.M = R, fold, tol_abs, lam, M
+        self.cT, self.cT_t = cT, np.ascontiguousarray(np.swapaxes(cT, -1, -2))
         self.beta = None
         self.obj = np.full(B, -np.inf)
         self.active = np.ones(B, dtype=bool)
@@ -141,13 +142,13 @@ class _EMState:
         self.n_iter = np.zeros(B, dtype=np.int64)
 
     def m_step_beta(self):
-        c = (self.R @ self.cT).reshape(len(self.R), self.M, N_ACTIONS, N_OUTCOMES)
+        c = fold_matmul(self.R, self.fold, self.cT).reshape(-1, self.M, N_ACTIONS, N_OUTCOMES)
         return smooth(c, self.lam).reshape(len(self.R), self.M, N_CELLS)
 
     def e_step(self, gate, it):
         """Posterior over components and the penalised objective at the current parameters."""
         log_beta = np.log(self.beta)
-        joint = log_beta @ np.swapaxes(self.cT, -1, -2) + gate.log_gate()  # (B, M, Uf)
+        joint = fold_matmul(log_beta, self.fold, self.cT_t) + gate.log_gate()  # (B, M, Uf)
         top = joint.max(axis=-2, keepdims=True)  # logsumexp over components, by hand: hot path
         ll = top + np.log(np.exp(joint - top).sum(axis=-2, keepdims=True))
         obj = (gate.weights * ll).sum((-2, -1)) + gate.log_prior()
@@ -169,6 +170,16 @@ class _EMState:
     def put(self, idx, sub):
         for f in self.fields:
             getattr(self, f)[idx] = getattr(sub, f)
+
+
+def fold_matmul(a: np.ndarray, fold: np.ndarray, mats: np.ndarray) -> np.ndarray:
+    """a[b] @ mats[fold[b]] for every problem b (fold sorted): one BLAS call per fold."""
+    out = np.empty((*a.shape[:-1], mats.shape[-1]))
+    cuts = [0, *(np.flatnonzero(np.diff(fold)) + 1), len(fold)]
+    for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+        blk = a[lo:hi]
+        out[lo:hi] = mm(blk, mats[fold[lo]])
+    return out
 
 
 def _best_restart(st, log_gate, post, shape, history) -> EMResult:

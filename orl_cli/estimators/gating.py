@@ -16,6 +16,11 @@ import numpy as np
 from ..errors import OrlError
 
 
+def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b for a stack a (..., k) and one matrix b (k, n), as a single BLAS call."""
+    return (a.reshape(-1, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
+
+
 def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
     """z - logsumexp(z) along the component axis (stable, in log space)."""
     top = z.max(axis=axis, keepdims=True)
@@ -68,7 +73,7 @@ class SoftmaxGating:
 
     def _log_gate(self, alpha, X=None):
         X = self.X if X is None else X
-        return log_normalize(alpha @ X.T)  # (B, M, U)
+        return log_normalize(mm(alpha, X.T))  # (B, M, U)
 
     def log_gate(self):
         if self._log_g is None:  # m_step leaves the gate of its accepted alpha here
@@ -88,7 +93,7 @@ class SoftmaxGating:
         return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
 
     def _grad(self, alpha, R, log_g):
-        return (self.w * (R - np.exp(log_g))) @ self.X - self.reg * (alpha @ self.pen)
+        return mm(self.w * (R - np.exp(log_g)), self.X) - self.reg * mm(alpha, self.pen)
 
     def _newton(self, alpha, grad, log_g):
         """alpha + H^{-1} grad, with the exact Hessian of Q ((M d) x (M d), batched)."""
@@ -98,7 +103,7 @@ class SoftmaxGating:
         s = p[:, :, None, :] * (-self.w[:, None] * p[:, None, :, :])  # (B, M, M, U)
         idx = np.arange(M)
         s[:, idx, idx, :] += self.w * p
-        h = s.reshape(B, M * M, U) @ self.xx  # (B, M*M, d*d)
+        h = mm(s.reshape(B, M * M, U), self.xx)  # (B, M*M, d*d)
         h = h.reshape(B, M, M, d, d).transpose(0, 1, 3, 2, 4).reshape(B, M * d, M * d)
         h += self._ridge(M) * self.reg
         delta = np.linalg.solve(h, grad.reshape(B, M * d, 1))
@@ -185,7 +190,7 @@ class NaiveBayesGating:
 
     def log_gate(self, onehot=None):
         onehot = self.onehot if onehot is None else onehot
-        return self.log_pi + self.log_alpha @ onehot.T  # (B, M, U)
+        return self.log_pi + mm(self.log_alpha, onehot.T)  # (B, M, U)
 
     def predictive_log_gate(self, obs):
         return log_normalize(self.log_gate(self._onehot(obs)))
@@ -197,7 +202,7 @@ class NaiveBayesGating:
         reg = self.reg[:, None, None]
         nm = R.sum(axis=-1, keepdims=True)  # (B, M, 1)
         log_pi = np.log(nm + reg) - np.log(nm.sum(-2, keepdims=True) + self.M * reg)
-        nkv = (R @ self.onehot).reshape(*R.shape[:2], self.K, self.V)
+        nkv = mm(R, self.onehot).reshape(*R.shape[:2], self.K, self.V)
         nkv = nkv + self.reg[:, None, None, None] * self.mask
         log_a = np.log(np.maximum(nkv, 1e-300) / nkv.sum(axis=-1, keepdims=True))
         log_a = np.where(self.mask > 0, log_a, 0.0).reshape(*R.shape[:2], self.K * self.V)

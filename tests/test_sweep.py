@@ -1,0 +1,285 @@
+"""Experiment specs, the resumable result store and sweeps (issue: experiments as specs)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from orl_cli.cli import app
+from orl_cli.errors import OrlError
+from orl_cli.experiments import load_spec, method_seed, shipped_specs
+from orl_cli.store import ResultStore
+from orl_cli.sweep import SweepInterrupted, run_sweep, stable_columns
+
+FAST_SPEC = """
+name = "tiny"
+obs_dims = [2, 3]
+ns = [20, 40]
+runs = 3
+methods = ["Comp(1)", "Single task", "Sim(fixed)", "Comp(2)"]
+metrics = ["kl", "value"]
+base_seed = 7
+"""
+
+
+@pytest.fixture
+def spec_file(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(FAST_SPEC)
+    return p
+
+
+def _rows(store_dir) -> pd.DataFrame:
+    return stable_columns(ResultStore(store_dir).read())
+
+
+def test_shipped_specs_load_and_cover_the_paper():
+    specs = {load_spec(p).name: load_spec(p) for p in shipped_specs()}
+    assert {"paper-2d", "paper-10d", "fig3a", "fig3b"} <= set(specs)
+    p2 = specs["paper-2d"]
+    assert p2.ns == (50, 100, 150, 200) and p2.runs == 50 and p2.obs_dims == (2,)
+    assert set(p2.methods) == {
+        "Comp(1)",
+        "Comp(2)",
+        "Comp(3)",
+        "Comp(CV)",
+        "Sim(fixed)",
+        "Sim(CV)",
+        "Single task",
+    }
+    assert specs["paper-10d"].obs_dims == (10,)
+    assert set(specs["paper-10d"].methods) == {"Comp(CV)", "Sim(CV)", "Comp(1)", "Single task"}
+    assert specs["fig3a"].ns == (100, 200) and len(specs["fig3a"].methods) >= 8
+
+
+def test_seeds_derive_from_the_task_key_not_the_order(spec_file):
+    spec = load_spec(spec_file)
+    assert method_seed(spec, 20, 1) == method_seed(spec, 20, 1)
+    assert method_seed(spec, 20, 1) != method_seed(spec, 20, 2)
+    assert method_seed(spec, 20, 1) != method_seed(spec, 40, 1)
+
+
+def test_sweep_writes_one_row_per_task_and_method(spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    rep = run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert (rep.total, rep.computed, rep.skipped) == (12, 12, 0)
+    df = ResultStore(tmp_path / "s").read()
+    assert len(df) == 12 * 4
+    assert not df.duplicated(["obs_dim", "n", "run", "method"]).any()
+    assert set(df.method) == {"Comp(1)", "Single task", "Sim(fixed)", "Comp(2)"}
+    assert (df.kl > 0).all() and df.value.notna().all()
+    assert (df.value <= df.optimal_value + 1e-9).all()
+    assert (df.spec_fingerprint == spec.fingerprint).all()
+    # the 2-D and 3-D runs of a seed share their transitions: the observation-free methods agree
+    single = df[df.method == "Single task"].pivot_table(
+        index=["n", "run"], columns="obs_dim", values="kl"
+    )
+    assert (single[2] == single[3]).all()
+
+
+def test_rerun_skips_everything_and_changes_nothing(spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    run_sweep(spec, ResultStore(tmp_path / "s"))
+    before = _rows(tmp_path / "s")
+    rep = run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert (rep.computed, rep.skipped) == (0, 12)
+    pd.testing.assert_frame_equal(before, _rows(tmp_path / "s"))
+
+
+def test_interrupted_sweep_resumes_to_the_same_store(spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    run_sweep(spec, ResultStore(tmp_path / "full"))
+    seen = []
+
+    def stop_after_five(key):
+        seen.append(key)
+        if len(seen) == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted) as exc:
+        run_sweep(spec, ResultStore(tmp_path / "part"), on_task=stop_after_five)
+    assert exc.value.report.computed == 5
+    assert len(ResultStore(tmp_path / "part").read()) == 5 * 4
+    rep = run_sweep(spec, ResultStore(tmp_path / "part"))
+    assert (rep.skipped, rep.computed) == (5, 7)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "full"), _rows(tmp_path / "part"))
+    assert not list((tmp_path / "part").rglob("*.tmp"))
+
+
+def test_jobs_one_and_two_give_identical_stores(spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    run_sweep(spec, ResultStore(tmp_path / "j1"), jobs=1)
+    run_sweep(spec, ResultStore(tmp_path / "j2"), jobs=2)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "j1"), _rows(tmp_path / "j2"))
+
+
+def test_dask_local_cluster_gives_the_same_rows(spec_file, tmp_path):
+    pytest.importorskip("dask.distributed")
+    spec = load_spec(spec_file).with_runs(1)
+    run_sweep(spec, ResultStore(tmp_path / "loky"), jobs=1)
+    run_sweep(spec, ResultStore(tmp_path / "dask"), jobs=2, backend="dask")
+    pd.testing.assert_frame_equal(_rows(tmp_path / "loky"), _rows(tmp_path / "dask"))
+
+
+def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
+    store = tmp_path / "s"
+    cmd = [
+        sys.executable,
+        "-m",
+        "orl_cli",
+        "run",
+        str(spec_file),
+        "--results",
+        str(store),
+        "--quiet",
+    ]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(store.rglob("*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    done = len(list(store.rglob("*.parquet")))
+    if proc.returncode == 0:  # finished before the signal landed: nothing to resume
+        assert done == 12
+    else:
+        assert proc.returncode == 130
+        assert "resume" in stderr and "Traceback" not in stderr
+    assert not [p for p in store.rglob("*") if p.name.endswith(".tmp")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0
+    assert f"{done} already stored" in res.stderr
+    full = tmp_path / "full"
+    run_sweep(load_spec(spec_file), ResultStore(full))
+    pd.testing.assert_frame_equal(_rows(full), _rows(store))
+
+
+def test_another_fingerprint_is_refused_unless_a_new_run_id(spec_file, tmp_path):
+    spec = load_spec(spec_file).with_runs(1)
+    run_sweep(spec, ResultStore(tmp_path / "s"))
+    before = _rows(tmp_path / "s")
+    changed = tmp_path / "tiny2.toml"
+    changed.write_text(FAST_SPEC.replace("base_seed = 7", "base_seed = 8"))
+    spec2 = load_spec(changed).with_runs(1)
+    with pytest.raises(OrlError, match="fingerprint") as exc:
+        run_sweep(spec2, ResultStore(tmp_path / "s"))
+    assert spec.fingerprint in str(exc.value) and spec2.fingerprint in str(exc.value)
+    pd.testing.assert_frame_equal(before, _rows(tmp_path / "s"))
+    run_sweep(spec2, ResultStore(tmp_path / "s"), run_id="seed8")
+    df = ResultStore(tmp_path / "s").read()
+    assert set(df.run_id) == {"main", "seed8"}
+
+
+def test_more_runs_later_only_adds_tasks(spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    run_sweep(spec.with_runs(1), ResultStore(tmp_path / "s"))
+    rep = run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert (rep.skipped, rep.computed) == (4, 8)
+
+
+def test_corrupt_file_is_a_one_line_error_and_nothing_is_lost(spec_file, tmp_path):
+    spec = load_spec(spec_file).with_runs(1)
+    run_sweep(spec, ResultStore(tmp_path / "s"))
+    files = sorted((tmp_path / "s").rglob("*.parquet"))
+    files[0].write_bytes(b"not parquet at all")
+    with pytest.raises(OrlError, match="corrupt") as exc:
+        run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert str(files[0]) in str(exc.value) and "\n" not in str(exc.value)
+    assert all(f.exists() for f in files)
+    res = CliRunner().invoke(
+        app, ["run", str(spec_file), "--results", str(tmp_path / "s"), "--runs", "1", "--quiet"]
+    )
+    assert res.exit_code == 2 and "corrupt" in res.stderr
+    files[0].unlink()
+    rep = run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert (rep.computed, rep.skipped) == (1, 3)
+
+
+def test_unwritable_results_directory(spec_file, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a directory")
+    res = CliRunner().invoke(
+        app, ["run", str(spec_file), "--results", str(blocker / "s"), "--quiet"]
+    )
+    assert res.exit_code == 2
+    assert "cannot write results" in res.stderr and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("runs = 3", "runs = 0"), "'runs'"),
+        (("ns = [20, 40]", "ns = [20, -1]"), "'ns'"),
+        (("ns = [20, 40]", "ns = 20"), "'ns'"),
+        (('"Comp(2)"]', '"Comp(0)"]'), "M = 0"),
+        (('"Comp(2)"]', '"Bogus"]'), "unknown method"),
+        (("base_seed = 7", "base_seed = 7\ncolour = 1"), "unknown key"),
+        (("base_seed = 7", ""), "missing key"),
+        (('metrics = ["kl", "value"]', 'metrics = ["accuracy"]'), "'metrics'"),
+        (("runs = 3", "runs = 3\nobs_kind = 'photo'"), "'obs_kind'"),
+        (("runs = 3", "runs = 3\nlayout = 'nowhere.txt'"), "not found"),
+        (("runs = 3", "runs = [3"), "not valid TOML"),
+    ],
+)
+def test_spec_validation_errors(tmp_path, change, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(FAST_SPEC.replace(*change))
+    with pytest.raises(OrlError, match=message.replace("(", r"\(")) as exc:
+        load_spec(p)
+    assert str(p) in str(exc.value)
+    res = CliRunner().invoke(app, ["run", str(p), "--results", str(tmp_path / "s")])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1
+    assert not (tmp_path / "s").exists()
+
+
+def test_cli_run_list_results_and_bad_backend(spec_file, tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", "--list"])
+    assert res.exit_code == 0 and "paper-2d" in res.output and "fig3b" in res.output
+    res = runner.invoke(
+        app, ["run", str(spec_file), "--results", str(tmp_path / "s"), "--runs", "1", "--quiet"]
+    )
+    assert res.exit_code == 0, res.output
+    assert "4 tasks computed" in res.stderr
+    res = runner.invoke(app, ["results", str(tmp_path / "s"), "--json"])
+    assert res.exit_code == 0 and '"done": 4' in res.output
+    res = runner.invoke(
+        app, ["run", str(spec_file), "--results", str(tmp_path / "s"), "--backend", "spark"]
+    )
+    assert res.exit_code == 2 and "unknown backend" in res.stderr
+    res = runner.invoke(app, ["results", str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "not a result store" in res.stderr
+
+
+def test_dask_missing_extra_says_how_to_install(spec_file, tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name.startswith("dask"):
+            raise ImportError("no dask")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    with pytest.raises(OrlError, match=r"pip install"):
+        run_sweep(
+            load_spec(spec_file).with_runs(1), ResultStore(tmp_path / "s"), jobs=2, backend="dask"
+        )
+
+
+def test_store_files_are_under_task_names(spec_file, tmp_path):
+    run_sweep(load_spec(spec_file).with_runs(1), ResultStore(tmp_path / "s"))
+    names = sorted(
+        p.relative_to(tmp_path / "s").as_posix() for p in Path(tmp_path / "s").rglob("*.parquet")
+    )
+    assert names[0] == "tiny/main/d2-n20-r0.parquet" and len(names) == 4
+    assert os.path.exists(tmp_path / "s" / "manifest.json")
