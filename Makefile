@@ -27,10 +27,18 @@ format: install
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
+# The paper end to end: the world, all four experiment specs (50 runs each, resumable),
+# then the tables (Markdown + LaTeX, beside the published numbers) and the figures.
 reproduce: install
 	$(BIN)/orl world show
-	$(BIN)/orl data --out $(RESULTS)/dataset -n 200 --seed 0
-	$(BIN)/orl eval $(RESULTS)/dataset --model true
+	$(BIN)/orl run paper-2d --results $(RESULTS) --jobs $(JOBS)
+	$(BIN)/orl run paper-10d --results $(RESULTS) --jobs $(JOBS)
+	$(BIN)/orl run fig3a --results $(RESULTS) --jobs $(JOBS)
+	$(BIN)/orl run fig3b --results $(RESULTS) --jobs $(JOBS)
+	$(BIN)/orl report $(RESULTS) --format md --out $(RESULTS)/report.md
+	$(BIN)/orl report $(RESULTS) --format latex --out $(RESULTS)/report.tex
+	$(BIN)/orl figures $(RESULTS) --out $(RESULTS)
+	$(BIN)/orl report $(RESULTS)
 
 bench: install
 	$(BIN)/python benchmarks/bench.py

@@ -71,7 +71,7 @@ def em_fit(
     lam=0.25,
     n_init=10,
     tol=1e-6,
-    max_iter=300,
+    max_iter=100,
     seed=None,
     record=False,
 ) -> EMResult:
@@ -256,7 +256,7 @@ class ComponentModel(TransitionEstimator):
         predictive="prior",
         n_init=10,
         tol=1e-6,
-        max_iter=300,
+        max_iter=100,
         smoothing=0.25,
         random_state=None,
         n_tasks=None,

@@ -130,7 +130,7 @@ class ComponentCV(_CrossValidated):
         predictive="prior",
         n_init=10,
         tol=1e-6,
-        max_iter=300,
+        max_iter=100,
         smoothing=0.25,
         random_state=None,
         n_tasks=None,
