@@ -1,0 +1,784 @@
+"""The paper's tables from a result store: mean ± std over runs, bold by a t-test, paper beside.
+
+``build_tables(df)`` turns the rows of a result store (``ResultStore(dir).read()``) into one
+:class:`Table` per (experiment, run id, observation dimension, metric); ``render(tables, fmt)``
+writes them as plain/rich terminal text, GitHub Markdown or LaTeX (booktabs).
+
+Fixed choices (stated under every table):
+
+- Cells are the mean ± the sample standard deviation (ddof = 1) over runs.
+- Bold: in each column the best method (lowest KL, highest value; ties go to the earlier row)
+  and every method whose difference from it is *not* significant at ``alpha`` (default 0.001,
+  the paper's 0.1% level) by a two-sided t-test: ``paired`` (``scipy.stats.ttest_rel`` over
+  runs matched by run index; the default, since all methods of a run share one dataset) or
+  ``welch`` (``scipy.stats.ttest_ind(equal_var=False)``). Identical samples are not
+  significantly different. A method that cannot be tested (fewer than 2 runs, or fewer than 2
+  runs shared with the best for the paired test) is not bold; so in a column with one run only
+  the best is bold. No correction for multiple comparisons.
+- Optional percentile-bootstrap 95% confidence interval of the mean over runs (2000 resamples,
+  seeded per cell, so a cell's interval does not depend on the other cells).
+- The paper's experiments (``paper-2d``: Tables 1-2, ``paper-10d``: Tables 3-4) are compared
+  with the published numbers (``data/paper/published_tables.csv``): each cell shows the paper's
+  mean beside ours, and a summary gives the mean absolute difference of means and whether the
+  order of the methods agrees per column.
+
+Everything is sorted, nothing depends on time or on the order of the rows in the store.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+import zlib
+from dataclasses import dataclass, field
+from io import StringIO
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .errors import OrlError
+
+DEFAULT_PAPER_CSV = (
+    Path(__file__).resolve().parent.parent / "data" / "paper" / "published_tables.csv"
+)
+PAPER_CSV_COLUMNS = ("table", "obs_dim", "metric", "method", "N", "mean", "std")
+PAPER_RUNS = 50
+PAPER_OPTIMAL_VALUE = 0.799  # the text of section 5.1 (not in the published tables)
+FORMATS = ("terminal", "md", "latex")
+TESTS = ("paired", "welch")
+METRICS = ("kl", "value")
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20140101
+OPTIMAL_LABEL = "Optimal policy"
+
+TABLE1_ORDER = (
+    "Comp(1)",
+    "Comp(2)",
+    "Comp(3)",
+    "Comp(CV)",
+    "Sim(fixed)",
+    "Sim(CV)",
+    "Single task",
+)
+SHORT_ORDER = ("Comp(CV)", "Sim(CV)", "Comp(1)", "Single task")
+# (experiment, metric) -> (paper table, its observation dimension, its rows or None for all)
+PAPER_TABLES = {
+    ("paper-2d", "kl"): (1, 2, TABLE1_ORDER, False),
+    ("paper-2d", "value"): (2, 2, SHORT_ORDER, True),
+    ("paper-10d", "kl"): (3, 10, SHORT_ORDER, False),
+    ("paper-10d", "value"): (4, 10, SHORT_ORDER, True),
+}
+METRIC_TEXT = {
+    "kl": "KL divergence of the estimated transition model from the true one (lower is better)",
+    "value": "value from S of the policy planned on the estimated model (higher is better)",
+}
+HIGHER_IS_BETTER = {"kl": False, "value": True}
+
+
+# --- statistics ----------------------------------------------------------------------------
+def p_value(a: pd.Series, b: pd.Series, test: str = "paired") -> float | None:
+    """Two-sided p-value of the difference between two samples of runs (index = run).
+
+    ``paired``: ``scipy.stats.ttest_rel`` on the runs present (non-NaN) in both;
+    ``welch``: ``scipy.stats.ttest_ind(equal_var=False)``. Returns None when the test is not
+    possible (fewer than 2 values, or 2 shared runs for the paired test) and 1.0 for identical
+    samples (no evidence of a difference).
+    """
+    _check_test(test)
+    a = pd.Series(a, dtype=float).dropna()
+    b = pd.Series(b, dtype=float).dropna()
+    if test == "paired":
+        common = a.index.intersection(b.index).sort_values()
+        if len(common) < 2:
+            return None
+        x, y = a.loc[common].to_numpy(), b.loc[common].to_numpy()
+        if np.array_equal(x, y):
+            return 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = stats.ttest_rel(x, y).pvalue
+    else:
+        if len(a) < 2 or len(b) < 2:
+            return None
+        x, y = a.sort_index().to_numpy(), b.sort_index().to_numpy()
+        if np.array_equal(np.sort(x), np.sort(y)):
+            return 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = stats.ttest_ind(x, y, equal_var=False).pvalue
+    p = float(p)
+    return 1.0 if math.isnan(p) else p  # NaN only when both samples are constant and equal
+
+
+@dataclass
+class ColumnMarks:
+    """Bolding of one column: the best method, the bold ones, the p-values against the best."""
+
+    best: str | None
+    bold: set[str]
+    p_values: dict[str, float]
+    untested: list[str]
+    single_run: bool
+
+
+def mark_column(
+    samples: dict[str, pd.Series],
+    higher_is_better: bool,
+    test: str = "paired",
+    alpha: float = 0.001,
+) -> ColumnMarks:
+    """Bold the best method and every method not significantly different from it at alpha.
+
+    ``samples`` maps method -> values indexed by run, in row order (ties on the mean go to
+    the earlier method).
+    """
+    _check_test(test)
+    _check_alpha(alpha)
+    clean = {m: pd.Series(s, dtype=float).dropna() for m, s in samples.items()}
+    means = {m: float(s.mean()) for m, s in clean.items() if len(s)}
+    if not means:
+        return ColumnMarks(None, set(), {}, [], False)
+    sign = -1.0 if higher_is_better else 1.0
+    best = min(means, key=lambda m: (sign * means[m], list(clean).index(m)))
+    single = max(len(s) for s in clean.values()) <= 1
+    bold, pvals, untested = {best}, {}, []
+    for m in means:
+        if m == best:
+            continue
+        p = p_value(clean[m], clean[best], test)
+        if p is None:
+            untested.append(m)
+            continue
+        pvals[m] = p
+        if p >= alpha:
+            bold.add(m)
+    return ColumnMarks(best, bold, pvals, untested, single)
+
+
+def bootstrap_ci(
+    values, key: str = "", resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95
+) -> tuple[float, float] | None:
+    """Percentile bootstrap CI of the mean; the generator is seeded from ``key``."""
+    x = np.asarray(pd.Series(values, dtype=float).dropna(), dtype=float)
+    if len(x) < 2:
+        return None
+    seed = np.random.SeedSequence([BOOTSTRAP_SEED, zlib.crc32(key.encode())])
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
+
+
+# --- the published numbers -----------------------------------------------------------------
+def load_published(path: str | Path | None = None) -> pd.DataFrame:
+    """Read the published tables CSV (columns table,obs_dim,metric,method,N,mean,std)."""
+    p = Path(path) if path is not None else DEFAULT_PAPER_CSV
+    if not p.is_file():
+        raise OrlError(
+            f"published tables {p} not found: give --paper CSV (columns "
+            f"{','.join(PAPER_CSV_COLUMNS)}) or --no-paper"
+        )
+    try:
+        df = pd.read_csv(p, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        raise OrlError(f"{p}: not a readable CSV ({reason})") from None
+    missing = [c for c in PAPER_CSV_COLUMNS if c not in df.columns]
+    if missing:
+        raise OrlError(
+            f"{p}: missing column(s) {', '.join(missing)}; expected {','.join(PAPER_CSV_COLUMNS)}"
+        )
+    df = df[list(PAPER_CSV_COLUMNS)].copy()
+    for col, kind in (("table", int), ("obs_dim", int), ("N", int), ("mean", float)):
+        df[col] = _numeric_column(df[col], col, kind, p)
+    df["std"] = _numeric_column(df["std"], "std", float, p, allow_empty=True)
+    df["method"] = df["method"].str.strip()
+    df["metric"] = df["metric"].str.strip()
+    bad = sorted(set(df["metric"]) - set(METRICS))
+    if bad:
+        raise OrlError(f"{p}: unknown metric {bad[0]!r} (use {' or '.join(METRICS)})")
+    dup = df.duplicated(["table", "method", "N"])
+    if dup.any():
+        r = df[dup].iloc[0]
+        raise OrlError(f"{p}: table {r['table']} lists {r['method']} at N = {r['N']} twice")
+    return df.sort_values(["table", "method", "N"], kind="stable").reset_index(drop=True)
+
+
+def _numeric_column(col: pd.Series, name: str, kind, path: Path, allow_empty=False):
+    out = []
+    for i, text in enumerate(col, start=2):
+        text = str(text).strip()
+        if allow_empty and text == "":
+            out.append(math.nan)
+            continue
+        try:
+            v = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
+        except ValueError:
+            raise OrlError(f"{path}: line {i}: {name} {text!r} is not a number") from None
+        if kind is float and not math.isfinite(v):
+            raise OrlError(f"{path}: line {i}: {name} {text!r} is not a finite number")
+        out.append(v)
+    return pd.Series(out, index=col.index, dtype="int64" if kind is int else "float64")
+
+
+# --- tables --------------------------------------------------------------------------------
+@dataclass
+class Cell:
+    """One method at one N: mean ± std over its runs, bolding, CI, the paper's figure."""
+
+    mean: float
+    std: float
+    count: int
+    bold: bool = False
+    best: bool = False
+    p_value: float | None = None  # against the column's best (None: the best or untested)
+    tested: bool = True
+    ci: tuple[float, float] | None = None
+    paper_mean: float | None = None
+    paper_std: float | None = None
+
+
+@dataclass
+class Table:
+    experiment: str
+    run_id: str
+    obs_dim: int
+    metric: str
+    paper_table: int | None
+    methods: list[str]
+    ns: list[int]
+    cells: dict[tuple[str, int], Cell]
+    optimal: dict[int, float] | None = None
+    paper_optimal: float | None = None
+    notes: list[str] = field(default_factory=list)
+    summary: list[str] = field(default_factory=list)
+
+    @property
+    def description(self) -> str:
+        where = f"{self.experiment}, {self.obs_dim}-D observations"
+        if self.run_id != "main":
+            where += f", run id {self.run_id}"
+        text = METRIC_TEXT[self.metric]
+        return f"{text[0].upper()}{text[1:]} ({where})"
+
+    @property
+    def title(self) -> str:
+        head = f"Table {self.paper_table}: " if self.paper_table else ""
+        return head + self.description
+
+    @property
+    def label(self) -> str:
+        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{self.metric}"
+
+
+def natural_key(text: str):
+    """Sort key that orders numbers inside names by value ('reg=3' before 'reg=10')."""
+    parts = re.split(r"(\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)", text)
+    return tuple((0, float(p), p) if i % 2 else (1, 0.0, p) for i, p in enumerate(parts))
+
+
+def order_methods(methods, preferred=TABLE1_ORDER) -> list[str]:
+    """Preferred (paper) order first, then the paper's other methods, then the rest sorted."""
+    have = set(methods)
+    first = [m for m in preferred if m in have]
+    second = [m for m in TABLE1_ORDER if m in have and m not in first]
+    rest = sorted(have - set(first) - set(second), key=natural_key)
+    return first + second + rest
+
+
+def _check_test(test: str) -> None:
+    if test not in TESTS:
+        raise OrlError(f"unknown test {test!r}: use one of {', '.join(TESTS)}")
+
+
+def _check_alpha(alpha: float) -> None:
+    if not (isinstance(alpha, int | float) and 0.0 < float(alpha) < 1.0):
+        raise OrlError(f"alpha = {alpha} must lie strictly between 0 and 1")
+
+
+def _check_frame(df: pd.DataFrame) -> None:
+    need = {"experiment", "run_id", "obs_dim", "n", "run", "method"}
+    missing = sorted(need - set(df.columns))
+    if missing:
+        raise OrlError(f"result rows lack column(s) {', '.join(missing)}: not an orl store")
+    if not any(m in df.columns for m in METRICS):
+        raise OrlError("result rows have neither a 'kl' nor a 'value' column")
+    if df.empty:
+        raise OrlError("the result store holds no rows: run 'orl run SPEC' first")
+
+
+def build_tables(
+    df: pd.DataFrame,
+    *,
+    test: str = "paired",
+    alpha: float = 0.001,
+    bootstrap: bool = False,
+    paper: pd.DataFrame | None = None,
+    all_methods: bool = False,
+) -> list[Table]:
+    """One table per (experiment, run id, obs_dim, metric) with data, paper tables first.
+
+    ``paper``: the published numbers (``load_published()``) to compare with, or None.
+    ``all_methods``: also show the methods the paper leaves out of Tables 2 and 4.
+    """
+    _check_test(test)
+    _check_alpha(alpha)
+    _check_frame(df)
+    keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
+    df = df.copy()
+    for col in ("experiment", "run_id", "method"):
+        df[col] = df[col].astype(str)
+    df = df.sort_values(keys, kind="stable")
+    dups = df.duplicated(keys)
+    dup_note = {}
+    if dups.any():
+        for (e, r), g in df[dups].groupby(["experiment", "run_id"], sort=True):
+            dup_note[(e, r)] = len(g)
+        df = df[~dups]
+    tables = []
+    for (exp, run_id, obs_dim), g in df.groupby(["experiment", "run_id", "obs_dim"], sort=True):
+        for metric in METRICS:
+            if metric not in g.columns or g[metric].isna().all():
+                continue
+            t = _one_table(
+                g,
+                str(exp),
+                str(run_id),
+                int(obs_dim),
+                metric,
+                test,
+                alpha,
+                bootstrap,
+                paper,
+                all_methods,
+            )
+            if (exp, run_id) in dup_note:
+                t.notes.append(
+                    f"The store holds {dup_note[(exp, run_id)]} duplicate row(s) of this "
+                    "experiment (same obs_dim, N, run, method); the first of each was used."
+                )
+            tables.append(t)
+    tables.sort(
+        key=lambda t: (
+            t.paper_table or 99,
+            t.experiment,
+            t.run_id != "main",
+            t.run_id,
+            t.obs_dim,
+            METRICS.index(t.metric),
+        )
+    )
+    return tables
+
+
+def _one_table(g, exp, run_id, obs_dim, metric, test, alpha, bootstrap, paper, all_methods):
+    spec = PAPER_TABLES.get((exp, metric))
+    paper_table = spec[0] if spec and spec[1] == obs_dim else None
+    preferred = spec[2] if paper_table else TABLE1_ORDER
+    restricted = bool(paper_table and spec[3] and not all_methods)
+    data = g[g[metric].notna()]
+    present = order_methods(data["method"].unique(), preferred)
+    methods = [m for m in present if m in preferred] if restricted else present
+    hidden = [m for m in present if m not in methods]
+    ns = sorted(int(n) for n in data["n"].unique())
+    higher = HIGHER_IS_BETTER[metric]
+    pub = {}
+    if paper is not None and paper_table:
+        sel = paper[paper["table"] == paper_table]
+        pub = {(r.method, int(r.N)): (float(r.mean), r.std) for r in sel.itertuples()}
+    cells: dict[tuple[str, int], Cell] = {}
+    single_cols, untested, counts = [], [], {}
+    groups = {
+        (int(n), str(m)): grp.set_index("run")[metric].astype(float).sort_index()
+        for (n, m), grp in data.groupby(["n", "method"], sort=True)
+    }
+    for n in ns:
+        samples = {m: groups[(n, m)] for m in methods if (n, m) in groups}
+        marks = mark_column(samples, higher, test, alpha)
+        if marks.single_run:
+            single_cols.append(n)
+        for m, s in samples.items():
+            c = Cell(
+                mean=float(s.mean()),
+                std=float(s.std(ddof=1)) if len(s) > 1 else math.nan,
+                count=len(s),
+                bold=m in marks.bold,
+                best=m == marks.best,
+                p_value=marks.p_values.get(m),
+                tested=m not in marks.untested,
+            )
+            if bootstrap:
+                c.ci = bootstrap_ci(s, f"{exp}|{run_id}|{obs_dim}|{metric}|{m}|{n}")
+            if (m, n) in pub:
+                c.paper_mean, ps = pub[(m, n)]
+                c.paper_std = None if ps is None or math.isnan(ps) else float(ps)
+            cells[(m, n)] = c
+            counts[(m, n)] = len(s)
+        if not marks.single_run:
+            untested += [(m, n) for m in marks.untested]
+    table = Table(exp, run_id, obs_dim, metric, paper_table, methods, ns, cells)
+    if metric == "value" and "optimal_value" in data.columns:
+        opt = data.groupby("n")["optimal_value"].agg(["mean", "min", "max"])
+        opt = opt[opt["mean"].notna()]
+        if len(opt):
+            table.optimal = {
+                int(n): float(r["min"] if r["max"] == r["min"] else r["mean"])
+                for n, r in opt.iterrows()
+            }
+            if paper is not None and paper_table:
+                table.paper_optimal = PAPER_OPTIMAL_VALUE
+            if ((opt["max"] - opt["min"]).abs() > 1e-12).any():
+                table.notes.append("The optimal value differs between rows of one N: the mean.")
+    table.notes += _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns)
+    if hidden:
+        table.notes.append(
+            f"Rows as in the paper; also in the store, not shown: {', '.join(hidden)} "
+            "(show them with --all-methods)."
+        )
+    conv = _convergence_note(data, methods)
+    if conv:
+        table.notes.append(conv)
+    if pub:
+        table.summary = _paper_summary(table, higher)
+    return table
+
+
+def _fmt_n(n: int) -> str:
+    return f"N = {n}"
+
+
+def _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns) -> list[str]:
+    notes = ["Cells: mean ± sample standard deviation (ddof = 1) over runs."]
+    what = "lowest KL" if metric == "kl" else "highest value"
+    if test == "paired":
+        how = (
+            "a two-sided paired t-test over runs matched by run index "
+            "(scipy.stats.ttest_rel; every method of a run sees the same dataset)"
+        )
+    else:
+        how = "a two-sided Welch t-test (scipy.stats.ttest_ind, equal_var=False)"
+    notes.append(
+        f"Bold: the best method in each column ({what}) and every method whose difference "
+        f"from it is not significant at alpha = {alpha:g} by {how}; identical samples count as "
+        "not different; no correction for multiple comparisons."
+    )
+    if single_cols:
+        cols = ", ".join(_fmt_n(n) for n in single_cols)
+        notes.append(f"{cols}: one run, no test possible: only the best is bold.")
+    if untested:
+        items = ", ".join(f"{m} at {_fmt_n(n)}" for m, n in untested)
+        notes.append(f"Too few runs to test against the best (not bold): {items}.")
+    vals = sorted(set(counts.values()))
+    if len(vals) == 1:
+        notes.append(f"Runs per cell: {vals[0]} (the paper: {PAPER_RUNS}).")
+    elif vals:
+        top = vals[-1]
+        fewer = ", ".join(
+            f"{m} at {_fmt_n(n)} ({c})"
+            for (m, n), c in sorted(counts.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+            if c < top
+        )
+        notes.append(
+            f"Runs per cell: {vals[0]}-{top} (the paper: {PAPER_RUNS}); fewer than {top}: {fewer}."
+        )
+    if bootstrap:
+        notes.append(
+            f"[lo, hi]: percentile bootstrap 95% confidence interval of the mean over runs "
+            f"({BOOTSTRAP_RESAMPLES} resamples, seeded; none with one run)."
+        )
+    return notes
+
+
+def _convergence_note(data: pd.DataFrame, methods) -> str | None:
+    if "converged" not in data.columns:
+        return None
+    d = data[data["method"].isin(methods)]
+    bad = d[d["converged"].astype(object).eq(False)]
+    if bad.empty:
+        return None
+    per = bad.groupby("method").size()
+    tot = d[d["converged"].notna()].groupby("method").size()
+    items = ", ".join(f"{m} {per[m]}/{tot[m]}" for m in order_methods(per.index))
+    return f"EM stopped before convergence in some fits (not converged/fits): {items}."
+
+
+def _paper_summary(t: Table, higher: bool) -> list[str]:
+    diffs = []
+    for (m, n), c in sorted(t.cells.items(), key=lambda kv: (kv[0][1], t.methods.index(kv[0][0]))):
+        if c.paper_mean is not None:
+            diffs.append((abs(c.mean - c.paper_mean), m, n))
+    if not diffs:
+        return [f"No cell of this table is in the published Table {t.paper_table}."]
+    mad = sum(d for d, _, _ in diffs) / len(diffs)
+    worst = max(diffs, key=lambda x: x[0])
+    lines = [
+        f"Against the paper (Table {t.paper_table}, {PAPER_RUNS} runs): mean absolute "
+        f"difference of means {mad:.3f} over the {len(diffs)} cells present in both "
+        f"(largest {worst[0]:.3f}: {worst[1]} at {_fmt_n(worst[2])})."
+    ]
+    agree, differ, taus = [], [], []
+    sign = -1.0 if higher else 1.0
+    for n in t.ns:
+        ms = [m for m in t.methods if (m, n) in t.cells and t.cells[(m, n)].paper_mean is not None]
+        if len(ms) < 2:
+            continue
+        ours = {m: t.cells[(m, n)].mean for m in ms}
+        theirs = {m: t.cells[(m, n)].paper_mean for m in ms}
+        discordant = [
+            (a, b)
+            for i, a in enumerate(ms)
+            for b in ms[i + 1 :]
+            if (ours[a] - ours[b]) * (theirs[a] - theirs[b]) < 0
+        ]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tau = stats.kendalltau([ours[m] for m in ms], [theirs[m] for m in ms]).statistic
+        taus.append(f"{_fmt_n(n)} {'n/a' if math.isnan(tau) else f'{tau:.2f}'}")
+        if discordant:
+            rank = " < " if not higher else " > "
+            o = rank.join(sorted(ms, key=lambda m: (sign * ours[m], ms.index(m))))
+            p = rank.join(sorted(ms, key=lambda m: (sign * theirs[m], ms.index(m))))
+            differ.append(f"{_fmt_n(n)} (ours: {o}; paper: {p})")
+        else:
+            agree.append(_fmt_n(n))
+    if agree or differ:
+        lines.append(
+            "Order of the methods by mean (exact-order comparison; pairs tied in the paper's "
+            "3-decimal figures are not counted): "
+            + (f"agrees in {', '.join(agree)}" if agree else "agrees in no column")
+            + (f"; differs in {'; '.join(differ)}" if differ else "")
+            + f". Kendall tau-b per column: {', '.join(taus)}."
+        )
+    return lines
+
+
+# --- rendering -----------------------------------------------------------------------------
+def _num(x: float | None) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    s = f"{x:.3f}"
+    return "0.000" if s == "-0.000" else s
+
+
+def _cell_parts(c: Cell) -> tuple[str, str, str]:
+    """(mean ± std, ' [lo, hi]' or '', ' (paper x)' or '')."""
+    main = f"{_num(c.mean)} ± {_num(c.std)}"
+    ci = f" [{_num(c.ci[0])}, {_num(c.ci[1])}]" if c.ci else ""
+    pap = f" (paper {_num(c.paper_mean)})" if c.paper_mean is not None else ""
+    return main, ci, pap
+
+
+def _opt_text(t: Table, n: int) -> str:
+    v = t.optimal.get(n) if t.optimal else None
+    if v is None:
+        return "–"
+    return _num(v) + (f" (paper {_num(t.paper_optimal)})" if t.paper_optimal is not None else "")
+
+
+def render(tables: list[Table], fmt: str = "terminal", width: int = 200) -> str:
+    """All tables as one string ('terminal' is plain text, bold cells marked with *)."""
+    if fmt not in FORMATS:
+        raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
+    if not tables:
+        raise OrlError("no tables to report: the store has no kl or value results")
+    if fmt == "md":
+        return "\n".join(render_markdown(t) for t in tables)
+    if fmt == "latex":
+        return "\n".join(render_latex(t) for t in tables)
+    from rich.console import Console
+
+    buf = StringIO()
+    console = Console(file=buf, width=width, color_system=None, force_terminal=False)
+    for r in terminal_renderables(tables, marker=True):
+        console.print(r)
+    return "\n".join(line.rstrip() for line in buf.getvalue().splitlines()) + "\n"
+
+
+def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
+    """rich renderables; bold via style (and a trailing * when ``marker``, for plain text)."""
+    from rich import box
+    from rich.table import Table as RichTable
+    from rich.text import Text
+
+    out = []
+    for t in tables:
+        out.append(Text(t.title, style="bold"))
+        rt = RichTable(box=box.SIMPLE_HEAD)
+        rt.add_column("Method")
+        for n in t.ns:
+            rt.add_column(_fmt_n(n), justify="right")
+        for m in t.methods:
+            row = [Text(m)]
+            for n in t.ns:
+                c = t.cells.get((m, n))
+                if c is None:
+                    row.append(Text("–"))
+                    continue
+                main, ci, pap = _cell_parts(c)
+                txt = Text()
+                txt.append(main + ("*" if marker and c.bold else ""), "bold" if c.bold else "")
+                txt.append(ci)
+                txt.append(pap, "dim")
+                row.append(txt)
+            rt.add_row(*row)
+        if t.optimal:
+            rt.add_section()
+            rt.add_row(OPTIMAL_LABEL, *[_opt_text(t, n) for n in t.ns])
+        out.append(rt)
+        notes = list(t.notes)
+        if marker:
+            notes[1] = notes[1].replace("Bold:", "Bold (and *):", 1)
+        out.append(Text("\n".join(notes + t.summary) + "\n", style="dim"))
+    return out
+
+
+def _md_escape(text: str) -> str:
+    for ch in ("\\", "|", "*", "_", "`"):
+        text = text.replace(ch, "\\" + ch)
+    return text
+
+
+def render_markdown(t: Table) -> str:
+    header = ["Method"] + [_fmt_n(n) for n in t.ns]
+    lines = [f"### {_md_escape(t.title)}", ""]
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "|".join([":---"] + ["---:"] * len(t.ns)) + "|")
+    for m in t.methods:
+        cells = [_md_escape(m)]
+        for n in t.ns:
+            c = t.cells.get((m, n))
+            if c is None:
+                cells.append("–")
+                continue
+            main, ci, pap = _cell_parts(c)
+            cells.append((f"**{main}**" if c.bold else main) + ci + pap)
+        lines.append("| " + " | ".join(cells) + " |")
+    if t.optimal:
+        lines.append("| " + " | ".join([OPTIMAL_LABEL] + [_opt_text(t, n) for n in t.ns]) + " |")
+    lines.append("")
+    lines += [f"- {_md_escape(s)}" for s in t.notes + t.summary]
+    lines.append("")
+    return "\n".join(lines)
+
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
+_LATEX_UNICODE = {
+    "±": r"$\pm$",
+    "–": "--",
+    "τ": r"$\tau$",
+    "α": r"$\alpha$",
+    "<": r"$<$",
+    ">": r"$>$",
+}
+
+
+def latex_escape(text: str) -> str:
+    """Escape LaTeX's special characters (and the few non-ASCII ones the notes use)."""
+    out = "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text).replace("--", "-{}-")
+    for k, v in _LATEX_UNICODE.items():
+        out = out.replace(k, v)
+    return out
+
+
+def _latex_cell(c: Cell | None) -> str:
+    if c is None:
+        return "--"
+    mean, std = _num(c.mean), _num(c.std)
+    if c.bold:
+        s = rf"$\mathbf{{{mean}}} \pm \mathbf{{{std}}}$"
+    else:
+        s = rf"${mean} \pm {std}$"
+    if c.ci:
+        s += rf" {{\scriptsize $[{_num(c.ci[0])}, {_num(c.ci[1])}]$}}"
+    if c.paper_mean is not None:
+        s += rf" {{\scriptsize (paper ${_num(c.paper_mean)}$)}}"
+    return s
+
+
+def render_latex(t: Table) -> str:
+    """A booktabs table environment (needs \\usepackage{booktabs})."""
+    caption = t.description
+    if t.paper_table:
+        caption += f"; the paper's Table {t.paper_table}"
+    lines = [
+        f"% orl report: {latex_escape(t.title)}".replace("\n", " "),
+        r"% needs \usepackage{booktabs}",
+        r"\begin{table}[htbp]",
+        r"\centering",
+        rf"\caption{{{latex_escape(caption)}}}",
+        rf"\label{{{t.label}}}",
+        r"\begin{tabular}{l" + "c" * len(t.ns) + "}",
+        r"\toprule",
+        "Method & " + " & ".join(f"$N = {n}$" for n in t.ns) + r" \\",
+        r"\midrule",
+    ]
+    for m in t.methods:
+        cells = [latex_escape(m)] + [_latex_cell(t.cells.get((m, n))) for n in t.ns]
+        lines.append(" & ".join(cells) + r" \\")
+    if t.optimal:
+        lines.append(r"\midrule")
+        opt = []
+        for n in t.ns:
+            v = t.optimal.get(n)
+            s = "--" if v is None else f"${_num(v)}$"
+            if v is not None and t.paper_optimal is not None:
+                s += rf" {{\scriptsize (paper ${_num(t.paper_optimal)}$)}}"
+            opt.append(s)
+        lines.append(" & ".join([OPTIMAL_LABEL] + opt) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", "", r"\smallskip", r"{\footnotesize"]
+    lines += [latex_escape(s) + r"\par" for s in t.notes + t.summary]
+    lines += ["}", r"\end{table}", ""]
+    return "\n".join(lines)
+
+
+# --- the whole report ----------------------------------------------------------------------
+def report(
+    store_dir: str | Path,
+    *,
+    fmt: str = "terminal",
+    test: str = "paired",
+    alpha: float = 0.001,
+    bootstrap: bool = False,
+    paper: str | Path | None | bool = None,
+    all_methods: bool = False,
+) -> list[Table]:
+    """Tables of a result store directory. ``paper``: CSV path, None (default CSV) or False."""
+    from .store import ResultStore
+
+    if fmt not in FORMATS:
+        raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
+    _check_test(test)
+    _check_alpha(alpha)
+    published = None if paper is False else load_published(paper)
+    df = ResultStore(store_dir).read()
+    return build_tables(
+        df, test=test, alpha=alpha, bootstrap=bootstrap, paper=published, all_methods=all_methods
+    )
+
+
+__all__ = [
+    "Cell",
+    "ColumnMarks",
+    "Table",
+    "bootstrap_ci",
+    "build_tables",
+    "load_published",
+    "mark_column",
+    "p_value",
+    "render",
+    "report",
+]
