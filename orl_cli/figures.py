@@ -1,0 +1,321 @@
+"""The paper's figures with matplotlib (Agg backend, no display needed).
+
+- Figure 1 (``fig1_world``): the grid world, cells coloured by type, S and G marked.
+- Figure 2 (``fig2_observations``): a seeded draw of the 2-D observations, by class.
+- Figure 3(a) (``fig3a_comp_reg``): KL of Comp(2) against the gating regularisation ``reg``
+  (log axis), mean ± std over runs per N, from the ``fig3a`` experiment of a result store.
+- Figure 3(b) (``fig3b_sim_sigma``): KL of Sim against the kernel width sigma, from ``fig3b``.
+
+Figures 1-2 need no store; 3(a)/3(b) are skipped with a note when the store lacks their
+experiment. Files are written atomically (temporary file, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from .errors import OrlError  # noqa: E402
+
+FIG_FORMATS = ("png", "pdf")
+NAMES = {
+    "fig1": "fig1_world",
+    "fig2": "fig2_observations",
+    "fig3a": "fig3a_comp_reg",
+    "fig3b": "fig3b_sim_sigma",
+}
+CELL_COLOURS = {"edge": "#5a5a5a", "normal": "#ffffff", "slippery": "#7fb8e6"}
+N_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+# metadata without dates, so the same inputs give the same files
+PNG_META = {"Software": None}
+PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
+
+
+@dataclass
+class FiguresReport:
+    written: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _save(fig, path: Path) -> Path:
+    fmt = path.suffix.lstrip(".")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        fig.savefig(
+            tmp,
+            format=fmt,
+            dpi=150,
+            bbox_inches="tight",
+            metadata=PNG_META if fmt == "png" else PDF_META,
+        )
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def world_figure(world):
+    """Figure 1: edge / normal / slippery cells, S and G marked, with a legend."""
+    kinds = np.zeros((world.height, world.width), dtype=int)
+    for r, row in enumerate(world.layout):
+        for c, ch in enumerate(row):
+            kinds[r, c] = 0 if ch == "#" else 2 if ch == "~" else 1
+    cmap = ListedColormap([CELL_COLOURS["edge"], CELL_COLOURS["normal"], CELL_COLOURS["slippery"]])
+    fig, ax = plt.subplots(figsize=(6.2, 6.2 * world.height / world.width))
+    ax.imshow(kinds, cmap=cmap, vmin=0, vmax=2, interpolation="nearest")
+    ax.set_xticks(np.arange(-0.5, world.width, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, world.height, 1), minor=True)
+    ax.grid(which="minor", color="#b0b0b0", linewidth=0.6)
+    ax.tick_params(which="both", bottom=False, left=False, labelbottom=False, labelleft=False)
+    for state, label in ((world.start, "S"), (world.goal, "G")):
+        r, c = divmod(state, world.width)
+        ax.text(c, r, label, ha="center", va="center", fontsize=14, fontweight="bold")
+    f_s, f_n = world.fail_slippery, world.fail_normal
+    handles = [
+        Patch(facecolor=CELL_COLOURS["edge"], edgecolor="grey", label="edge (reward -1, reset)"),
+        Patch(
+            facecolor=CELL_COLOURS["normal"], edgecolor="grey", label=f"non-slippery (fail {f_n:g})"
+        ),
+        Patch(
+            facecolor=CELL_COLOURS["slippery"], edgecolor="grey", label=f"slippery (fail {f_s:g})"
+        ),
+    ]
+    ax.legend(
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.02),
+        ncol=3,
+        fontsize=8,
+        frameon=False,
+    )
+    ax.set_title(
+        f"Figure 1: {world.height}x{world.width} slippery grid world\n"
+        "robot starts at S and must reach the goal G (+1)",
+        fontsize=11,
+    )
+    return fig
+
+
+def observations_figure(world, seed: int = 0):
+    """Figure 2: one seeded draw of the 2-D observations of every region, by class."""
+    from .datasets import sample_dataset
+
+    ds = sample_dataset(world, 0, seed, obs_dim=2)
+    cls = ds.regions.region_class(world)
+    obs = ds.observations
+    fig, ax = plt.subplots(figsize=(6, 5))
+    normal, slip = obs[cls == 0], obs[cls == 1]
+    ax.scatter(
+        normal[:, 0],
+        normal[:, 1],
+        marker="o",
+        facecolors="none",
+        edgecolors="tab:blue",
+        label=f"non-slippery states ({len(normal)})",
+    )
+    ax.scatter(
+        slip[:, 0],
+        slip[:, 1],
+        marker="x",
+        color="tab:green",
+        label=f"slippery states ({len(slip)})",
+    )
+    ax.set_xlabel("water level (measured)")
+    ax.set_ylabel("loose gravel (measured)")
+    ax.legend(loc="upper left")
+    ax.grid(alpha=0.3)
+    ax.set_title(
+        f"Figure 2: 2-D observations of the {len(obs)} observed regions "
+        f"(one per state), seed {seed}",
+        fontsize=10,
+    )
+    return fig
+
+
+def _param(row_params, method: str, key: str) -> float | None:
+    try:
+        v = json.loads(row_params if isinstance(row_params, str) else "{}").get(key)
+    except (json.JSONDecodeError, AttributeError, TypeError):
+        v = None
+    if isinstance(v, int | float) and not isinstance(v, bool):
+        return float(v)
+    from .estimators import parse_method
+
+    try:  # fall back on the method's label (e.g. 'Comp(2)' has reg = 1e-3)
+        return float(parse_method(method).params[key])
+    except (OrlError, KeyError, TypeError, ValueError):
+        return None
+
+
+def curve_data(df: pd.DataFrame, key: str) -> pd.DataFrame:
+    """Mean, std and count of kl per (n, parameter) for the rows of one experiment."""
+    d = df[df["kl"].notna()].copy()
+    d["x"] = [_param(p, m, key) for p, m in zip(d["params"], d["method"], strict=True)]
+    d = d[d["x"].notna()]
+    g = d.groupby(["n", "x"])["kl"].agg(["mean", "std", "count"]).reset_index()
+    return g.sort_values(["n", "x"], kind="stable").reset_index(drop=True)
+
+
+def sweep_figure(
+    df: pd.DataFrame,
+    key: str,
+    *,
+    log_x: bool,
+    title: str,
+    xlabel: str,
+    mark: tuple[float, str] | None = None,
+):
+    """KL (mean ± std band over runs) against a hyper-parameter, one line per N."""
+    data = curve_data(df, key)
+    if data.empty:
+        raise OrlError(f"no rows with a '{key}' parameter and a KL value")
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    runs = []
+    for i, (n, g) in enumerate(data.groupby("n", sort=True)):
+        colour = N_COLOURS[i % len(N_COLOURS)]
+        x, m = g["x"].to_numpy(), g["mean"].to_numpy()
+        s = np.nan_to_num(g["std"].to_numpy())
+        ax.plot(x, m, marker="o", color=colour, label=f"N = {n} transitions (mean)")
+        ax.fill_between(
+            x,
+            m - s,
+            m + s,
+            color=colour,
+            alpha=0.2,
+            linewidth=0,
+            label=f"N = {n}: ± 1 std over runs",
+        )
+        runs.append(int(g["count"].min()))
+    if mark:
+        ax.axvline(mark[0], color="grey", linestyle=":", linewidth=1)
+        ax.annotate(
+            mark[1],
+            (mark[0], 1),
+            xycoords=("data", "axes fraction"),
+            xytext=(3, -12),
+            textcoords="offset points",
+            fontsize=8,
+            color="dimgrey",
+        )
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("mean KL(true || estimated) per state-action pair")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    r = min(runs)
+    ax.set_title(
+        f"{title}\n2-D observations, mean ± std over {r} run{'s' if r != 1 else ''}", fontsize=10
+    )
+    return fig
+
+
+def _experiment_rows(store_df: pd.DataFrame | None, name: str, notes: list[str]):
+    if store_df is None or store_df.empty:
+        return None
+    d = store_df[store_df["experiment"] == name]
+    if d.empty:
+        return None
+    ids = sorted(d["run_id"].unique(), key=lambda r: (r != "main", r))
+    if len(ids) > 1:
+        notes.append(f"{name}: the store holds run ids {', '.join(ids)}; plotted {ids[0]}")
+    d = d[d["run_id"] == ids[0]]
+    dims = sorted(d["obs_dim"].unique())
+    if len(dims) > 1:
+        notes.append(f"{name}: plotted obs_dim {dims[0]} of {', '.join(map(str, dims))}")
+        d = d[d["obs_dim"] == dims[0]]
+    return d
+
+
+def make_figures(
+    store_dir: str | Path | None,
+    out_dir: str | Path,
+    fmt: str = "png",
+    seed: int = 0,
+    world=None,
+) -> FiguresReport:
+    """Write figures 1, 2, 3(a), 3(b) into ``out_dir``; 3(a)/3(b) need a store with them."""
+    if fmt not in FIG_FORMATS:
+        raise OrlError(f"unknown figure format {fmt!r}: use one of {', '.join(FIG_FORMATS)}")
+    store_df = None
+    if store_dir is not None:
+        from .store import ResultStore
+
+        root = Path(store_dir)
+        if not root.is_dir():
+            raise OrlError(f"results directory {root} not found: run 'orl run' first")
+        try:
+            store_df = ResultStore(root).read()
+        except OrlError as exc:
+            if "holds no results" not in str(exc):
+                raise
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OrlError(f"cannot create {out}: {exc.strerror}") from None
+    if world is None:
+        from .worlds import load_world
+
+        world = load_world()
+    rep = FiguresReport()
+    rep.written.append(_save(world_figure(world), out / f"{NAMES['fig1']}.{fmt}"))
+    rep.written.append(_save(observations_figure(world, seed), out / f"{NAMES['fig2']}.{fmt}"))
+    plans = (
+        (
+            "fig3a",
+            "reg",
+            True,
+            "Figure 3(a): Comp(2) KL against the gating regularisation",
+            "reg: L2 penalty of the logistic-regression gating (log scale)",
+            (1e-3, "reg = 0.001 (Comp(2))"),
+        ),
+        (
+            "fig3b",
+            "sigma",
+            False,
+            "Figure 3(b): Sim KL against the Gaussian kernel width",
+            "sigma: width of the Gaussian similarity kernel",
+            (2.5, "sigma = 2.5 (Sim(fixed))"),
+        ),
+    )
+    for name, key, log_x, title, xlabel, mark in plans:
+        rows = _experiment_rows(store_df, name, rep.notes)
+        if rows is None:
+            rep.notes.append(
+                f"{NAMES[name]} skipped: the store has no '{name}' results "
+                f"(run 'orl run {name} --results DIR')"
+            )
+            continue
+        fig = sweep_figure(rows, key, log_x=log_x, title=title, xlabel=xlabel, mark=mark)
+        rep.written.append(_save(fig, out / f"{NAMES[name]}.{fmt}"))
+    return rep
+
+
+__all__ = [
+    "FiguresReport",
+    "curve_data",
+    "make_figures",
+    "observations_figure",
+    "sweep_figure",
+    "world_figure",
+]
