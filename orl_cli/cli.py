@@ -405,5 +405,87 @@ def results_summary(
     out.print(table)
 
 
+def _write_text_atomic(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
+
+
+@app.command("report")
+@user_errors
+def report_cmd(
+    results: Path = typer.Argument(..., help="Result store directory."),
+    fmt: str = typer.Option("terminal", "--format", help="terminal, md or latex."),
+    out_file: Path | None = typer.Option(None, "--out", help="Write the report to this file."),
+    paper: Path | None = typer.Option(
+        None, help="Published tables CSV (default: data/paper/published_tables.csv)."
+    ),
+    no_paper: bool = typer.Option(False, "--no-paper", help="Do not compare with the paper."),
+    test: str = typer.Option("paired", help="Bolding test: paired (over runs) or welch."),
+    alpha: float = typer.Option(0.001, help="Significance level of the bolding test."),
+    bootstrap: bool = typer.Option(False, help="Add percentile bootstrap 95% CIs of the mean."),
+    all_methods: bool = typer.Option(
+        False, "--all-methods", help="Also show methods the paper leaves out of Tables 2 and 4."
+    ),
+):
+    """Tables 1-4 of the paper (and one per other experiment and metric) from a result store.
+
+    Cells are mean ± std over runs; bold marks the best method of each column and those not
+    significantly different from it; the paper's figures are shown beside ours.
+
+    Example: orl report results/paper --format md --out tables.md
+    """
+    from .report import FORMATS, render, report, terminal_renderables
+
+    if fmt not in FORMATS:
+        raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
+    if no_paper and paper is not None:
+        raise OrlError("give either --paper CSV or --no-paper, not both")
+    tables = report(
+        results,
+        test=test,
+        alpha=alpha,
+        bootstrap=bootstrap,
+        paper=False if no_paper else paper,
+        all_methods=all_methods,
+    )
+    if out_file is not None:
+        _write_text_atomic(out_file, render(tables, fmt))
+        err.print(f"wrote {len(tables)} tables to {out_file}", highlight=False)
+    elif fmt == "terminal":
+        for r in terminal_renderables(tables, marker=out.color_system is None):
+            out.print(r)
+    else:
+        sys.stdout.write(render(tables, fmt))
+
+
+@app.command("figures")
+@user_errors
+def figures_cmd(
+    results: Path = typer.Argument(..., help="Result store directory (for figures 3a, 3b)."),
+    out_dir: Path = typer.Option(..., "--out", help="Directory to write the figures into."),
+    fmt: str = typer.Option("png", "--format", help="png or pdf."),
+    seed: int = typer.Option(0, help="Seed of the observations drawn for figure 2."),
+):
+    """Figures 1, 2, 3(a) and 3(b) of the paper; 3(a)/3(b) need the fig3a/fig3b experiments.
+
+    Example: orl figures results/paper --out figures --format pdf
+    """
+    from .figures import make_figures
+
+    rep = make_figures(results, out_dir, fmt=fmt, seed=seed)
+    for note in rep.notes:
+        err.print(f"note: {escape(note)}", highlight=False, soft_wrap=True)
+    for path in rep.written:
+        out.print(f"wrote {path}", highlight=False, soft_wrap=True)
+
+
 def main():
     app()
