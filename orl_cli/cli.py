@@ -333,7 +333,7 @@ def run(
                 on_start=lambda total, skipped: progress.update(
                     bar, total=total, completed=skipped
                 ),
-                on_task=lambda key: progress.advance(bar),
+                on_task=lambda key: _tick(progress, bar, t0),
             )
     except SweepInterrupted as exc:
         r = exc.report
@@ -346,6 +346,15 @@ def run(
         f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored "
         f"(of {rep.total}) in {time.perf_counter() - t0:.1f} s -> {results}"
     )
+
+
+def _tick(progress, bar, t0):
+    """One task finished: advance the bar and show the rate of this session's tasks."""
+    progress.advance(bar)
+    task = progress.tasks[bar]
+    task.fields["done_here"] = task.fields.get("done_here", 0) + 1
+    rate = task.fields["done_here"] / max(time.perf_counter() - t0, 1e-9)
+    progress.update(bar, rate=f"{rate:.2f} tasks/s")
 
 
 def _progress(quiet: bool, name: str):

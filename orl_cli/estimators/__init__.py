@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..errors import OrlError
 from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import TransitionEstimator
 from .components import ComponentModel
@@ -28,6 +29,12 @@ __all__ = [
 def fit_dataset(dataset, method: str | Method, seed=None):
     """Fit a method on a dataset; returns ((n_learnable, 4, 9) probabilities, estimator)."""
     m = parse_method(method) if isinstance(method, str) else method
+    n_obs, n_regions = len(dataset.observations), dataset.regions.n_regions
+    if n_obs != n_regions:
+        raise OrlError(
+            f"the dataset has {n_regions} regions but {n_obs} observation rows: "
+            "give exactly one observation vector per region"
+        )
     est = m.make(dataset.observations, n_tasks=dataset.regions.n_tasks, seed=seed)
     est.fit(dataset.X, dataset.y)
     probs = est.predict_proba(dataset.pair_tasks())

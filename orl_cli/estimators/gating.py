@@ -18,7 +18,8 @@ from ..errors import OrlError
 
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b for a stack a (..., k) and one matrix b (k, n), as a single BLAS call."""
-    return (a.reshape(-1, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
+    rows = int(np.prod(a.shape[:-1]))  # not -1: a may be empty (no region has data)
+    return (a.reshape(rows, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
 
 
 def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
@@ -53,6 +54,7 @@ class SoftmaxGating:
         d = self.X.shape[1]
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
+        self.ridge_pen = np.kron(np.eye(n_components), self.pen)
         self.xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx, inv = np.unique(has_data, axis=0, return_inverse=True)  # one X'WX per fold
         xtwx = (xtwx.astype(float) @ self.xx).reshape(-1, d, d)[inv.ravel()]
@@ -105,14 +107,11 @@ class SoftmaxGating:
         s[:, idx, idx, :] += self.w * p
         h = mm(s.reshape(B, M * M, U), self.xx)  # (B, M*M, d*d)
         h = h.reshape(B, M, M, d, d).transpose(0, 1, 3, 2, 4).reshape(B, M * d, M * d)
-        h += self._ridge(M) * self.reg
+        # the penalty, plus a tiny absolute ridge: with reg = 0 the softmax is invariant to
+        # adding one vector to every class, so the Hessian alone is singular
+        h += self.ridge_pen * self.reg + 1e-8 * np.eye(M * d)
         delta = np.linalg.solve(h, grad.reshape(B, M * d, 1))
         return alpha + delta.reshape(B, M, d)
-
-    def _ridge(self, M):
-        if getattr(self, "_ridge_m", None) is None or self._ridge_m.shape[0] != M * len(self.pen):
-            self._ridge_m = np.kron(np.eye(M), self.pen) + 1e-9 * np.eye(M * len(self.pen))
-        return self._ridge_m
 
     def m_step(self, R, active):
         """Newton steps on Q; where one would lower Q, the bound step is taken instead."""

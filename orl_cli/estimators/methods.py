@@ -7,6 +7,7 @@ posterior-gating extension ``Comp-post(M)``, ``Comp-post(CV)``, ``Comp-post(M=2,
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -47,9 +48,12 @@ def _unknown(name: str) -> OrlError:
 
 def _number(text: str, name: str) -> float:
     try:
-        return float(text)
+        x = float(text)
     except ValueError:
         raise _unknown(name) from None
+    if not math.isfinite(x):
+        raise OrlError(f"{name!r}: {text} is not a finite number; give e.g. {VALID_FORMS}")
+    return x
 
 
 def _kwargs(body: str, name: str, allowed: set[str]) -> dict:
