@@ -24,11 +24,18 @@ def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
     """z - logsumexp(z) along the component axis (stable, in log space)."""
-    top = z.max(axis=axis, keepdims=True)
-    return z - (top + np.log(np.exp(z - top).sum(axis=axis, keepdims=True)))
+    return log_softmax(z, axis)[0]
 
 
-NEWTON_STEPS = 2
+def log_softmax(z: np.ndarray, axis: int = -2) -> tuple[np.ndarray, np.ndarray]:
+    """(log p, p) of the softmax of z along ``axis``, sharing one exp."""
+    z = z - z.max(axis=axis, keepdims=True)
+    e = np.exp(z)
+    tot = e.sum(axis=axis, keepdims=True)
+    return z - np.log(tot), e / tot
+
+
+NEWTON_STEPS = 1
 
 
 class SoftmaxGating:
@@ -37,12 +44,13 @@ class SoftmaxGating:
     The M-step raises ``Q(alpha) = sum_u w_u sum_m R_mu log P(m | phi(u)) - reg/2 |W|^2`` by
     Newton steps, each checked against a minorise-maximise step with Boehning's curvature
     bound ``1/2 X'WX + reg D`` (a fixed matrix per fold and reg, inverted once, whose step can
-    never lower Q): the better is kept, so EM stays monotone (a generalized EM). Only regions
-    with data in some fold are fitted (weight 0 where a fold has none for them).
+    never lower Q): the better is kept, so EM stays monotone (a generalized EM). One Newton
+    step per M-step is enough for that and is the fastest (``benchmarks/bench.py``). Only
+    regions with data in some fold are fitted (weight 0 where a fold has none for them).
     """
 
     uses_all_regions = False
-    batch_fields = ("w", "reg", "step", "alpha", "_log_g")
+    batch_fields = ("w", "reg", "step", "alpha", "_log_g", "_p")
 
     def __init__(self, obs, regs, has_data, n_components, newton_steps=NEWTON_STEPS):
         """obs (U, K); regs (B,) and has_data (B, U): each problem's reg and data mask."""
@@ -54,13 +62,32 @@ class SoftmaxGating:
         d = self.X.shape[1]
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
+        # the penalty, plus a tiny absolute ridge: with reg = 0 the softmax is invariant to
+        # adding one vector to every class, so the Hessian alone is singular
         self.ridge_pen = np.kron(np.eye(n_components), self.pen)
-        self.xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
+        self._hessian_layout(len(obs), d)
+        xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx, inv = np.unique(has_data, axis=0, return_inverse=True)  # one X'WX per fold
-        xtwx = (xtwx.astype(float) @ self.xx).reshape(-1, d, d)[inv.ravel()]
+        xtwx = (xtwx.astype(float) @ xx).reshape(-1, d, d)[inv.ravel()]
         self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
         self.alpha = np.zeros((len(self.reg), n_components, d))
-        self._log_g = None
+        self._log_g = self._p = None
+
+    def _hessian_layout(self, U, d):
+        """Build the (M d)^2 Hessian from its distinct entries only: blocks m <= m' of the
+        component axis and entries i <= j of x x' (each symmetric); ``h_src`` gathers them."""
+        M = self.M
+        bm, bn = np.triu_indices(M)
+        xi, xj = np.triu_indices(d)
+        self.blocks = (bm, bn)
+        self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
+        block_id = np.zeros((M, M), dtype=np.intp)
+        block_id[bm, bn] = block_id[bn, bm] = np.arange(len(bm))
+        entry_id = np.zeros((d, d), dtype=np.intp)
+        entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
+        m, i = np.divmod(np.arange(M * d), d)
+        src = block_id[m[:, None], m[None, :]] * len(xi) + entry_id[i[:, None], i[None, :]]
+        self.h_src = src.ravel()
 
     def take(self, idx):
         return take(self, idx)
@@ -75,18 +102,19 @@ class SoftmaxGating:
 
     def _log_gate(self, alpha, X=None):
         X = self.X if X is None else X
-        return log_normalize(mm(alpha, X.T))  # (B, M, U)
+        return log_softmax(mm(alpha, X.T))  # (log p, p), each (B, M, U)
 
     def log_gate(self):
         if self._log_g is None:  # m_step leaves the gate of its accepted alpha here
-            self._log_g = self._log_gate(self.alpha)
+            self._log_g, self._p = self._log_gate(self.alpha)
         return self._log_g
 
     def predictive_log_gate(self, obs):
-        return self._log_gate(self.alpha, self._design(obs))
+        return self._log_gate(self.alpha, self._design(obs))[0]
 
     def init(self, R):
         self._log_g = np.full(R.shape, -np.log(self.M))
+        self._p = np.full(R.shape, 1.0 / self.M)
         self.m_step(R, np.ones(len(R), dtype=bool))
 
     def _q(self, alpha, R, log_g):
@@ -94,48 +122,48 @@ class SoftmaxGating:
         fit = (self.w * R * log_g).sum((-2, -1))
         return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
 
-    def _grad(self, alpha, R, log_g):
-        return mm(self.w * (R - np.exp(log_g)), self.X) - self.reg * mm(alpha, self.pen)
+    def _grad(self, alpha, R, p):
+        return mm(self.w * (R - p), self.X) - self.reg * mm(alpha, self.pen)
 
-    def _newton(self, alpha, grad, log_g):
+    def _newton(self, alpha, grad, p):
         """alpha + H^{-1} grad, with the exact Hessian of Q ((M d) x (M d), batched)."""
-        p = np.exp(log_g)  # (B, M, U)
         B, M, U = p.shape
         d = self.X.shape[1]
-        s = p[:, :, None, :] * (-self.w[:, None] * p[:, None, :, :])  # (B, M, M, U)
-        idx = np.arange(M)
-        s[:, idx, idx, :] += self.w * p
-        h = mm(s.reshape(B, M * M, U), self.xx)  # (B, M*M, d*d)
-        h = h.reshape(B, M, M, d, d).transpose(0, 1, 3, 2, 4).reshape(B, M * d, M * d)
-        # the penalty, plus a tiny absolute ridge: with reg = 0 the softmax is invariant to
-        # adding one vector to every class, so the Hessian alone is singular
+        bm, bn = self.blocks
+        wp = self.w * p
+        s = -wp[:, bm] * p[:, bn]  # (B, n_blocks, U): -sum_u w p_m p_m' x x'
+        diag = bm == bn
+        s[:, diag] += wp
+        vals = mm(s, self.xx_tri).reshape(B, -1)  # (B, n_blocks * d(d+1)/2)
+        h = vals[:, self.h_src].reshape(B, M * d, M * d)
         h += self.ridge_pen * self.reg + 1e-8 * np.eye(M * d)
         delta = np.linalg.solve(h, grad.reshape(B, M * d, 1))
         return alpha + delta.reshape(B, M, d)
 
     def m_step(self, R, active):
         """Newton steps on Q; where one would lower Q, the bound step is taken instead."""
-        alpha, log_g = self.alpha, self._log_g
+        alpha, log_g, p = self.alpha, self._log_g, self._p
         q = self._q(alpha, R, log_g)
         for _ in range(self.newton_steps):
-            grad = self._grad(alpha, R, log_g)
-            cand = self._newton(alpha, grad, log_g)
-            cand_g = self._log_gate(cand)
+            grad = self._grad(alpha, R, p)
+            cand = self._newton(alpha, grad, p)
+            cand_g, cand_p = self._log_gate(cand)
             qc = self._q(cand, R, cand_g)
             bad = ~(qc > q)
             if bad.any():  # rare: fall back to the bound step, which cannot lower Q
-                mm = alpha[bad] + grad[bad] @ np.swapaxes(self.step[bad], -1, -2)
-                mm_g = self._log_gate(mm)
-                sub = take(self, bad)
-                q_mm = sub._q(mm, R[bad], mm_g)
-                ok = q_mm > q[bad]
-                cand[bad] = np.where(ok[:, None, None], mm, alpha[bad])
-                cand_g[bad] = np.where(ok[:, None, None], mm_g, log_g[bad])
-                qc[bad] = np.where(ok, q_mm, q[bad])
-            alpha, log_g, q = cand, cand_g, qc
+                mm_a = alpha[bad] + grad[bad] @ np.swapaxes(self.step[bad], -1, -2)
+                mm_g, mm_p = self._log_gate(mm_a)
+                q_mm = take(self, bad)._q(mm_a, R[bad], mm_g)
+                ok = (q_mm > q[bad])[:, None, None]
+                cand[bad] = np.where(ok, mm_a, alpha[bad])
+                cand_g[bad] = np.where(ok, mm_g, log_g[bad])
+                cand_p[bad] = np.where(ok, mm_p, p[bad])
+                qc[bad] = np.where(ok[:, 0, 0], q_mm, q[bad])
+            alpha, log_g, p, q = cand, cand_g, cand_p, qc
         keep = active[:, None, None]
         self.alpha = np.where(keep, alpha, self.alpha)
         self._log_g = np.where(keep, log_g, self._log_g)
+        self._p = np.where(keep, p, self._p)
 
     def log_prior(self):
         w = self.alpha[..., 1:]
