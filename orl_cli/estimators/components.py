@@ -90,12 +90,14 @@ def em_fit(
     """
     F, U, _ = counts.shape
     M, regs = int(n_components), np.asarray(regs, dtype=float)
+    if M == 1:  # every restart starts (and ends) at R = 1: one is enough
+        n_init = 1
     G, P = len(regs), len(regs) * n_init
     cls = gating_class(gating, obs)
     rows = np.ones(U, bool) if cls.uses_all_regions else counts.sum(axis=(0, 2)) > 0
     fold = np.repeat(np.arange(F), P)  # problems are fold-major: one BLAS call per fold
     cT = np.ascontiguousarray(counts[:, rows])  # (F, Uf, 36)
-    gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT[fold].sum(-1) > 0, M)
+    gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT.sum(-1) > 0, fold, M)
     R0 = initial_responsibilities(seed, n_init, U, M)[..., rows]
     tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
     st = _EMState(R=np.tile(R0, (F * G, 1, 1)), fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M)
@@ -150,11 +152,13 @@ class _EMState:
         log_beta = np.log(self.beta)
         joint = fold_matmul(log_beta, self.fold, self.cT_t) + gate.log_gate()  # (B, M, Uf)
         top = joint.max(axis=-2, keepdims=True)  # logsumexp over components, by hand: hot path
-        ll = top + np.log(np.exp(joint - top).sum(axis=-2, keepdims=True))
+        e = np.exp(joint - top)
+        tot = e.sum(axis=-2, keepdims=True)
+        ll = top + np.log(tot)
         obj = (gate.weights * ll).sum((-2, -1)) + gate.log_prior()
         obj = np.where(self.active, obj + self.lam * log_beta.sum((-2, -1)), self.obj)
         a = self.active
-        self.R = np.where(a[:, None, None], np.exp(joint - ll), self.R)
+        self.R = np.where(a[:, None, None], e / tot, self.R)
         done = a & (obj - self.obj < self.tol_abs)
         self.converged |= done
         self.n_iter[a] = it
@@ -174,8 +178,10 @@ class _EMState:
 
 def fold_matmul(a: np.ndarray, fold: np.ndarray, mats: np.ndarray) -> np.ndarray:
     """a[b] @ mats[fold[b]] for every problem b (fold sorted): one BLAS call per fold."""
+    if len(mats) == 1:
+        return mm(a, mats[0])
     out = np.empty((*a.shape[:-1], mats.shape[-1]))
-    cuts = [0, *(np.flatnonzero(np.diff(fold)) + 1), len(fold)]
+    cuts = [0, *(np.flatnonzero(fold[1:] != fold[:-1]) + 1), len(fold)]
     for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
         blk = a[lo:hi]
         out[lo:hi] = mm(blk, mats[fold[lo]])

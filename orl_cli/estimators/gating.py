@@ -10,6 +10,7 @@ hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate``, ``m_step``
 from __future__ import annotations
 
 import copy
+import math
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from ..errors import OrlError
 
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b for a stack a (..., k) and one matrix b (k, n), as a single BLAS call."""
-    rows = int(np.prod(a.shape[:-1]))  # not -1: a may be empty (no region has data)
+    rows = math.prod(a.shape[:-1])  # not -1: a may be empty (no region has data)
     return (a.reshape(rows, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
 
 
@@ -52,42 +53,48 @@ class SoftmaxGating:
     uses_all_regions = False
     batch_fields = ("w", "reg", "step", "alpha", "_log_g", "_p")
 
-    def __init__(self, obs, regs, has_data, n_components, newton_steps=NEWTON_STEPS):
-        """obs (U, K); regs (B,) and has_data (B, U): each problem's reg and data mask."""
+    def __init__(self, obs, regs, has_data, fold, n_components, newton_steps=NEWTON_STEPS):
+        """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
+        problem's fold."""
         self.X = self._design(obs)
         self.M = n_components
         self.newton_steps = newton_steps
         self.reg = np.asarray(regs, dtype=float)[:, None, None]  # (B, 1, 1)
-        self.w = has_data.astype(float)[:, None, :]  # (B, 1, U)
+        self.w = has_data.astype(float)[fold, None, :]  # (B, 1, U)
         d = self.X.shape[1]
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
-        # the penalty, plus a tiny absolute ridge: with reg = 0 the softmax is invariant to
-        # adding one vector to every class, so the Hessian alone is singular
-        self.ridge_pen = np.kron(np.eye(n_components), self.pen)
-        self._hessian_layout(len(obs), d)
+        self._hessian_layout(d)
         xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
-        xtwx, inv = np.unique(has_data, axis=0, return_inverse=True)  # one X'WX per fold
-        xtwx = (xtwx.astype(float) @ xx).reshape(-1, d, d)[inv.ravel()]
+        xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
         self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
         self.alpha = np.zeros((len(self.reg), n_components, d))
         self._log_g = self._p = None
 
-    def _hessian_layout(self, U, d):
-        """Build the (M d)^2 Hessian from its distinct entries only: blocks m <= m' of the
-        component axis and entries i <= j of x x' (each symmetric); ``h_src`` gathers them."""
-        M = self.M
-        bm, bn = np.triu_indices(M)
+    def _hessian_layout(self, d):
+        """Index maps for Newton steps in the coordinates of the first M-1 classes.
+
+        The likelihood is unchanged by adding one vector to every alpha_m, and every step
+        (Newton or bound) keeps sum_m alpha_m = 0 from the start alpha = 0; so the steps live
+        in that subspace, alpha_M = -sum_{m<M} alpha_m, where the Hessian is nonsingular and
+        (M-1) d square. Its blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are symmetric in m, n
+        and each is X' diag(s) X with x x' symmetric: only the distinct entries are built.
+        """
+        M, K = self.M, self.M - 1
         xi, xj = np.triu_indices(d)
-        self.blocks = (bm, bn)
         self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
-        block_id = np.zeros((M, M), dtype=np.intp)
-        block_id[bm, bn] = block_id[bn, bm] = np.arange(len(bm))
+        self.blocks = np.triu_indices(K)  # reduced blocks m <= n < M - 1
+        block_id = np.zeros((K, K), dtype=np.intp)
+        block_id[self.blocks] = block_id[self.blocks[::-1]] = np.arange(len(self.blocks[0]))
         entry_id = np.zeros((d, d), dtype=np.intp)
         entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
-        m, i = np.divmod(np.arange(M * d), d)
+        m, i = np.divmod(np.arange(K * d), d)
         src = block_id[m[:, None], m[None, :]] * len(xi) + entry_id[i[:, None], i[None, :]]
         self.h_src = src.ravel()
+        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2) and a tiny ridge: with reg = 0
+        # and separable data the likelihood Hessian alone can be singular
+        self.h_pen = np.kron(np.eye(K) + 1.0, self.pen)
+        self.h_ridge = 1e-8 * np.eye(K * d)
 
     def take(self, idx):
         return take(self, idx)
@@ -126,22 +133,25 @@ class SoftmaxGating:
         return mm(self.w * (R - p), self.X) - self.reg * mm(alpha, self.pen)
 
     def _newton(self, alpha, grad, p):
-        """alpha + H^{-1} grad, with the exact Hessian of Q ((M d) x (M d), batched)."""
+        """alpha + H^{-1} grad with the exact Hessian of Q, in the sum-to-zero coordinates."""
         B, M, U = p.shape
-        d = self.X.shape[1]
+        K, d = M - 1, self.X.shape[1]
         bm, bn = self.blocks
         wp = self.w * p
-        s = -wp[:, bm] * p[:, bn]  # (B, n_blocks, U): -sum_u w p_m p_m' x x'
-        diag = bm == bn
-        s[:, diag] += wp
-        vals = mm(s, self.xx_tri).reshape(B, -1)  # (B, n_blocks * d(d+1)/2)
-        h = vals[:, self.h_src].reshape(B, M * d, M * d)
-        h += self.ridge_pen * self.reg + 1e-8 * np.eye(M * d)
-        delta = np.linalg.solve(h, grad.reshape(B, M * d, 1))
-        return alpha + delta.reshape(B, M, d)
+        # s_mn = w p_m (delta_mn - p_n), reduced: s_mn - s_mM - s_Mn + s_MM
+        s = -wp[:, bm] * p[:, bn] + wp[:, bm] * p[:, -1:] + wp[:, bn] * p[:, -1:]
+        s -= wp[:, -1:] * (p[:, -1:] - 1.0)
+        s[:, bm == bn] += wp[:, :K]
+        h = mm(s, self.xx_tri).reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
+        h += self.h_pen * self.reg + self.h_ridge
+        g = (grad[:, :K] - grad[:, -1:]).reshape(B, K * d, 1)
+        delta = np.linalg.solve(h, g).reshape(B, K, d)
+        return alpha + np.concatenate([delta, -delta.sum(axis=1, keepdims=True)], axis=1)
 
     def m_step(self, R, active):
         """Newton steps on Q; where one would lower Q, the bound step is taken instead."""
+        if self.M == 1:  # the gate is the constant 1
+            return
         alpha, log_g, p = self.alpha, self._log_g, self._p
         q = self._q(alpha, R, log_g)
         for _ in range(self.newton_steps):
@@ -182,7 +192,7 @@ class NaiveBayesGating:
     uses_all_regions = True
     batch_fields = ("w", "reg", "log_pi", "log_alpha")
 
-    def __init__(self, obs, regs, has_data, n_components):
+    def __init__(self, obs, regs, has_data, fold, n_components):
         obs = np.asarray(obs)
         if obs.dtype.kind not in "iub" or (obs.size and obs.min() < 0):
             raise OrlError("Naive Bayes gating needs non-negative integer-coded observations")
