@@ -30,9 +30,10 @@ from .base import (
     single_task_rows,
     smooth,
 )
-from .gating import gating_class, mm, put
+from .gating import gating_class, mm, put, where_active
 
 PREDICTIVES = ("prior", "posterior")
+COMPACT_BELOW = 0.8  # shrink the working arrays when fewer problems than this are active
 
 
 @dataclass
@@ -113,12 +114,12 @@ def em_fit(
             history.append(h.reshape(F, P))
         if not st.active.any():
             break
-        if st.active.mean() < 0.5:  # shrink the working set; frozen problems are final
+        if st.active.mean() < COMPACT_BELOW:  # shrink the working set; frozen problems are final
             full.put(ids, st)
             put(full_gate, ids, gate)
             keep = np.flatnonzero(st.active)
             ids, st, gate = ids[keep], st.take(keep), gate.take(keep)
-        st.beta = np.where(st.active[:, None, None], st.m_step_beta(), st.beta)
+        st.beta = where_active(st.active, st.m_step_beta(), st.beta)
         gate.m_step(st.R, st.active)
     full.put(ids, st)
     put(full_gate, ids, gate)
@@ -158,7 +159,7 @@ class _EMState:
         obj = (gate.weights * ll).sum((-2, -1)) + gate.log_prior()
         obj = np.where(self.active, obj + self.lam * log_beta.sum((-2, -1)), self.obj)
         a = self.active
-        self.R = np.where(a[:, None, None], e / tot, self.R)
+        self.R = where_active(a, e / tot, self.R)
         done = a & (obj - self.obj < self.tol_abs)
         self.converged |= done
         self.n_iter[a] = it

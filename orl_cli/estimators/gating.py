@@ -23,6 +23,13 @@ def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a.reshape(rows, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
 
 
+def where_active(active: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """new for the active problems (leading axis), old for the frozen ones."""
+    if active.all():  # the usual case between compactions: no copy
+        return new
+    return np.where(active.reshape(-1, *([1] * (new.ndim - 1))), new, old)
+
+
 def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
     """z - logsumexp(z) along the component axis (stable, in log space)."""
     return log_softmax(z, axis)[0]
@@ -170,10 +177,9 @@ class SoftmaxGating:
                 cand_p[bad] = np.where(ok, mm_p, p[bad])
                 qc[bad] = np.where(ok[:, 0, 0], q_mm, q[bad])
             alpha, log_g, p, q = cand, cand_g, cand_p, qc
-        keep = active[:, None, None]
-        self.alpha = np.where(keep, alpha, self.alpha)
-        self._log_g = np.where(keep, log_g, self._log_g)
-        self._p = np.where(keep, p, self._p)
+        self.alpha = where_active(active, alpha, self.alpha)
+        self._log_g = where_active(active, log_g, self._log_g)
+        self._p = where_active(active, p, self._p)
 
     def log_prior(self):
         w = self.alpha[..., 1:]
@@ -243,8 +249,8 @@ class NaiveBayesGating:
         nkv = nkv + self.reg[:, None, None, None] * self.mask
         log_a = np.log(np.maximum(nkv, 1e-300) / nkv.sum(axis=-1, keepdims=True))
         log_a = np.where(self.mask > 0, log_a, 0.0).reshape(*R.shape[:2], self.K * self.V)
-        self.log_pi = np.where(active[:, None, None], log_pi, self.log_pi)
-        self.log_alpha = np.where(active[:, None, None], log_a, self.log_alpha)
+        self.log_pi = where_active(active, log_pi, self.log_pi)
+        self.log_alpha = where_active(active, log_a, self.log_alpha)
 
     def log_prior(self):
         masked = self.log_alpha * self.mask.reshape(1, -1)
