@@ -14,6 +14,8 @@ import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from threadpoolctl import threadpool_limits
+
 from . import __version__
 from .datasets import sample_dataset
 from .errors import OrlError
@@ -26,7 +28,17 @@ BACKENDS = ("loky", "dask")
 
 
 def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
-    """Draw the task's dataset, fit and evaluate every method; one row per method."""
+    """Draw the task's dataset, fit and evaluate every method; one row per method.
+
+    BLAS runs single-threaded in every task, whatever the backend: the same arithmetic
+    (bit-identical results) in-process, in loky or dask workers, and no thread oversubscription
+    (these matrices are small: more threads only slow them down, see benchmarks/bench.py).
+    """
+    with threadpool_limits(limits=1):
+        return _run_task(spec, key)
+
+
+def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     obs_dim, n, run = key
     world = spec.world()
     ss = task_seed(spec, n, run)

@@ -129,7 +129,7 @@ class ComponentCV(_CrossValidated):
         gating="auto",
         predictive="prior",
         n_init=10,
-        tol=1e-6,
+        tol=1e-5,
         max_iter=100,
         smoothing=0.25,
         random_state=None,

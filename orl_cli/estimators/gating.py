@@ -40,7 +40,9 @@ def log_softmax(z: np.ndarray, axis: int = -2) -> tuple[np.ndarray, np.ndarray]:
     z = z - z.max(axis=axis, keepdims=True)
     e = np.exp(z)
     tot = e.sum(axis=axis, keepdims=True)
-    return z - np.log(tot), e / tot
+    z -= np.log(tot)
+    e /= tot
+    return z, e
 
 
 NEWTON_STEPS = 1
@@ -87,7 +89,7 @@ class SoftmaxGating:
         (M-1) d square. Its blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are symmetric in m, n
         and each is X' diag(s) X with x x' symmetric: only the distinct entries are built.
         """
-        M, K = self.M, self.M - 1
+        K = self.M - 1
         xi, xj = np.triu_indices(d)
         self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
         self.blocks = np.triu_indices(K)  # reduced blocks m <= n < M - 1
@@ -185,6 +187,21 @@ class SoftmaxGating:
         w = self.alpha[..., 1:]
         return -0.5 * self.reg[:, 0, 0] * np.sum(w * w, axis=(-2, -1))
 
+    def theta(self):
+        return [self.alpha]
+
+    @staticmethod
+    def normalize_theta(theta):
+        return theta
+
+    def set_theta(self, theta, mask):
+        """Set alpha where ``mask`` (problems), with the gate that goes with it."""
+        if not mask.any():
+            return
+        self.alpha = np.where(mask[:, None, None], theta[0], self.alpha)
+        log_g, p = self._log_gate(self.alpha[mask])
+        self._log_g[mask], self._p[mask] = log_g, p
+
 
 class NaiveBayesGating:
     """Naive Bayes gating for integer-coded observations (eq. 6).
@@ -255,6 +272,24 @@ class NaiveBayesGating:
     def log_prior(self):
         masked = self.log_alpha * self.mask.reshape(1, -1)
         return self.reg * (self.log_pi.sum((-2, -1)) + masked.sum(axis=(-2, -1)))
+
+    def theta(self):
+        return [self.log_pi, self.log_alpha]
+
+    def normalize_theta(self, theta):
+        """Log tables that are distributions again: pi over components, alpha over levels."""
+        log_pi, log_a = theta
+        log_pi = log_softmax(log_pi, axis=-2)[0]
+        B, M, _ = log_a.shape
+        z = np.where(self.mask > 0, log_a.reshape(B, M, self.K, self.V), -np.inf)
+        top = z.max(axis=-1, keepdims=True)
+        z = z - (top + np.log(np.exp(z - top).sum(axis=-1, keepdims=True)))
+        return [log_pi, np.where(self.mask > 0, z, 0.0).reshape(B, M, -1)]
+
+    def set_theta(self, theta, mask):
+        m = mask[:, None, None]
+        self.log_pi = np.where(m, theta[0], self.log_pi)
+        self.log_alpha = np.where(m, theta[1], self.log_alpha)
 
 
 def take(gate, idx):
