@@ -17,6 +17,7 @@ from scipy.sparse.linalg import spsolve
 from .worlds import N_ACTIONS, World
 
 TIE_TOL = 1e-9
+WARM_SWEEPS = 50
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,13 @@ def policy_iteration(model: SparseModel, max_iter: int = 1000):
 
     Returns (V, policy) with V the exact value of the returned policy.
     """
-    policy = np.zeros(model.n_states, dtype=np.int64)
+    # start from the greedy policy of a few cheap Bellman sweeps (one sparse product each):
+    # PI then needs 2-3 exact evaluations instead of about 10 from the all-"up" policy, and
+    # ends at the same policy (the final greedy step below fixes ties whatever the start)
+    V = np.zeros(model.n_states)
+    for _ in range(WARM_SWEEPS):
+        V = q_values(model, V).max(axis=1)
+    policy = greedy_policy(q_values(model, V))
     for _ in range(max_iter):
         V = evaluate_policy(model, policy)
         Q = q_values(model, V)
