@@ -40,6 +40,7 @@ import pandas as pd
 from scipy import stats
 
 from .errors import OrlError
+from .estimators.methods import PAPER_ORDER
 
 DEFAULT_PAPER_CSV = (
     Path(__file__).resolve().parent.parent / "data" / "paper" / "published_tables.csv"
@@ -54,15 +55,7 @@ BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20140101
 OPTIMAL_LABEL = "Optimal policy"
 
-TABLE1_ORDER = (
-    "Comp(1)",
-    "Comp(2)",
-    "Comp(3)",
-    "Comp(CV)",
-    "Sim(fixed)",
-    "Sim(CV)",
-    "Single task",
-)
+TABLE1_ORDER = PAPER_ORDER  # Table 1 lists every method, in the order of the estimators
 SHORT_ORDER = ("Comp(CV)", "Sim(CV)", "Comp(1)", "Single task")
 # (experiment, metric) -> (paper table, its observation dimension, its rows or None for all)
 PAPER_TABLES = {

@@ -14,8 +14,6 @@ import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from threadpoolctl import threadpool_limits
-
 from . import __version__
 from .datasets import sample_dataset
 from .errors import OrlError
@@ -23,6 +21,7 @@ from .estimators import fit_dataset, parse_method
 from .experiments import Spec, method_seed, task_seed
 from .metrics import kl_divergence, optimal_value, policy_value
 from .store import ResultStore
+from .threads import one_thread
 
 BACKENDS = ("loky", "dask")
 
@@ -30,11 +29,9 @@ BACKENDS = ("loky", "dask")
 def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     """Draw the task's dataset, fit and evaluate every method; one row per method.
 
-    BLAS runs single-threaded in every task, whatever the backend: the same arithmetic
-    (bit-identical results) in-process, in loky or dask workers, and no thread oversubscription
-    (these matrices are small: more threads only slow them down, see benchmarks/bench.py).
+    BLAS runs single-threaded in every task, whatever the backend (``orl_cli/threads.py``).
     """
-    with threadpool_limits(limits=1):
+    with one_thread():
         return _run_task(spec, key)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 
 from ..errors import OrlError
+from ..threads import single_threaded
 from ..worlds import N_ACTIONS, N_OUTCOMES
 
 N_CELLS = N_ACTIONS * N_OUTCOMES
@@ -89,13 +90,19 @@ class TransitionEstimator(BaseEstimator):
         n = max(len(obs), int(self.n_tasks or 0))
         return max(n, int(X[:, 0].max()) + 1) if len(X) else n
 
-    def fit(self, X, y):
-        """Estimate the transition table from transitions X (task, action) and outcomes y."""
+    def _prepare(self, X, y):
+        """Validate parameters and data; set n_tasks_ and n_regions_; (obs, X, y)."""
         self._check_params()
         obs = check_observations(self.observations)
         X, y = self._validate_data(X, y)
         self.n_tasks_ = self._n_tasks(X, obs)
         self.n_regions_ = len(obs)
+        return obs, X, y
+
+    @single_threaded
+    def fit(self, X, y):
+        """Estimate the transition table from transitions X (task, action) and outcomes y."""
+        obs, X, y = self._prepare(X, y)
         counts = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
         self.table_ = self._estimate(counts, obs)
         return self

@@ -270,6 +270,18 @@ def _best_restart(st, log_gate, post, shape, history) -> EMResult:
     )
 
 
+def em_options(est) -> dict:
+    """em_fit's settings from an estimator's parameters (Comp(M) and Comp(CV) share them)."""
+    return dict(
+        gating=est.gating,
+        lam=est.smoothing,
+        n_init=est.n_init,
+        tol=est.tol,
+        max_iter=est.max_iter,
+        seed=est.random_state,
+    )
+
+
 def check_em_params(est):
     check_positive(est.n_init, "n_init", integer=True)
     check_positive(est.max_iter, "max_iter", integer=True)
@@ -357,12 +369,7 @@ class ComponentModel(TransitionEstimator):
             obs,
             self.n_components,
             [self.reg],
-            gating=self.gating,
-            lam=self.smoothing,
-            n_init=self.n_init,
-            tol=self.tol,
-            max_iter=self.max_iter,
-            seed=self.random_state,
+            **em_options(self),
         )
         self.beta_ = res.beta[0, 0].reshape(self.n_components, *counts.shape[1:])
         self.gate_ = np.exp(res.log_gate[0, 0]).T

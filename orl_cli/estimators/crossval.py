@@ -14,8 +14,9 @@ import numpy as np
 from sklearn.model_selection import KFold
 
 from ..errors import OrlError
+from ..threads import single_threaded
 from .base import N_CELLS, TransitionEstimator, check_positive, single_task_rows, task_counts
-from .components import check_em_params, em_fit, warn_unconverged
+from .components import check_em_params, em_fit, em_options, warn_unconverged
 from .similarity import Similarity
 
 TIE_RTOL = 1e-9
@@ -48,14 +49,9 @@ class _CrossValidated(TransitionEstimator):
         """(n_candidates, F + 1, n_tasks, 4, 9); the last fold is the full data."""
         raise NotImplementedError
 
+    @single_threaded
     def fit(self, X, y):
-        self._check_params()
-        from .base import check_observations
-
-        obs = check_observations(self.observations)
-        X, y = self._validate_data(X, y)
-        self.n_tasks_ = self._n_tasks(X, obs)
-        self.n_regions_ = len(obs)
+        obs, X, y = self._prepare(X, y)
         folds = fold_indices(len(X), self.n_folds, self.random_state)
         train = [tr for tr, _ in folds] + [np.arange(len(X))]
         counts = np.stack([task_counts(X[i, 0], X[i, 1], y[i], self.n_tasks_) for i in train])
@@ -181,12 +177,7 @@ class ComponentCV(_CrossValidated):
                 obs,
                 m,
                 regs,
-                gating=self.gating,
-                lam=self.smoothing,
-                n_init=self.n_init,
-                tol=self.tol,
-                max_iter=self.max_iter,
-                seed=self.random_state,
+                **em_options(self),
             )
             region = res.region_tables(self.predictive).reshape(F1, len(regs), U, *shape[1:])
             for g, r in enumerate(regs):
