@@ -399,6 +399,8 @@ def results_summary(
     if not store.manifest_path.exists():
         raise OrlError(f"{results} is not a result store (no manifest.json): run 'orl run' first")
     rows = store.summary()
+    for message in (m for r in rows for m in r["unusable"]):  # not counted as done
+        err.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
     if as_json:
         print(json.dumps(rows, indent=2))
         return
@@ -416,15 +418,21 @@ def results_summary(
 
 def _write_text_atomic(path: Path, text: str) -> None:
     import os
-    import tempfile
+
+    from .datasets import mkstemp_beside
 
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        fd, tmp = mkstemp_beside(path)
+    except OSError as exc:
+        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
+    try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
     except OSError as exc:
         raise OrlError(f"cannot write {path}: {exc.strerror}") from None
+    finally:  # gone after a successful replace; after a failure it must not be left behind
+        Path(tmp).unlink(missing_ok=True)
 
 
 @app.command("report")

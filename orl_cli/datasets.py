@@ -7,6 +7,8 @@ pairs, as in the paper's experiments.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import os
 import tempfile
@@ -104,10 +106,38 @@ def _table_with_meta(table: pa.Table, kind: str) -> pa.Table:
     return table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
 
 
+@functools.cache
+def _umask() -> int:
+    """The process umask, read once; /proc first, since os.umask can only read it by setting it."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    # no /proc: set and restore at once; once, at the first write, in the main process
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def mkstemp_beside(path: Path) -> tuple[int, str]:
+    """A temporary file next to ``path`` (for os.replace) with the mode open() would give it.
+
+    mkstemp creates files 0600; results, reports and figures are meant to be shared like any
+    other file, so the umask decides, as for a plain open().
+    """
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # a filesystem that refuses chmod keeps 0600: safe, and no reason to fail the write
+    with contextlib.suppress(OSError):
+        os.chmod(tmp, 0o666 & ~_umask())
+    return fd, tmp
+
+
 def write_parquet_atomic(table: pa.Table, path: Path, kind: str) -> None:
     """Write a Parquet file through a temporary file in the same directory and os.replace."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = mkstemp_beside(path)
     os.close(fd)
     try:
         pq.write_table(_table_with_meta(table, kind), tmp)

@@ -136,8 +136,36 @@ def resolve_spec_path(spec: str) -> Path:
     raise OrlError(f"experiment spec {spec!r} not found: give a TOML file or one of {names}")
 
 
+def is_valid_name(name) -> bool:
+    """An experiment name: letters, digits, '-' or '_' (it names a directory of the store)."""
+    return isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum()
+
+
+def _is_int(v) -> bool:
+    # bool is an int subclass: TOML 'runs = true' must not pass as 1
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _int(v, key: str, path: Path, minimum: int | None, what: str) -> int:
+    if not _is_int(v) or (minimum is not None and v < minimum):
+        raise OrlError(f"{path}: '{key}' must be {what}, not {v!r}")
+    return v
+
+
+def _number(v, key: str, path: Path) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise OrlError(f"{path}: '{key}' must be a number, not {v!r}")
+    return float(v)
+
+
+def _str(v, key: str, path: Path) -> str:
+    if not isinstance(v, str):
+        raise OrlError(f"{path}: '{key}' must be a string, not {v!r}")
+    return v
+
+
 def _int_list(v, key: str, path: Path, minimum: int) -> tuple[int, ...]:
-    if not isinstance(v, list) or not v or not all(isinstance(x, int) for x in v):
+    if not isinstance(v, list) or not v or not all(_is_int(x) for x in v):
         raise OrlError(f"{path}: '{key}' must be a non-empty list of integers")
     if any(x < minimum for x in v):
         raise OrlError(f"{path}: every value of '{key}' must be at least {minimum}")
@@ -163,12 +191,8 @@ def load_spec(spec: str | Path) -> Spec:
     if missing:
         raise OrlError(f"{path}: missing key(s) {', '.join(missing)}")
     d = {**OPTIONAL, **raw}
-    if not isinstance(d["name"], str) or not d["name"].replace("-", "").replace("_", "").isalnum():
+    if not is_valid_name(d["name"]):
         raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
-    if not isinstance(d["runs"], int) or d["runs"] < 1:
-        raise OrlError(f"{path}: 'runs' must be a positive integer")
-    if not isinstance(d["base_seed"], int) or d["base_seed"] < 0:
-        raise OrlError(f"{path}: 'base_seed' must be a non-negative integer")
     if not isinstance(d["methods"], list) or not d["methods"]:
         raise OrlError(f"{path}: 'methods' must be a non-empty list of method names")
     for m in d["methods"]:
@@ -181,25 +205,28 @@ def load_spec(spec: str | Path) -> Spec:
         raise OrlError(f"{path}: 'methods' names the same method twice")
     if d["obs_kind"] not in OBS_KINDS:
         raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
-    bad = [m for m in d["metrics"] if m not in METRICS]
-    if not isinstance(d["metrics"], list) or not d["metrics"] or bad:
+    metrics = d["metrics"]
+    if not isinstance(metrics, list) or not metrics or any(m not in METRICS for m in metrics):
         raise OrlError(f"{path}: 'metrics' must be a non-empty list from {', '.join(METRICS)}")
+    random_size = d["random_size"]
+    if random_size is not None:  # TOML has no null: absent means the layout file
+        random_size = _int(random_size, "random_size", path, None, "an integer")
     spec = Spec(
         name=d["name"],
         obs_dims=_int_list(d["obs_dims"], "obs_dims", path, 1),
         ns=_int_list(d["ns"], "ns", path, 1),
-        runs=d["runs"],
+        runs=_int(d["runs"], "runs", path, 1, "a positive integer"),
         methods=tuple(labels),
-        base_seed=d["base_seed"],
-        description=str(d["description"]),
-        layout=str(d["layout"]),
-        random_size=d["random_size"],
-        layout_seed=int(d["layout_seed"]),
-        gamma=float(d["gamma"]),
-        fail_slippery=float(d["fail_slippery"]),
-        fail_normal=float(d["fail_normal"]),
+        base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
+        description=_str(d["description"], "description", path),
+        layout=_str(d["layout"], "layout", path),
+        random_size=random_size,
+        layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
+        gamma=_number(d["gamma"], "gamma", path),
+        fail_slippery=_number(d["fail_slippery"], "fail_slippery", path),
+        fail_normal=_number(d["fail_normal"], "fail_normal", path),
         obs_kind=d["obs_kind"],
-        metrics=tuple(d["metrics"]),
+        metrics=tuple(metrics),
         source=str(path),
     )
     try:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from .datasets import mkstemp_beside  # noqa: E402
 from .errors import OrlError  # noqa: E402
 
 FIG_FORMATS = ("png", "pdf")
@@ -52,7 +52,7 @@ class FiguresReport:
 
 def _save(fig, path: Path) -> Path:
     fmt = path.suffix.lstrip(".")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = mkstemp_beside(path)
     os.close(fd)
     try:
         fig.savefig(

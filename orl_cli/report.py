@@ -622,10 +622,14 @@ def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
             rt.add_row(OPTIMAL_LABEL, *[_opt_text(t, n) for n in t.ns])
         out.append(rt)
         notes = list(t.notes)
-        if marker:
-            notes[1] = notes[1].replace("Bold:", "Bold (and *):", 1)
+        if marker:  # found by content: other notes (optimal value) may come before it
+            notes = [_star_bold_note(n) for n in notes]
         out.append(Text("\n".join(notes + t.summary) + "\n", style="dim"))
     return out
+
+
+def _star_bold_note(note: str) -> str:
+    return note.replace("Bold:", "Bold (and *):", 1) if note.startswith("Bold:") else note
 
 
 def _md_escape(text: str) -> str:

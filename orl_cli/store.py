@@ -12,16 +12,15 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .datasets import write_parquet_atomic
+from .datasets import mkstemp_beside, write_parquet_atomic
 from .errors import OrlError
-from .experiments import Spec
+from .experiments import Spec, is_valid_name
 
 STORE_VERSION = 1
 TASK_FILE = re.compile(r"d(\d+)-n(\d+)-r(\d+)\.parquet")
@@ -50,7 +49,10 @@ SCHEMA = pa.schema(
     ]
 )
 TIMING_COLUMNS = ("fit_seconds", "eval_seconds")
-RUN_ID = re.compile(r"[A-Za-z0-9_.-]+")
+# what pyarrow raises on a damaged file (bytes in the footer's names: UnicodeDecodeError)
+READ_ERRORS = (pa.ArrowException, OSError, UnicodeDecodeError)
+# a letter or digit first: '.', '..' and dot-names would put task files outside DIR/<exp>/
+RUN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 class ResultStore:
@@ -68,12 +70,16 @@ class ResultStore:
             return {"schema_version": STORE_VERSION, "experiments": {}}
         try:
             m = json.loads(self.manifest_path.read_text())
-            m["experiments"]  # noqa: B018 - shape check
-        except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
+        except OSError as exc:
+            raise OrlError(f"cannot read {self.manifest_path}: {exc.strerror}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+            m = None
+        problem = _manifest_problem(m)
+        if problem:
             raise OrlError(
-                f"{self.manifest_path}: corrupt store manifest; move it away and "
-                "rerun (finished task files are kept)"
-            ) from None
+                f"{self.manifest_path}: corrupt store manifest ({problem}); move it away and "
+                "rerun 'orl run' (finished task files are kept)"
+            )
         if m.get("schema_version", 0) > STORE_VERSION:
             raise OrlError(f"{self.manifest_path}: written by a newer orl; upgrade orl")
         return m
@@ -84,7 +90,10 @@ class ResultStore:
     def open(self, spec: Spec, run_id: str = "main") -> None:
         """Register the spec under (experiment, run_id); refuse a different fingerprint."""
         if not RUN_ID.fullmatch(run_id):
-            raise OrlError(f"run id {run_id!r}: use letters, digits, '.', '_' or '-'")
+            raise OrlError(
+                f"run id {run_id!r}: start with a letter or digit, then use letters, digits, "
+                "'.', '_' or '-' (e.g. --run-id seed8)"
+            )
         m = self.manifest()
         key = f"{spec.name}/{run_id}"
         have = m["experiments"].get(key)
@@ -111,13 +120,18 @@ class ResultStore:
         return self.task_dir(spec.name, run_id) / f"d{d}-n{n}-r{r}.parquet"
 
     def done(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
-        """Keys of finished tasks; a file that is not readable Parquet is a one-line error."""
+        """Keys of finished tasks; a file that cannot be read whole is a one-line error.
+
+        Every file is read completely (about 2 ms each), so a damaged task stops the run before
+        it computes anything rather than surfacing later in ``orl report``; it is never
+        recomputed over, since that would delete the user's file.
+        """
         out = set()
         for path in sorted(self.task_dir(spec.name, run_id).glob("*.parquet")):
             match = TASK_FILE.fullmatch(path.name)
             if not match:
                 continue
-            _check_file(path)
+            _read_task_file(path)
             out.add(tuple(int(x) for x in match.groups()))
         return out
 
@@ -138,53 +152,117 @@ class ResultStore:
             raise OrlError(
                 f"{self.root} holds no results: run 'orl run SPEC --results {self.root}'"
             )
-        tables = []
-        for p in files:
-            _check_file(p)
-            tables.append(pq.read_table(p, schema=SCHEMA))
-        df = pa.concat_tables(tables).to_pandas()
+        df = pa.concat_tables([_read_task_file(p) for p in files]).to_pandas()
         keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
         return df.sort_values(keys, kind="stable").reset_index(drop=True)
 
     def summary(self) -> list[dict]:
-        """Per (experiment, run id): tasks done/total, methods, fingerprint."""
+        """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files.
+
+        A task counts as done only if its footer reads and has the SCHEMA columns (cheap: the
+        footer only); the others are listed under ``unusable`` with what is wrong.
+        """
         rows = []
         for key, entry in sorted(self.manifest()["experiments"].items()):
             name, run_id = key.split("/", 1)
             spec = entry["spec"]
             total = len(spec["obs_dims"]) * len(spec["ns"]) * spec["runs"]
-            files = [
+            files = sorted(
                 p
                 for p in self.task_dir(name, run_id).glob("*.parquet")
                 if TASK_FILE.fullmatch(p.name)
-            ]
+            )
+            problems = [_bad_file_message(p, q) for p in files if (q := _footer_problem(p))]
             rows.append(
                 {
                     "experiment": name,
                     "run_id": run_id,
-                    "done": len(files),
+                    "done": len(files) - len(problems),
                     "total": total,
                     "methods": spec["methods"],
                     "fingerprint": entry["fingerprint"],
+                    "unusable": problems,
                 }
             )
         return rows
 
 
-def _check_file(path: Path) -> None:
+def _footer_problem(path: Path) -> str | None:
+    """What is wrong with a task file's footer (unreadable, SCHEMA columns missing or of
+    another type), or None; reads the footer only."""
     try:
-        meta = pq.read_metadata(path)
-    except (pa.ArrowException, OSError):
-        raise OrlError(
-            f"{path} is corrupt (not readable Parquet): delete it and run again "
-            "to recompute that task; nothing else is lost"
-        ) from None
-    if not set(SCHEMA.names) <= set(meta.schema.names):
-        raise OrlError(f"{path} is not an orl result file (columns differ): move it away")
+        schema = pq.read_schema(path)
+    except READ_ERRORS:
+        return "corrupt (not readable Parquet)"
+    for field in SCHEMA:
+        i = schema.get_field_index(field.name)  # -1 if missing or duplicated
+        if i < 0:
+            return f"not an orl result file (no column {field.name!r})"
+        if schema.field(i).type != field.type:
+            got = schema.field(i).type
+            return f"not an orl result file (column {field.name!r} is {got}, not {field.type})"
+    return None
+
+
+def _bad_file_message(path: Path, problem: str) -> str:
+    return (
+        f"{path} is {problem}: move it away or delete it, then rerun 'orl run' to recompute "
+        "that task; nothing else is lost"
+    )
+
+
+def _read_task_file(path: Path) -> pa.Table:
+    """A task file's rows; any Arrow or OS error is a one-line OrlError naming file and fix."""
+    problem = _footer_problem(path)
+    if problem is None:
+        try:
+            table = pq.read_table(path, schema=SCHEMA)
+            table.validate(full=True)  # bad offsets or UTF-8 would only fail later, in pandas
+            return table
+        except READ_ERRORS:
+            problem = "damaged (its data cannot be read)"
+    raise OrlError(_bad_file_message(path, problem))
+
+
+def _manifest_problem(m) -> str | None:
+    """What is wrong with the shape of a parsed manifest, or None."""
+    if not isinstance(m, dict):
+        return "not a JSON object"
+    version = m.get("schema_version", STORE_VERSION)  # a missing version is accepted
+    if isinstance(version, bool) or not isinstance(version, int):
+        return "'schema_version' is not an integer"
+    if not isinstance(m.get("experiments"), dict):
+        return "'experiments' is not an object"
+    for key, entry in m["experiments"].items():
+        problem = _entry_problem(key, entry)
+        if problem:
+            return f"experiment {key!r}: {problem}"
+    return None
+
+
+def _entry_problem(key: str, entry) -> str | None:
+    """The fields of one manifest entry that open() and summary() rely on."""
+    name, _, run_id = key.partition("/")
+    if not is_valid_name(name) or not RUN_ID.fullmatch(run_id):
+        return "the key is not '<experiment>/<run id>'"
+    if not isinstance(entry, dict) or not isinstance(entry.get("fingerprint"), str):
+        return "no 'fingerprint' string"
+    spec = entry.get("spec")
+    if not isinstance(spec, dict):
+        return "no 'spec' object"
+    for field in ("obs_dims", "ns", "methods"):
+        if not isinstance(spec.get(field), list):
+            return f"'spec.{field}' is not a list"
+    if isinstance(spec.get("runs"), bool) or not isinstance(spec.get("runs"), int):
+        return "'spec.runs' is not an integer"
+    return None
 
 
 def _write_json_atomic(path: Path, obj) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=2)
-    os.replace(tmp, path)
+    fd, tmp = mkstemp_beside(path)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(obj, fh, indent=2)
+        os.replace(tmp, path)
+    finally:  # gone after a successful replace; after a failure it must not be left behind
+        Path(tmp).unlink(missing_ok=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import re
 import shutil
 import subprocess
@@ -12,6 +14,7 @@ import pytest
 from scipy import stats
 from typer.testing import CliRunner
 
+from orl_cli import datasets
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec
@@ -367,6 +370,17 @@ def test_terminal_text_marks_bold_cells():
     assert "Bold (and *)" in text
 
 
+def test_terminal_marks_the_bold_note_when_the_optimal_value_note_comes_first():
+    df = frame("x", "value", {("A", 10): [0.9, 0.91, 0.92], ("B", 10): [0.5, 0.51, 0.53]})
+    df.loc[df.run == 0, "optimal_value"] = 0.95  # differs within N = 10: a note goes first
+    df.loc[df.run != 0, "optimal_value"] = 0.96
+    (table,) = build_tables(df)
+    assert table.notes[0].startswith("The optimal value differs")
+    text = render([table], "terminal")
+    assert "Bold (and *): the best method" in text and "\nBold:" not in text
+    assert re.search(r"A +0\.910 ± 0\.010\*$", text, re.M)
+
+
 def test_render_is_deterministic_whatever_the_row_order():
     df = paper2d_frame()
     a = render(build_tables(df, bootstrap=True, paper=load_published()), "md")
@@ -463,3 +477,36 @@ def test_cli_report_bad_stores_and_csv(tmp_path, tiny_store):
     res = invoke("report", tiny_store, "--paper", bad)
     assert res.exit_code == 2 and "missing column" in res.stderr
     assert res.stderr.count("\n") == 1
+
+
+@pytest.fixture
+def umask_027():
+    """A known umask (0o027, so 0o640 files), whatever the test environment's is."""
+    forget = getattr(datasets, "_umask", None)  # orl reads the umask once: forget it
+    forget = forget.cache_clear if forget else lambda: None
+    old = os.umask(0o027)
+    forget()
+    yield 0o666 & ~0o027
+    os.umask(old)
+    forget()
+
+
+def test_report_and_figure_files_get_the_umask_permissions(tiny_store, tmp_path, umask_027):
+    out = tmp_path / "t.md"
+    assert invoke("report", tiny_store, "--format", "md", "--out", out).exit_code == 0
+    assert out.stat().st_mode & 0o777 == umask_027
+    res = invoke("figures", tiny_store, "--out", tmp_path / "figs")
+    assert res.exit_code == 0, res.stderr
+    figures = list((tmp_path / "figs").iterdir())
+    assert figures and all(f.stat().st_mode & 0o777 == umask_027 for f in figures)
+
+
+def test_failed_report_write_is_one_line_and_leaves_no_temp_file(tiny_store, tmp_path, monkeypatch):
+    def disk_full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "replace", disk_full)
+    res = invoke("report", tiny_store, "--format", "md", "--out", tmp_path / "t.md")
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1
+    assert "cannot write" in res.stderr and "No space left" in res.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import json
 import os
 import signal
 import subprocess
@@ -10,9 +12,12 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from orl_cli import datasets
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec, method_seed, shipped_specs
@@ -227,6 +232,23 @@ def test_unwritable_results_directory(spec_file, tmp_path):
         (("runs = 3", "runs = 3\nobs_kind = 'photo'"), "'obs_kind'"),
         (("runs = 3", "runs = 3\nlayout = 'nowhere.txt'"), "not found"),
         (("runs = 3", "runs = [3"), "not valid TOML"),
+        (('metrics = ["kl", "value"]', "metrics = 1"), "'metrics'"),
+        (("runs = 3", "runs = 3\nlayout_seed = 'a'"), "'layout_seed'"),
+        (("runs = 3", "runs = 3\nlayout_seed = 1.5"), "'layout_seed'"),
+        (("runs = 3", "runs = 3\nlayout_seed = -1\nrandom_size = 7"), "'layout_seed'"),
+        (("runs = 3", "runs = 3\ngamma = 'x'"), "'gamma'"),
+        (("runs = 3", "runs = 3\nfail_slippery = 'x'"), "'fail_slippery'"),
+        (("runs = 3", "runs = 3\nfail_normal = 'x'"), "'fail_normal'"),
+        (("runs = 3", "runs = 3\nrandom_size = 7.5"), "'random_size'"),
+        (("runs = 3", "runs = 3\nrandom_size = '7'"), "'random_size'"),
+        (("runs = 3", "runs = 3\ndescription = 3"), "'description'"),
+        # TOML booleans are Python ints: they must not pass as numbers
+        (("runs = 3", "runs = true"), "'runs'"),
+        (("base_seed = 7", "base_seed = true"), "'base_seed'"),
+        (("ns = [20, 40]", "ns = [20, true]"), "'ns'"),
+        (("runs = 3", "runs = 3\nlayout_seed = false"), "'layout_seed'"),
+        (("runs = 3", "runs = 3\ngamma = false"), "'gamma'"),
+        (("runs = 3", "runs = 3\nrandom_size = true"), "'random_size'"),
     ],
 )
 def test_spec_validation_errors(tmp_path, change, message):
@@ -283,3 +305,132 @@ def test_store_files_are_under_task_names(spec_file, tmp_path):
     )
     assert names[0] == "tiny/main/d2-n20-r0.parquet" and len(names) == 4
     assert os.path.exists(tmp_path / "s" / "manifest.json")
+
+
+# --- bad input found by the documentation pass ----------------------------------------------
+def _invoke(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def _one_line_error(res, *needles):
+    assert res.exit_code == 2, (res.exit_code, res.output, res.exception)
+    assert res.stderr.startswith("error: ") and res.stderr.count("\n") == 1, res.stderr
+    for needle in needles:
+        assert str(needle) in res.stderr
+
+
+@pytest.mark.parametrize("run_id", ["..", ".", ".hidden", "-x", "_x", "a/b", ""])
+def test_run_id_must_start_with_a_letter_or_digit(spec_file, tmp_path, run_id):
+    res = _invoke("run", spec_file, "--results", tmp_path / "s", f"--run-id={run_id}", "-q")
+    _one_line_error(res, "run id", "letter or digit")
+    assert not (tmp_path / "s").exists()
+    assert not list(tmp_path.rglob("*.parquet"))
+
+
+def _damage(path: Path, how: str) -> None:
+    if how == "truncated":
+        path.write_bytes(path.read_bytes()[:-200])
+    elif how == "data pages":  # the footer stays valid; the first column chunk is garbage
+        col = pq.read_metadata(path).row_group(0).column(0)
+        data = bytearray(path.read_bytes())
+        start = col.data_page_offset
+        data[start : start + col.total_compressed_size] = b"\xab" * col.total_compressed_size
+        path.write_bytes(bytes(data))
+        pq.read_metadata(path)
+    else:  # a SCHEMA column of another type
+        table = pq.read_table(path)
+        i = table.schema.get_field_index("kl")
+        pq.write_table(table.set_column(i, "kl", table["kl"].cast(pa.string())), path)
+
+
+@pytest.mark.parametrize("how", ["truncated", "data pages", "wrong type"])
+def test_damaged_task_file_is_a_one_line_error_and_never_done(spec_file, tmp_path, how):
+    store = tmp_path / "s"
+    run_sweep(load_spec(spec_file).with_runs(1), ResultStore(store))
+    files = sorted(store.rglob("*.parquet"))
+    _damage(files[0], how)
+    damaged = files[0].read_bytes()
+    res = _invoke("run", spec_file, "--results", store, "--runs", "1", "-q")
+    _one_line_error(res, files[0], "rerun 'orl run'")
+    res = _invoke("report", store)
+    _one_line_error(res, files[0], "move it away")
+    res = _invoke("results", store, "--json")
+    assert res.exit_code == 0 and "Traceback" not in res.output
+    # orl results only reads footers: damaged data pages pass there, orl run catches them
+    if how != "data pages":
+        assert json.loads(res.stdout)[0]["done"] == 3
+        assert str(files[0]) in res.stderr and "warning" in res.stderr
+    # nothing deleted or rewritten behind the user's back
+    assert all(f.exists() for f in files) and files[0].read_bytes() == damaged
+    files[0].unlink()
+    rep = run_sweep(load_spec(spec_file).with_runs(1), ResultStore(store))
+    assert (rep.computed, rep.skipped) == (1, 3)
+
+
+def _edit_manifest(m: dict, how: str) -> None:
+    entry = m["experiments"]["tiny/main"]
+    if how == "version string":
+        m["schema_version"] = "1"
+    elif how == "experiments list":
+        m["experiments"] = []
+    elif how == "no fingerprint":
+        del entry["fingerprint"]
+    elif how == "runs string":
+        entry["spec"]["runs"] = "3"
+    elif how == "spec list":
+        entry["spec"] = []
+    else:  # a key that would point outside the store
+        m["experiments"]["tiny/.."] = m["experiments"].pop("tiny/main")
+
+
+@pytest.mark.parametrize(
+    "how",
+    ["version string", "experiments list", "no fingerprint", "runs string", "spec list", "key"],
+)
+def test_manifest_of_the_wrong_shape_is_a_one_line_error(spec_file, tmp_path, how):
+    store = tmp_path / "s"
+    run_sweep(load_spec(spec_file).with_runs(1), ResultStore(store))
+    manifest = store / "manifest.json"
+    m = json.loads(manifest.read_text())
+    _edit_manifest(m, how)
+    manifest.write_text(json.dumps(m))
+    before = manifest.read_text()
+    for args in (["run", spec_file, "--results", store, "-q"], ["results", store]):
+        _one_line_error(_invoke(*args), manifest, "corrupt store manifest", "move it away")
+    assert manifest.read_text() == before
+
+
+def test_failed_manifest_write_leaves_no_temp_file(spec_file, tmp_path, monkeypatch):
+    spec = load_spec(spec_file).with_runs(1)
+    store = ResultStore(tmp_path / "s")
+    store.open(spec)
+    before = store.manifest_path.read_text()
+
+    def disk_full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(json, "dump", disk_full)
+    with pytest.raises(OrlError, match="cannot write results"):
+        store.open(spec, run_id="other")
+    assert not list((tmp_path / "s").glob(".*.tmp"))
+    assert store.manifest_path.read_text() == before
+
+
+@pytest.fixture
+def umask_027():
+    """A known umask (0o027, so 0o640 files), whatever the test environment's is."""
+    forget = getattr(datasets, "_umask", None)  # orl reads the umask once: forget it
+    forget = forget.cache_clear if forget else lambda: None
+    old = os.umask(0o027)
+    forget()
+    yield 0o666 & ~0o027
+    os.umask(old)
+    forget()
+
+
+def test_written_files_get_the_umask_permissions(spec_file, tmp_path, umask_027):
+    run_sweep(load_spec(spec_file).with_runs(1), ResultStore(tmp_path / "s"))
+    written = [tmp_path / "s" / "manifest.json", *(tmp_path / "s").rglob("*.parquet")]
+    assert len(written) == 5
+    for path in written:
+        assert path.stat().st_mode & 0o777 == umask_027, path
