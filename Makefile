@@ -31,10 +31,7 @@ format: install
 # then the tables (Markdown + LaTeX, beside the published numbers) and the figures.
 reproduce: install
 	$(BIN)/orl world show
-	$(BIN)/orl run paper-2d --results $(RESULTS) --jobs $(JOBS)
-	$(BIN)/orl run paper-10d --results $(RESULTS) --jobs $(JOBS)
-	$(BIN)/orl run fig3a --results $(RESULTS) --jobs $(JOBS)
-	$(BIN)/orl run fig3b --results $(RESULTS) --jobs $(JOBS)
+	$(BIN)/orl run paper-2d paper-10d fig3a fig3b --results $(RESULTS) --jobs $(JOBS)
 	$(BIN)/orl report $(RESULTS) --format md --out $(RESULTS)/report.md
 	$(BIN)/orl report $(RESULTS) --format latex --out $(RESULTS)/report.tex
 	$(BIN)/orl figures $(RESULTS) --out $(RESULTS)

@@ -159,10 +159,7 @@ def world_random(
     if out_file is None:
         sys.stdout.write(text)
         return
-    try:
-        out_file.write_text(text)
-    except OSError as exc:
-        raise OrlError(f"cannot write {out_file}: {exc.strerror}") from None
+    _write_text_atomic(out_file, text)
     err.print(f"wrote {out_file}")
 
 
@@ -283,7 +280,9 @@ def evaluate(
 @app.command("run")
 @user_errors
 def run(
-    spec: str = typer.Argument(None, help="Spec file or shipped name (see --list)."),
+    specs: list[str] = typer.Argument(
+        None, help="Spec files or shipped names (see --list), run one after another."
+    ),
     results: Path = typer.Option(Path("results/paper"), help="Result store directory."),
     runs: int | None = typer.Option(None, help="Override the spec's run count (quick looks)."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Parallel workers."),
@@ -295,16 +294,16 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     list_specs: bool = typer.Option(False, "--list", help="List the shipped specs and exit."),
 ):
-    """Run an experiment sweep into a resumable Parquet result store.
+    """Run experiment sweeps into a resumable Parquet result store.
 
     One task = (obs_dim, N, run): one dataset, every method fitted and evaluated. Finished
-    tasks are never recomputed: rerun the same command to resume after Ctrl-C.
+    tasks are never recomputed: rerun the same command to resume after Ctrl-C. Several specs
+    run one after another in one process (the workers stay warm between them).
 
-    Example: orl run paper-2d --results results/paper --jobs 2
+    Example: orl run paper-2d paper-10d fig3a fig3b --results results/paper --jobs 2
     """
     from .experiments import load_spec, shipped_specs
     from .store import ResultStore
-    from .sweep import SweepInterrupted, run_sweep
 
     if list_specs:
         for path in shipped_specs():
@@ -315,10 +314,27 @@ def run(
                 highlight=False,
             )
         return
-    if spec is None:
+    if not specs:
         raise OrlError("give a spec (file or shipped name), or --list to see them")
-    sp = load_spec(spec).with_runs(runs)
+    sweeps = [load_spec(name).with_runs(runs) for name in specs]  # all valid before any runs
     store = ResultStore(results)
+    for sp in sweeps:
+        _run_one(
+            sp,
+            store,
+            results,
+            quiet,
+            run_id=run_id,
+            jobs=jobs,
+            backend=backend,
+            scheduler=scheduler,
+        )
+
+
+def _run_one(sp, store, results, quiet, **options):
+    """One spec's sweep with its progress bar; Ctrl-C exits 130 saying how to resume."""
+    from .sweep import SweepInterrupted, run_sweep
+
     progress, bar = _progress(quiet, sp.name)
     t0 = time.perf_counter()
     try:
@@ -326,19 +342,16 @@ def run(
             rep = run_sweep(
                 sp,
                 store,
-                run_id=run_id,
-                jobs=jobs,
-                backend=backend,
-                scheduler=scheduler,
                 on_start=lambda total, skipped: progress.update(
                     bar, total=total, completed=skipped
                 ),
                 on_task=lambda key: _tick(progress, bar, t0),
+                **options,
             )
     except SweepInterrupted as exc:
         r = exc.report
         err.print(
-            f"interrupted: {r.skipped + r.computed}/{r.total} tasks are stored in "
+            f"interrupted: {r.skipped + r.computed}/{r.total} tasks of {sp.name} are stored in "
             f"{results}; run the same command again to resume"
         )
         raise typer.Exit(130) from None

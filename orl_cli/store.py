@@ -131,7 +131,13 @@ class ResultStore:
             match = TASK_FILE.fullmatch(path.name)
             if not match:
                 continue
-            _read_task_file(path)
+            prints = set(_read_task_file(path).column("spec_fingerprint").to_pylist())
+            if prints != {spec.fingerprint}:  # e.g. files kept after a manifest was moved away
+                raise OrlError(
+                    f"{path} holds results of spec fingerprint "
+                    f"{', '.join(sorted(map(str, prints)))}, this spec has {spec.fingerprint}: "
+                    "use another --results directory or --run-id NEW to keep both"
+                )
             out.add(tuple(int(x) for x in match.groups()))
         return out
 

@@ -146,7 +146,14 @@ def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
         str(store),
         "--quiet",
     ]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    # a child of a shell without job control inherits SIGINT ignored: restore it, or the
+    # signal would be lost and the run would finish (the vacuous branch below)
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 60
     while time.time() < deadline and len(list(store.rglob("*.parquet"))) < 2:
         time.sleep(0.05)
@@ -165,6 +172,22 @@ def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
     full = tmp_path / "full"
     run_sweep(load_spec(spec_file), ResultStore(full))
     pd.testing.assert_frame_equal(_rows(full), _rows(store))
+
+
+def test_task_files_of_another_spec_are_refused_even_without_the_manifest(spec_file, tmp_path):
+    """After a corrupt manifest is moved away (as its error says), old task files must not be
+    taken as done under a changed spec: their spec_fingerprint column is checked."""
+    spec = load_spec(spec_file).with_runs(1)
+    run_sweep(spec, ResultStore(tmp_path / "s"))
+    before = _rows(tmp_path / "s")
+    (tmp_path / "s" / "manifest.json").unlink()
+    changed = tmp_path / "tiny2.toml"
+    changed.write_text(FAST_SPEC.replace("base_seed = 7", "base_seed = 8"))
+    spec2 = load_spec(changed).with_runs(1)
+    with pytest.raises(OrlError, match="--run-id") as exc:
+        run_sweep(spec2, ResultStore(tmp_path / "s"))
+    assert spec.fingerprint in str(exc.value) and spec2.fingerprint in str(exc.value)
+    pd.testing.assert_frame_equal(before, _rows(tmp_path / "s"))
 
 
 def test_another_fingerprint_is_refused_unless_a_new_run_id(spec_file, tmp_path):
@@ -279,6 +302,24 @@ def test_cli_run_list_results_and_bad_backend(spec_file, tmp_path):
     assert res.exit_code == 2 and "unknown backend" in res.stderr
     res = runner.invoke(app, ["results", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "not a result store" in res.stderr
+
+
+def test_cli_run_several_specs_in_one_command(spec_file, tmp_path):
+    other = tmp_path / "tiny-b.toml"
+    other.write_text(FAST_SPEC.replace('name = "tiny"', 'name = "tiny-b"'))
+    store = tmp_path / "s"
+    args = ["run", str(spec_file), str(other), "--results", str(store), "--runs", "1", "-q"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert "tiny: 4 tasks computed" in res.stderr and "tiny-b: 4 tasks computed" in res.stderr
+    one = tmp_path / "one"
+    CliRunner().invoke(app, ["run", str(other), "--results", str(one), "--runs", "1", "-q"])
+    pd.testing.assert_frame_equal(
+        _rows(store).query("experiment == 'tiny-b'").reset_index(drop=True), _rows(one)
+    )
+    # a bad spec anywhere in the list stops before anything runs
+    res = CliRunner().invoke(app, ["run", str(spec_file), "nope", "--results", str(tmp_path / "x")])
+    assert res.exit_code == 2 and not (tmp_path / "x").exists()
 
 
 def test_dask_missing_extra_says_how_to_install(spec_file, tmp_path, monkeypatch):
