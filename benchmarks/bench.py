@@ -99,6 +99,15 @@ def chosen(est):
     return {k: float(v) for k, v in p.items()}
 
 
+def gridsearch_comp(rkw, seed):
+    """GridSearchCV over orl's ComponentModel with ComponentCV's grid, folds and tie order."""
+    from sklearn.model_selection import GridSearchCV, KFold
+
+    grid = {"n_components": [1, 2, 3], "reg": [1.0, 1e-1, 1e-3]}
+    cv = KFold(5, shuffle=True, random_state=seed)
+    return GridSearchCV(ComponentModel(**rkw), grid, cv=cv, error_score="raise")
+
+
 def limits(threads: int):
     return threadpool_limits(limits=threads) if threads > 0 else contextlib.nullcontext()
 
@@ -137,6 +146,9 @@ def run_bench(args):
             nrep,
         ),
         ("Comp(CV)", lambda: ComponentCV(**rkw), "naive_cv", 1),
+        # the same selection driven by scikit-learn over orl's own Comp(M): 45 fold fits plus
+        # a refit, one after another; the batched ComponentCV exists because of this row
+        ("Comp(CV) by GridSearchCV", lambda: gridsearch_comp(rkw, args.seed), None, 0),
         ("Sim(CV)", lambda: SimilarityCV(**rkw), "sklearn_sim_cv", nrep),
     ]
     rows, ours_tables = [], {}
@@ -238,7 +250,7 @@ def print_table(rows, args):
             f"{fmt(r.get('abs_dkl'), '10.1e')}"
         )
     for r in rows:
-        if r.get("chosen_ours") and r["method"].endswith("(CV)"):
+        if r.get("chosen_ours") and "(CV)" in r["method"]:
             print(
                 f"  {r['method']} chosen: ours {r['chosen_ours']}"
                 + (f", naive {r['chosen_naive']}" if "chosen_naive" in r else "")
