@@ -318,6 +318,8 @@ def run(
         raise OrlError("give a spec (file or shipped name), or --list to see them")
     sweeps = [load_spec(name).with_runs(runs) for name in specs]  # all valid before any runs
     store = ResultStore(results)
+    for sp in sweeps:  # a store problem of a later spec must not wait for the earlier sweeps
+        store.check(sp, run_id)
     for sp in sweeps:
         _run_one(
             sp,
@@ -430,22 +432,12 @@ def results_summary(
 
 
 def _write_text_atomic(path: Path, text: str) -> None:
-    import os
-
-    from .datasets import mkstemp_beside
+    from .datasets import write_text_atomic
 
     try:
-        fd, tmp = mkstemp_beside(path)
+        write_text_atomic(path, text)
     except OSError as exc:
         raise OrlError(f"cannot write {path}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
-    finally:  # gone after a successful replace; after a failure it must not be left behind
-        Path(tmp).unlink(missing_ok=True)
 
 
 @app.command("report")

@@ -134,6 +134,19 @@ def mkstemp_beside(path: Path) -> tuple[int, str]:
     return fd, tmp
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a text file through a temporary file beside it and os.replace (OSError on
+    failure, with no temporary file left behind)."""
+    path = Path(path)
+    fd, tmp = mkstemp_beside(path)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:  # gone after a successful replace; after a failure it must not be left behind
+        Path(tmp).unlink(missing_ok=True)
+
+
 def write_parquet_atomic(table: pa.Table, path: Path, kind: str) -> None:
     """Write a Parquet file through a temporary file in the same directory and os.replace."""
     path = Path(path)
@@ -178,9 +191,7 @@ def save_dataset(ds: Dataset, out: str | Path) -> Path:
         write_parquet_atomic(trans, out / "transitions.parquet", "transitions")
         write_parquet_atomic(pa.table(obs), out / "observations.parquet", "observations")
         write_parquet_atomic(regions, out / "regions.parquet", "regions")
-        tmp = out / ".world.json.tmp"
-        tmp.write_text(json.dumps(w.to_dict(), indent=2) + "\n")
-        os.replace(tmp, out / "world.json")
+        write_text_atomic(out / "world.json", json.dumps(w.to_dict(), indent=2) + "\n")
     except OSError as exc:
         raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
     return out

@@ -10,7 +10,6 @@ file; a task whose file exists is done and is never recomputed.
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .datasets import mkstemp_beside, write_parquet_atomic
+from .datasets import write_parquet_atomic, write_text_atomic
 from .errors import OrlError
 from .experiments import Spec, is_valid_name
 
@@ -87,22 +86,36 @@ class ResultStore:
     def task_dir(self, experiment: str, run_id: str) -> Path:
         return self.root / experiment / run_id
 
-    def open(self, spec: Spec, run_id: str = "main") -> None:
-        """Register the spec under (experiment, run_id); refuse a different fingerprint."""
+    def check(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
+        """Everything ``open`` refuses, without writing: the run id, the manifest's fingerprint
+        and every task file (``done``). Returns the finished task keys."""
+        self._check_fingerprint(spec, run_id)
+        return self.done(spec, run_id)
+
+    def _check_fingerprint(self, spec: Spec, run_id: str) -> dict | None:
+        """The manifest entry of (experiment, run_id), if any; refuse another fingerprint."""
         if not RUN_ID.fullmatch(run_id):
             raise OrlError(
                 f"run id {run_id!r}: start with a letter or digit, then use letters, digits, "
                 "'.', '_' or '-' (e.g. --run-id seed8)"
             )
-        m = self.manifest()
         key = f"{spec.name}/{run_id}"
-        have = m["experiments"].get(key)
+        have = self.manifest()["experiments"].get(key)
         if have and have["fingerprint"] != spec.fingerprint:
             raise OrlError(
                 f"{self.root} holds {key} results of spec fingerprint {have['fingerprint']}, "
                 f"this spec has {spec.fingerprint}: use another --results directory or "
                 f"--run-id NEW to keep both"
             )
+        return have
+
+    def open(self, spec: Spec, run_id: str = "main") -> None:
+        """Register the spec under (experiment, run_id) once ``check`` found nothing against
+        it (so a refused run leaves the manifest as it was)."""
+        self.check(spec, run_id)
+        m = self.manifest()
+        key = f"{spec.name}/{run_id}"
+        have = m["experiments"].get(key)
         try:
             self.task_dir(spec.name, run_id).mkdir(parents=True, exist_ok=True)
             for stale in self.task_dir(spec.name, run_id).glob(".*.tmp"):
@@ -132,6 +145,8 @@ class ResultStore:
             if not match:
                 continue
             prints = set(_read_task_file(path).column("spec_fingerprint").to_pylist())
+            if not prints:
+                raise OrlError(_bad_file_message(path, "empty (no result rows)"))
             if prints != {spec.fingerprint}:  # e.g. files kept after a manifest was moved away
                 raise OrlError(
                     f"{path} holds results of spec fingerprint "
@@ -265,10 +280,4 @@ def _entry_problem(key: str, entry) -> str | None:
 
 
 def _write_json_atomic(path: Path, obj) -> None:
-    fd, tmp = mkstemp_beside(path)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2)
-        os.replace(tmp, path)
-    finally:  # gone after a successful replace; after a failure it must not be left behind
-        Path(tmp).unlink(missing_ok=True)
+    write_text_atomic(path, json.dumps(obj, indent=2))

@@ -21,8 +21,14 @@ def results_block() -> str:
     return m.group(1)
 
 
+def tables_block() -> str:
+    m = re.search(r"<!-- TABLES[^>]*-->(.*)<!-- /TABLES -->", results_block(), re.S)
+    assert m, "README.md lost its <!-- TABLES ... --> ... <!-- /TABLES --> block"
+    return m.group(1)
+
+
 def test_readme_tables_are_the_committed_report():
-    rows = table_rows(results_block())
+    rows = table_rows(tables_block())
     report_rows = set(table_rows(REPORT.read_text(encoding="utf-8")))
     assert len(rows) >= 4 * 6, "the README should show Tables 1-4"
     stale = [r for r in rows if r not in report_rows]
@@ -30,7 +36,7 @@ def test_readme_tables_are_the_committed_report():
 
 
 def test_readme_tables_cover_the_four_paper_tables():
-    block = results_block()
+    block = tables_block()
     for n in (1, 2, 3, 4):
         assert f"Table {n}:" in block
 

@@ -188,6 +188,9 @@ def test_task_files_of_another_spec_are_refused_even_without_the_manifest(spec_f
         run_sweep(spec2, ResultStore(tmp_path / "s"))
     assert spec.fingerprint in str(exc.value) and spec2.fingerprint in str(exc.value)
     pd.testing.assert_frame_equal(before, _rows(tmp_path / "s"))
+    # the refused run registered nothing, so the original spec still resumes
+    assert not (tmp_path / "s" / "manifest.json").exists()
+    assert run_sweep(spec, ResultStore(tmp_path / "s")).skipped == 4
 
 
 def test_another_fingerprint_is_refused_unless_a_new_run_id(spec_file, tmp_path):
@@ -317,6 +320,15 @@ def test_cli_run_several_specs_in_one_command(spec_file, tmp_path):
     pd.testing.assert_frame_equal(
         _rows(store).query("experiment == 'tiny-b'").reset_index(drop=True), _rows(one)
     )
+    # a store problem of the second spec is found before the first one runs
+    changed = tmp_path / "tiny-b2.toml"
+    changed.write_text(other.read_text().replace("base_seed = 7", "base_seed = 8"))
+    fresh = tmp_path / "fresh"
+    res = CliRunner().invoke(app, ["run", str(spec_file), str(changed), "--results", str(fresh)])
+    tiny_files = sorted((store / "tiny" / "main").glob("*.parquet"))
+    res2 = CliRunner().invoke(app, ["run", str(spec_file), str(changed), "--results", str(store)])
+    assert res.exit_code == 0 and res2.exit_code == 2 and "fingerprint" in res2.stderr
+    assert sorted((store / "tiny" / "main").glob("*.parquet")) == tiny_files  # tiny never ran
     # a bad spec anywhere in the list stops before anything runs
     res = CliRunner().invoke(app, ["run", str(spec_file), "nope", "--results", str(tmp_path / "x")])
     assert res.exit_code == 2 and not (tmp_path / "x").exists()
@@ -450,7 +462,7 @@ def test_failed_manifest_write_leaves_no_temp_file(spec_file, tmp_path, monkeypa
     def disk_full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(json, "dump", disk_full)
+    monkeypatch.setattr(os, "replace", disk_full)  # after the temp file is written
     with pytest.raises(OrlError, match="cannot write results"):
         store.open(spec, run_id="other")
     assert not list((tmp_path / "s").glob(".*.tmp"))
