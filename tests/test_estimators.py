@@ -765,3 +765,30 @@ def test_parse_method_errors(name, word):
         parse_method(name)
     assert "\n" not in str(info.value)
     assert repr(name) in str(info.value)
+
+
+@pytest.mark.parametrize("offset, reg", [(1e4, 0.0), (1e5, 1e-6), (1e6, 1e-4)])
+def test_badly_scaled_observations_do_not_break_the_gating_newton_step(offset, reg):
+    """A large common offset makes the gating Hessian huge and near singular: the ridge is
+    relative to its scale, and a singular system falls back to the bound step."""
+    ds = dataset(n=2000, seed=3)
+    est = ComponentModel(ds.observations + offset, 4, reg=reg, n_init=3, random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        table = est.fit(ds.X, ds.y).transition_table()
+    assert np.isfinite(est.lower_bound_) and np.all(table > 0)
+    np.testing.assert_allclose(table.sum(axis=-1), 1.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("max_iter", [2, 7, 100])
+def test_reported_posterior_and_bound_belong_to_the_returned_parameters(max_iter):
+    """Stopped at max_iter or converged, the posterior (and so the objective and the choice of
+    restart) is the E-step of the returned beta and gating, not of the step before."""
+    ds = dataset(n=200, seed=2)
+    U = len(ds.observations)
+    counts = task_counts(ds.X[:, 0], ds.X[:, 1], ds.y, ds.regions.n_tasks)[:U].reshape(1, U, -1)
+    res = components.em_fit(counts, ds.observations, 3, [1e-3], n_init=3, seed=0, max_iter=max_iter)
+    joint = np.log(res.beta[0, 0]) @ counts[0].T + res.log_gate[0, 0]  # (M, U)
+    seen = counts[0].sum(-1) > 0
+    post = np.exp(joint - logsumexp(joint, axis=0))
+    np.testing.assert_allclose(res.posterior[0, 0][:, seen], post[:, seen], atol=1e-10)

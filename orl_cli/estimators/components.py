@@ -118,8 +118,8 @@ def em_fit(
             h = full.obj.copy()
             h[ids] = st.obj
             history.append(h.reshape(F, P))
-        if not st.active.any():
-            break
+        if not st.active.any() or it == max_iter:  # no M-step after the last E-step: the
+            break  # returned parameters are those the objective and posterior were taken at
         if it % SQUAREM_CYCLE == 0:  # two plain EM steps since the last cycle: extrapolate
             squarem_step(st, gate, *snaps)
             snaps = []

@@ -85,9 +85,10 @@ class SoftmaxGating:
 
         The likelihood is unchanged by adding one vector to every alpha_m, and every step
         (Newton or bound) keeps sum_m alpha_m = 0 from the start alpha = 0; so the steps live
-        in that subspace, alpha_M = -sum_{m<M} alpha_m, where the Hessian is nonsingular and
-        (M-1) d square. Its blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are symmetric in m, n
-        and each is X' diag(s) X with x x' symmetric: only the distinct entries are built.
+        in that subspace, alpha_M = -sum_{m<M} alpha_m, where the Hessian is (M-1) d square
+        (nonsingular when reg > 0 and X'WX has full rank; a small ridge covers the rest). Its
+        blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are symmetric in m, n and each is
+        X' diag(s) X with x x' symmetric: only the distinct entries are built.
         """
         K = self.M - 1
         xi, xj = np.triu_indices(d)
@@ -100,10 +101,8 @@ class SoftmaxGating:
         m, i = np.divmod(np.arange(K * d), d)
         src = block_id[m[:, None], m[None, :]] * len(xi) + entry_id[i[:, None], i[None, :]]
         self.h_src = src.ravel()
-        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2) and a tiny ridge: with reg = 0
-        # and separable data the likelihood Hessian alone can be singular
+        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2)
         self.h_pen = np.kron(np.eye(K) + 1.0, self.pen)
-        self.h_ridge = 1e-8 * np.eye(K * d)
 
     def take(self, idx):
         return take(self, idx)
@@ -152,9 +151,16 @@ class SoftmaxGating:
         s -= wp[:, -1:] * (p[:, -1:] - 1.0)
         s[:, bm == bn] += wp[:, :K]
         h = mm(s, self.xx_tri).reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
-        h += self.h_pen * self.reg + self.h_ridge
+        h += self.h_pen * self.reg
+        # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
+        # leaves the likelihood Hessian singular; badly scaled observations make it huge)
+        scale = np.trace(h, axis1=-2, axis2=-1) / (K * d)
+        h += (1e-10 * scale + 1e-12)[:, None, None] * np.eye(K * d)
         g = (grad[:, :K] - grad[:, -1:]).reshape(B, K * d, 1)
-        delta = np.linalg.solve(h, g).reshape(B, K, d)
+        try:
+            delta = np.linalg.solve(h, g).reshape(B, K, d)
+        except np.linalg.LinAlgError:  # still singular somewhere: no Newton step, the bound
+            return alpha.copy()  # step of m_step takes over for every problem
         return alpha + np.concatenate([delta, -delta.sum(axis=1, keepdims=True)], axis=1)
 
     def m_step(self, R, active):
