@@ -10,38 +10,31 @@ scikit-learn's KMeans limits its BLAS the same way inside ``fit``.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import threading
 
+import numpy  # noqa: F401  (numpy's and scipy's BLAS are loaded before the libraries are
+import scipy.linalg  # noqa: F401  looked up, once: a library loaded later would be missed)
 from threadpoolctl import ThreadpoolController
 
 _controller: ThreadpoolController | None = None
 _lock = threading.Lock()
-_depth = 0  # how many callers, in any thread, are inside one_thread()
-_limit = None  # the active threadpoolctl limit, restored when the last caller leaves
 
 
-@contextlib.contextmanager
 def one_thread():
-    """Limit BLAS/OpenMP to one thread while inside (cheap: the libraries are looked up once
-    per process). The limit is process-wide, so it is counted: it starts with the first
-    caller in and ends with the last one out, whichever threads they run in."""
-    global _controller, _depth, _limit
+    """A context manager limiting BLAS/OpenMP to one thread, restoring the previous setting
+    on exit (cheap: the libraries are looked up once per process).
+
+    The setting belongs to the libraries, not to a thread: fits running at the same time in
+    several threads of one process can undo each other's limit on exit (a matter of speed,
+    not of the numbers). Run parallel fits in processes, as ``orl run`` does (loky workers,
+    dask workers with one thread each).
+    """
+    global _controller
     with _lock:
         if _controller is None:
             _controller = ThreadpoolController()
-        if _depth == 0:
-            _limit = _controller.limit(limits=1)
-        _depth += 1
-    try:
-        yield
-    finally:
-        with _lock:
-            _depth -= 1
-            if _depth == 0:
-                _limit.restore_original_limits()
-                _limit = None
+    return _controller.limit(limits=1)
 
 
 def single_threaded(func):

@@ -1,8 +1,6 @@
-"""orl_cli.threads: the one-thread BLAS limit is counted across threads."""
+"""orl_cli.threads: BLAS at one thread inside fits, and the setting restored after."""
 
 from __future__ import annotations
-
-import threading
 
 from threadpoolctl import threadpool_info
 
@@ -13,37 +11,30 @@ def blas_threads() -> set[int]:
     return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
 
 
-def test_limit_holds_until_the_last_of_overlapping_threads_leaves():
-    before = blas_threads()
-    a_in, a_out, b_checked = threading.Event(), threading.Event(), threading.Event()
-    seen = {}
-
-    def a():
-        with one_thread():
-            a_in.set()
-            a_out.wait(10)
-
-    def b():
-        a_in.wait(10)
-        with one_thread():
-            a_out.set()  # a leaves while b is still inside
-            ta.join(10)
-            seen["b inside, a gone"] = blas_threads()
-        b_checked.set()
-
-    ta, tb = threading.Thread(target=a), threading.Thread(target=b)
-    ta.start()
-    tb.start()
-    tb.join(10)
-    assert b_checked.is_set()
-    assert seen["b inside, a gone"] == {1}
-    assert blas_threads() == before  # restored once both have left
-
-
-def test_nested_use_in_one_thread():
+def test_nested_use_restores_the_previous_setting():
     before = blas_threads()
     with one_thread():
         with one_thread():
             assert blas_threads() == {1}
         assert blas_threads() == {1}
     assert blas_threads() == before
+
+
+def test_fit_runs_at_one_blas_thread_and_restores(monkeypatch):
+    from orl_cli.datasets import sample_dataset
+    from orl_cli.estimators import Similarity
+    from orl_cli.worlds import load_world
+
+    ds = sample_dataset(load_world(), 50, 0)
+    seen = []
+    est = Similarity(ds.observations, n_tasks=ds.regions.n_tasks)
+    real = Similarity._estimate
+
+    def spy(self, counts, obs):
+        seen.append(blas_threads())
+        return real(self, counts, obs)
+
+    monkeypatch.setattr(Similarity, "_estimate", spy)
+    before = blas_threads()
+    est.fit(ds.X, ds.y)
+    assert seen == [{1}] and blas_threads() == before
