@@ -9,28 +9,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from conftest import SMALL
-from typer.testing import CliRunner
+from conftest import SMALL, ok, run
 
-from orl_cli.cli import app
 from orl_cli.datasets import load_dataset, sample_dataset, save_dataset
 from orl_cli.estimators import fit_dataset
 from orl_cli.metrics import kl_divergence, policy_value
 from orl_cli.modelfile import read_model
 from orl_cli.regions import RegionMap
 from orl_cli.worlds import N_ACTIONS, N_OUTCOMES, World, random_layout
-
-runner = CliRunner()
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def ok(*args):
-    res = run(*args)
-    assert res.exit_code == 0, (res.stdout, res.stderr, res.exception)
-    return res
 
 
 def fit_json(d, method, out, seed=0):

@@ -6,27 +6,13 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SMALL
-from typer.testing import CliRunner
+from conftest import SMALL, ok, run
 
 from orl_cli import __version__
-from orl_cli.cli import app
 from orl_cli.datasets import load_dataset, sample_dataset, save_dataset
 from orl_cli.metrics import kl_divergence, optimal_value
 from orl_cli.modelfile import write_model
 from orl_cli.worlds import World, random_layout, read_layout
-
-runner = CliRunner()  # click >= 8.2: result.stdout and result.stderr are kept apart
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def ok(*args):
-    res = run(*args)
-    assert res.exit_code == 0, (res.stdout, res.stderr, res.exception)
-    return res
 
 
 def _render(rows):

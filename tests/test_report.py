@@ -14,7 +14,6 @@ import pytest
 from scipy import stats
 from typer.testing import CliRunner
 
-from orl_cli import datasets
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec
@@ -477,18 +476,6 @@ def test_cli_report_bad_stores_and_csv(tmp_path, tiny_store):
     res = invoke("report", tiny_store, "--paper", bad)
     assert res.exit_code == 2 and "missing column" in res.stderr
     assert res.stderr.count("\n") == 1
-
-
-@pytest.fixture
-def umask_027():
-    """A known umask (0o027, so 0o640 files), whatever the test environment's is."""
-    forget = getattr(datasets, "_umask", None)  # orl reads the umask once: forget it
-    forget = forget.cache_clear if forget else lambda: None
-    old = os.umask(0o027)
-    forget()
-    yield 0o666 & ~0o027
-    os.umask(old)
-    forget()
 
 
 def test_report_and_figure_files_get_the_umask_permissions(tiny_store, tmp_path, umask_027):

@@ -17,7 +17,6 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from orl_cli import datasets
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec, method_seed, shipped_specs
@@ -467,18 +466,6 @@ def test_failed_manifest_write_leaves_no_temp_file(spec_file, tmp_path, monkeypa
         store.open(spec, run_id="other")
     assert not list((tmp_path / "s").glob(".*.tmp"))
     assert store.manifest_path.read_text() == before
-
-
-@pytest.fixture
-def umask_027():
-    """A known umask (0o027, so 0o640 files), whatever the test environment's is."""
-    forget = getattr(datasets, "_umask", None)  # orl reads the umask once: forget it
-    forget = forget.cache_clear if forget else lambda: None
-    old = os.umask(0o027)
-    forget()
-    yield 0o666 & ~0o027
-    os.umask(old)
-    forget()
 
 
 def test_written_files_get_the_umask_permissions(spec_file, tmp_path, umask_027):
