@@ -73,6 +73,7 @@ class SoftmaxGating:
         d = self.X.shape[1]
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
+        self.pen_diag = np.diag(self.pen).copy()  # the penalty's diagonal: intercepts free
         self._hessian_layout(d)
         xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
@@ -138,7 +139,7 @@ class SoftmaxGating:
         return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
 
     def _grad(self, alpha, R, p):
-        return mm(self.w * (R - p), self.X) - self.reg * mm(alpha, self.pen)
+        return mm(self.w * (R - p), self.X) - self.reg * (alpha * self.pen_diag)
 
     def _newton(self, alpha, grad, p):
         """alpha + H^{-1} grad with the exact Hessian of Q, in the sum-to-zero coordinates."""
@@ -154,8 +155,8 @@ class SoftmaxGating:
         h += self.h_pen * self.reg
         # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
         # leaves the likelihood Hessian singular; badly scaled observations make it huge)
-        scale = np.trace(h, axis1=-2, axis2=-1) / (K * d)
-        h += (1e-10 * scale + 1e-12)[:, None, None] * np.eye(K * d)
+        diag = h.reshape(B, -1)[:, :: K * d + 1]  # a view of each diagonal
+        diag += (1e-10 / (K * d)) * diag.sum(axis=1, keepdims=True) + 1e-12
         g = (grad[:, :K] - grad[:, -1:]).reshape(B, K * d, 1)
         try:
             delta = np.linalg.solve(h, g).reshape(B, K, d)
