@@ -305,6 +305,36 @@ def profile_component_cv(args, top=25):
     print(s.getvalue())
 
 
+def spread_over_datasets(args, k: int) -> dict:
+    """Our Comp(2) and Comp(CV) medians on k datasets (seeds 0..k-1): EM iteration counts,
+    hence times, vary from one dataset to the next, so one dataset alone can mislead."""
+    world = load_world()
+    out = {"Comp(2)": [], "Comp(CV)": []}
+    with warnings.catch_warnings(), limits(args.threads):
+        warnings.simplefilter("ignore")
+        for seed in range(k):
+            ds = sample_dataset(world, args.n, seed, obs_dim=args.dim)
+            kw = dict(observations=ds.observations, n_tasks=ds.regions.n_tasks, random_state=seed)
+            c2 = median_ms(lambda d=ds, k=kw: ComponentModel(n_components=2, **k).fit(d.X, d.y), 5)
+            cv = median_ms(lambda d=ds, k=kw: ComponentCV(**k).fit(d.X, d.y), 3)
+            out["Comp(2)"].append(c2[0])
+            out["Comp(CV)"].append(cv[0])
+    summary = {}
+    for label, ms in out.items():
+        summary[label] = {
+            "median_ms": float(np.median(ms)),
+            "min_ms": min(ms),
+            "max_ms": max(ms),
+            "ms": ms,
+            "target_ms": TARGETS_MS[label],
+        }
+        print(
+            f"  {label:<9} over {k} datasets: median {np.median(ms):7.1f} ms "
+            f"(range {min(ms):.1f}-{max(ms):.1f}; target <= {TARGETS_MS[label]:g} ms)"
+        )
+    return summary
+
+
 def save(rows, targets, args, rep, nrep, t_start, load_start):
     data = {}
     if RESULTS.exists():
@@ -340,6 +370,7 @@ def save(rows, targets, args, rep, nrep, t_start, load_start):
         "git": git_state(),
         "rows": rows,
         "targets": targets,
+        "spread": args.spread_result,
     }
     tmp = RESULTS.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n")
@@ -359,6 +390,7 @@ def main(argv=None):
     ap.add_argument("--skip-naive-cv", action="store_true", help="skip the slow naive Comp(CV)")
     ap.add_argument("--profile", action="store_true", help="also cProfile our Comp(CV)")
     ap.add_argument("--no-save", action="store_true", help="do not write results.json")
+    ap.add_argument("--datasets", type=int, default=10, help="datasets for the spread; 0 = none")
     args = ap.parse_args(argv)
 
     t_start, load_start = time.perf_counter(), list(os.getloadavg())
@@ -372,6 +404,10 @@ def main(argv=None):
     print_table(rows, args)
     print()
     targets = check_targets(rows)
+    args.spread_result = None
+    if args.datasets > 0:
+        print()
+        args.spread_result = spread_over_datasets(args, args.datasets)
     if not args.no_save:
         save(rows, targets, args, rep, nrep, t_start, load_start)
     if args.profile:
