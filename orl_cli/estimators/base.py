@@ -17,6 +17,7 @@ from ..threads import single_threaded
 from ..worlds import N_ACTIONS, N_OUTCOMES
 
 N_CELLS = N_ACTIONS * N_OUTCOMES
+SMOOTHING = 0.25  # DESIGN.md: the Dirichlet pseudo-count lambda of every estimator
 
 
 def smooth(counts: np.ndarray, lam: float) -> np.ndarray:

@@ -28,6 +28,7 @@ from ..errors import OrlError
 from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import (
     N_CELLS,
+    SMOOTHING,
     TransitionEstimator,
     check_observations,
     check_positive,
@@ -37,6 +38,8 @@ from .base import (
 from .gating import gating_class, log_softmax, mm, put, where_active
 
 PREDICTIVES = ("prior", "posterior")
+# EM defaults shared by Comp(M), Comp(CV) and em_fit
+N_INIT, TOL, MAX_ITER = 10, 1e-5, 100
 COMPACT_BELOW = 0.8
 SQUAREM_CYCLE = 3  # every third iteration extrapolates from the two EM steps before it
 SQUAREM_MAX_STEP = 64.0
@@ -75,10 +78,10 @@ def em_fit(
     regs,
     *,
     gating="auto",
-    lam=0.25,
-    n_init=10,
-    tol=1e-5,
-    max_iter=100,
+    lam=SMOOTHING,
+    n_init=N_INIT,
+    tol=TOL,
+    max_iter=MAX_ITER,
     seed=None,
     record=False,
 ) -> EMResult:
@@ -335,10 +338,10 @@ class ComponentModel(TransitionEstimator):
         reg=1e-3,
         gating="auto",
         predictive="prior",
-        n_init=10,
-        tol=1e-5,
-        max_iter=100,
-        smoothing=0.25,
+        n_init=N_INIT,
+        tol=TOL,
+        max_iter=MAX_ITER,
+        smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
     ):

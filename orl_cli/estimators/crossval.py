@@ -15,8 +15,23 @@ from sklearn.model_selection import KFold
 
 from ..errors import OrlError
 from ..threads import single_threaded
-from .base import N_CELLS, TransitionEstimator, check_positive, single_task_rows, task_counts
-from .components import check_em_params, em_fit, em_options, warn_unconverged
+from .base import (
+    N_CELLS,
+    SMOOTHING,
+    TransitionEstimator,
+    check_positive,
+    single_task_rows,
+    task_counts,
+)
+from .components import (
+    MAX_ITER,
+    N_INIT,
+    TOL,
+    check_em_params,
+    em_fit,
+    em_options,
+    warn_unconverged,
+)
 from .similarity import Similarity
 
 TIE_RTOL = 1e-9
@@ -80,7 +95,7 @@ class SimilarityCV(_CrossValidated):
         observations=None,
         sigmas=(1.5, 3.0, 4.5, 6.0, 10.0),
         n_folds=5,
-        smoothing=0.25,
+        smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
     ):
@@ -124,10 +139,10 @@ class ComponentCV(_CrossValidated):
         n_folds=5,
         gating="auto",
         predictive="prior",
-        n_init=10,
-        tol=1e-5,
-        max_iter=100,
-        smoothing=0.25,
+        n_init=N_INIT,
+        tol=TOL,
+        max_iter=MAX_ITER,
+        smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
     ):

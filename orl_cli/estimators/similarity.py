@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .base import TransitionEstimator, check_positive, single_task_rows, smooth
+from .base import SMOOTHING, TransitionEstimator, check_positive, single_task_rows, smooth
 
 
 def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
@@ -21,7 +21,7 @@ def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
 class Similarity(TransitionEstimator):
     """Sim(sigma): kernel-weighted counts of all observed regions (eq. 2)."""
 
-    def __init__(self, observations=None, sigma=2.5, smoothing=0.25, n_tasks=None):
+    def __init__(self, observations=None, sigma=2.5, smoothing=SMOOTHING, n_tasks=None):
         self.observations = observations
         self.sigma = sigma
         self.smoothing = smoothing

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import TransitionEstimator, single_task_rows, smooth
+from .base import SMOOTHING, TransitionEstimator, single_task_rows, smooth
 
 
 class SingleTask(TransitionEstimator):
     """Each task from its own (smoothed) counts only, eq. 1; ignores the observations."""
 
-    def __init__(self, observations=None, smoothing=0.25, n_tasks=None):
+    def __init__(self, observations=None, smoothing=SMOOTHING, n_tasks=None):
         self.observations = observations
         self.smoothing = smoothing
         self.n_tasks = n_tasks
@@ -22,7 +22,7 @@ class SingleTask(TransitionEstimator):
 class Pooled(TransitionEstimator):
     """Comp(1): the counts of all observed regions pooled into one model."""
 
-    def __init__(self, observations=None, smoothing=0.25, n_tasks=None):
+    def __init__(self, observations=None, smoothing=SMOOTHING, n_tasks=None):
         self.observations = observations
         self.smoothing = smoothing
         self.n_tasks = n_tasks
