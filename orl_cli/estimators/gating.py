@@ -30,11 +30,6 @@ def where_active(active: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.nda
     return np.where(active.reshape(-1, *([1] * (new.ndim - 1))), new, old)
 
 
-def log_normalize(z: np.ndarray, axis: int = -2) -> np.ndarray:
-    """z - logsumexp(z) along the component axis (stable, in log space)."""
-    return log_softmax(z, axis)[0]
-
-
 def log_softmax(z: np.ndarray, axis: int = -2) -> tuple[np.ndarray, np.ndarray]:
     """(log p, p) of the softmax of z along ``axis``, sharing one exp."""
     z = z - z.max(axis=axis, keepdims=True)
@@ -62,12 +57,11 @@ class SoftmaxGating:
     uses_all_regions = False
     batch_fields = ("w", "reg", "step", "alpha", "_log_g", "_p")
 
-    def __init__(self, obs, regs, has_data, fold, n_components, newton_steps=NEWTON_STEPS):
+    def __init__(self, obs, regs, has_data, fold, n_components):
         """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
         problem's fold."""
         self.X = self._design(obs)
         self.M = n_components
-        self.newton_steps = newton_steps
         self.reg = np.asarray(regs, dtype=float)[:, None, None]  # (B, 1, 1)
         self.w = has_data.astype(float)[fold, None, :]  # (B, 1, U)
         d = self.X.shape[1]
@@ -170,7 +164,7 @@ class SoftmaxGating:
             return
         alpha, log_g, p = self.alpha, self._log_g, self._p
         q = self._q(alpha, R, log_g)
-        for _ in range(self.newton_steps):
+        for _ in range(NEWTON_STEPS):
             grad = self._grad(alpha, R, p)
             cand = self._newton(alpha, grad, p)
             cand_g, cand_p = self._log_gate(cand)
@@ -260,7 +254,7 @@ class NaiveBayesGating:
         return self.log_pi + mm(self.log_alpha, onehot.T)  # (B, M, U)
 
     def predictive_log_gate(self, obs):
-        return log_normalize(self.log_gate(self._onehot(obs)))
+        return log_softmax(self.log_gate(self._onehot(obs)))[0]
 
     def init(self, R):
         self.m_step(R, np.ones(len(R), dtype=bool))
@@ -289,8 +283,7 @@ class NaiveBayesGating:
         log_pi = log_softmax(log_pi, axis=-2)[0]
         B, M, _ = log_a.shape
         z = np.where(self.mask > 0, log_a.reshape(B, M, self.K, self.V), -np.inf)
-        top = z.max(axis=-1, keepdims=True)
-        z = z - (top + np.log(np.exp(z - top).sum(axis=-1, keepdims=True)))
+        z = log_softmax(z, axis=-1)[0]  # masked levels stay -inf, then 0 as stored
         return [log_pi, np.where(self.mask > 0, z, 0.0).reshape(B, M, -1)]
 
     def set_theta(self, theta, mask):
