@@ -318,8 +318,8 @@ def run(
         raise OrlError("give a spec (file or shipped name), or --list to see them")
     sweeps = [load_spec(name).with_runs(runs) for name in specs]  # all valid before any runs
     store = ResultStore(results)
-    for sp in sweeps:  # a store problem of a later spec must not wait for the earlier sweeps
-        store.check(sp, run_id)
+    for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
+        store.check(sp, run_id)  # sweeps (the first one is checked as its sweep opens)
     for sp in sweeps:
         _run_one(
             sp,

@@ -109,10 +109,10 @@ class ResultStore:
             )
         return have
 
-    def open(self, spec: Spec, run_id: str = "main") -> None:
+    def open(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
         """Register the spec under (experiment, run_id) once ``check`` found nothing against
-        it (so a refused run leaves the manifest as it was)."""
-        self.check(spec, run_id)
+        it (so a refused run leaves the manifest as it was); returns the finished task keys."""
+        done = self.check(spec, run_id)
         m = self.manifest()
         key = f"{spec.name}/{run_id}"
         have = m["experiments"].get(key)
@@ -127,6 +127,7 @@ class ResultStore:
             _write_json_atomic(self.manifest_path, m)  # also proves the store is writable
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
+        return done
 
     def task_path(self, spec: Spec, run_id: str, key) -> Path:
         d, n, r = key

@@ -147,9 +147,8 @@ def run_sweep(
         raise OrlError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
     if jobs < 1:
         raise OrlError(f"--jobs {jobs}: give at least 1")
-    store.open(spec, run_id)
+    done = store.open(spec, run_id)  # each task file is read once, here
     keys = spec.tasks()
-    done = store.done(spec, run_id)
     todo = [k for k in keys if k not in done]
     report = SweepReport(total=len(keys), skipped=len(keys) - len(todo), computed=0)
     if on_start:
