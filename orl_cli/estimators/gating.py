@@ -4,7 +4,8 @@ Both are batched: every array has a leading problem axis B (one problem = one fo
 and restart), so that a whole cross-validation runs in the same arrays; the component axis
 comes before the region axis, (B, M, U), so sums over components are fast. Each offers the
 hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate``, ``m_step``,
-``log_prior``, ``predictive_log_gate``, ``weights`` and ``take`` (a subset of problems).
+``log_prior``, ``predictive_log_gate``, ``weights``, ``take`` (a subset of problems) and, for
+SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
 """
 
 from __future__ import annotations
