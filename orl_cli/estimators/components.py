@@ -35,7 +35,7 @@ from .base import (
     single_task_rows,
     smooth,
 )
-from .gating import gating_class, log_softmax, mm, put, where_active
+from .gating import gating_class, log_softmax, mm, put, sum_log, where_active
 
 PREDICTIVES = ("prior", "posterior")
 # EM defaults shared by Comp(M), Comp(CV) and em_fit
@@ -149,9 +149,13 @@ class _EMState:
     fields = ("R", "fold", "tol_abs", "beta", "obj", "active", "converged", "n_iter")
 
     def __init__(self, R, fold, cT, tol_abs, lam, M):
+        """cT (F, Uf, 36) counts per fold; only the cells seen in some fold enter the
+        products with R and log beta (about 2 outcomes of 9 per action in a grid world)."""
         B = len(R)
         self.R, self.fold, self.tol_abs, self.lam, self.M = R, fold, tol_abs, lam, M
-        self.cT, self.cT_t = cT, np.ascontiguousarray(np.swapaxes(cT, -1, -2))
+        self.cells = np.flatnonzero(cT.any(axis=(0, 1)))
+        self.cT = np.ascontiguousarray(cT[..., self.cells])  # (F, Uf, C)
+        self.cT_t = np.ascontiguousarray(np.swapaxes(self.cT, -1, -2))
         self.beta = None
         self.obj = np.full(B, -np.inf)
         self.active = np.ones(B, dtype=bool)
@@ -159,22 +163,24 @@ class _EMState:
         self.n_iter = np.zeros(B, dtype=np.int64)
 
     def m_step_beta(self):
-        c = fold_matmul(self.R, self.fold, self.cT).reshape(-1, self.M, N_ACTIONS, N_OUTCOMES)
-        return smooth(c, self.lam).reshape(len(self.R), self.M, N_CELLS)
+        c = np.zeros((len(self.R), self.M, N_CELLS))
+        c[..., self.cells] = fold_matmul(self.R, self.fold, self.cT)
+        c = smooth(c.reshape(-1, self.M, N_ACTIONS, N_OUTCOMES), self.lam)
+        return c.reshape(len(self.R), self.M, N_CELLS)
 
     def evaluate(self, gate):
         """(posterior over components, penalised objective) at the current parameters."""
         log_beta = np.log(self.beta)
-        joint = fold_matmul(log_beta, self.fold, self.cT_t)  # (B, M, Uf)
-        joint += gate.log_gate()
+        joint = fold_matmul(log_beta[..., self.cells], self.fold, self.cT_t)  # (B, M, Uf)
+        joint += gate.log_gate()  # up to a constant per region, summed in log_norm
         top = joint.max(axis=-2, keepdims=True)  # logsumexp over components, by hand: hot path
         joint -= top
         e = np.exp(joint, out=joint)
-        tot = e.sum(axis=-2, keepdims=True)
-        ll = top + np.log(tot)
-        obj = (gate.weights * ll).sum((-2, -1)) + gate.log_prior()
+        tot = e.sum(axis=-2, keepdims=True)  # in [1, M]
+        w = gate.weights
+        ll = (w * top).sum((-2, -1)) + sum_log(tot, w, self.M) - gate.log_norm()
         e /= tot
-        return e, obj + self.lam * log_beta.sum((-2, -1))
+        return e, ll + gate.log_prior() + self.lam * log_beta.sum((-2, -1))
 
     def e_step(self, gate, it):
         """E-step at the current parameters; problems that gained less than tol converge."""

@@ -4,8 +4,9 @@ Folds are scikit-learn's ``KFold(shuffle=True, random_state=seed)``; the score o
 is the mean over folds of the mean held-out log-likelihood of its predictive distribution, as
 ``GridSearchCV(est, grid, cv=KFold(...))`` computes it; the best wins, ties going to the
 simpler candidate (candidates are listed simplest first). Every fold and grid point is fitted
-in one batched pass (for Comp, one EM loop per M), and the full-data fit rides along as an
-extra fold, so no refit is needed. ``benchmarks/bench.py`` shows why this path exists.
+in one batched pass (for Comp, one EM loop per M); then the chosen candidate alone is refitted
+on all the data, as ``GridSearchCV(refit=True)`` does. ``benchmarks/bench.py`` shows why this
+path exists.
 """
 
 from __future__ import annotations
@@ -27,10 +28,10 @@ from .components import (
     MAX_ITER,
     N_INIT,
     TOL,
+    ComponentModel,
     check_em_params,
     em_fit,
     em_options,
-    warn_unconverged,
 )
 from .similarity import Similarity
 
@@ -61,15 +62,20 @@ class _CrossValidated(TransitionEstimator):
         raise NotImplementedError
 
     def _tables(self, counts, obs, candidates):
-        """(n_candidates, F + 1, n_tasks, 4, 9); the last fold is the full data."""
+        """(n_candidates, F, n_tasks, 4, 9) tables of every candidate on each fold."""
+        raise NotImplementedError
+
+    def _refit(self, counts, obs, best: dict):
+        """(n_tasks, 4, 9) table of the chosen candidate on all the data."""
         raise NotImplementedError
 
     @single_threaded
     def fit(self, X, y):
         obs, X, y = self._prepare(X, y)
         folds = fold_indices(len(X), self.n_folds, self.random_state)
-        train = [tr for tr, _ in folds] + [np.arange(len(X))]
-        counts = np.stack([task_counts(X[i, 0], X[i, 1], y[i], self.n_tasks_) for i in train])
+        counts = np.stack(
+            [task_counts(X[tr, 0], X[tr, 1], y[tr], self.n_tasks_) for tr, _ in folds]
+        )
         cands = self._candidates()
         tables = self._tables(counts, obs, cands)
         scores = np.zeros((len(cands), len(folds)))
@@ -80,7 +86,8 @@ class _CrossValidated(TransitionEstimator):
         self.cv_scores_ = scores.mean(axis=1)
         best = select_best(self.cv_scores_)
         self.best_params_ = cands[best]
-        self.table_ = tables[best, -1]
+        full = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.table_ = self._refit(full, obs, self.best_params_)
         return self
 
     def chosen_params(self):
@@ -122,6 +129,9 @@ class SimilarityCV(_CrossValidated):
             est = Similarity(sigma=c["sigma"], smoothing=self.smoothing)
             out.append([est._estimate(cf, obs) for cf in counts])
         return np.array(out)
+
+    def _refit(self, counts, obs, best):
+        return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
 
 
 class ComponentCV(_CrossValidated):
@@ -180,34 +190,33 @@ class ComponentCV(_CrossValidated):
         U = len(obs)
         if U == 0:
             raise OrlError("Comp(CV) needs observations of at least one region")
-        F1, shape = counts.shape[0], counts.shape[1:]
-        base = np.empty((F1, *shape))
-        for f in range(F1):
+        F, shape = counts.shape[0], counts.shape[1:]
+        base = np.empty((F, *shape))
+        for f in range(F):
             single_task_rows(base[f], counts[f], U, self.smoothing)
-        tables, self._fits = [], {}
+        tables = []
         for m in sorted({c["M"] for c in candidates}):
             regs = [c["reg"] for c in candidates if c["M"] == m]
             res = em_fit(
-                counts[:, :U].reshape(F1, U, N_CELLS),
+                counts[:, :U].reshape(F, U, N_CELLS),
                 obs,
                 m,
                 regs,
                 **em_options(self),
             )
-            region = res.region_tables(self.predictive).reshape(F1, len(regs), U, *shape[1:])
-            for g, r in enumerate(regs):
+            region = res.region_tables(self.predictive).reshape(F, len(regs), U, *shape[1:])
+            for g in range(len(regs)):
                 t = base.copy()
                 t[:, :U] = region[:, g]
                 tables.append(t)
-                self._fits[(m, r)] = (res, g)
         return np.array(tables)
 
-    def fit(self, X, y):
-        super().fit(X, y)
-        res, g = self._fits.pop((self.best_params_["M"], self.best_params_["reg"]))
-        self.converged_ = bool(res.converged[-1, g])
-        self.n_iter_ = int(res.n_iter[-1, g])
-        self.lower_bound_ = float(res.lower_bound[-1, g])
-        self._fits = {}
-        warn_unconverged(self.converged_, self.max_iter)
-        return self
+    def _refit(self, counts, obs, best):
+        """ComponentModel with the chosen M and reg; its warning, if any, is the fit's."""
+        shared = ("gating", "predictive", "n_init", "tol", "max_iter", "smoothing")
+        params = {k: getattr(self, k) for k in (*shared, "random_state")}
+        one = ComponentModel(n_components=best["M"], reg=best["reg"], **params)
+        table = one._estimate(counts, obs)
+        self.converged_, self.n_iter_ = one.converged_, one.n_iter_
+        self.lower_bound_ = one.lower_bound_
+        return table

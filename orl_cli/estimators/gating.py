@@ -3,9 +3,9 @@
 Both are batched: every array has a leading problem axis B (one problem = one fold, grid point
 and restart), so that a whole cross-validation runs in the same arrays; the component axis
 comes before the region axis, (B, M, U), so sums over components are fast. Each offers the
-hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate``, ``m_step``,
-``log_prior``, ``predictive_log_gate``, ``weights``, ``take`` (a subset of problems) and, for
-SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
+hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate`` with ``log_norm``,
+``m_step``, ``log_prior``, ``predictive_log_gate``, ``weights``, ``take`` (a subset of
+problems) and, for SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
 """
 
 from __future__ import annotations
@@ -41,6 +41,24 @@ def log_softmax(z: np.ndarray, axis: int = -2) -> tuple[np.ndarray, np.ndarray]:
     return z, e
 
 
+def sum_log(x: np.ndarray, w: np.ndarray, cap: float) -> np.ndarray:
+    """sum_u w_u log x_u per problem, (B, 1, U) -> (B,), for x in [1, cap] and 0/1 weights w.
+
+    Computed as the logs of products of blocks of x, each short enough that its product
+    stays below 2**1000, so U / block logs are taken instead of U: without AVX-512, NumPy's
+    float64 log is scalar libm (about 6 ns per element here, a product about 1.5 ns).
+    The relative rounding error grows to about block x 1e-16.
+    """
+    x = np.maximum(x * w, 1.0).reshape(len(x), -1)  # log 1 = 0 where w = 0
+    block = max(1, int(1000 // max(np.log2(cap), 1.0)))
+    B, U = x.shape
+    n = U // block
+    out = np.log(x[:, n * block :].prod(axis=-1))
+    if n:
+        out += np.log(x[:, : n * block].reshape(B, n, block).prod(axis=-1)).sum(axis=-1)
+    return out
+
+
 NEWTON_STEPS = 1
 
 
@@ -56,7 +74,7 @@ class SoftmaxGating:
     """
 
     uses_all_regions = False
-    batch_fields = ("w", "reg", "step", "alpha", "_log_g", "_p")
+    batch_fields = ("w", "reg", "step", "alpha", "_z", "_p", "_ln")
 
     def __init__(self, obs, regs, has_data, fold, n_components):
         """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
@@ -74,7 +92,7 @@ class SoftmaxGating:
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
         self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
         self.alpha = np.zeros((len(self.reg), n_components, d))
-        self._log_g = self._p = None
+        self._z = self._p = self._ln = None
 
     def _hessian_layout(self, d):
         """Index maps for Newton steps in the coordinates of the first M-1 classes.
@@ -83,19 +101,17 @@ class SoftmaxGating:
         (Newton or bound) keeps sum_m alpha_m = 0 from the start alpha = 0; so the steps live
         in that subspace, alpha_M = -sum_{m<M} alpha_m, where the Hessian is (M-1) d square
         (nonsingular when reg > 0 and X'WX has full rank; a small ridge covers the rest). Its
-        blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are symmetric in m, n and each is
-        X' diag(s) X with x x' symmetric: only the distinct entries are built.
+        blocks H'_{mn} = H_mn - H_mM - H_Mn + H_MM are each X' diag(s) X with x x'
+        symmetric: only the distinct entries of x x' are built (``xx_tri``), and ``h_src``
+        maps (block m n, entry) to the (m d + i, n d + j) place of the (M-1) d matrix.
         """
         K = self.M - 1
         xi, xj = np.triu_indices(d)
         self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
-        self.blocks = np.triu_indices(K)  # reduced blocks m <= n < M - 1
-        block_id = np.zeros((K, K), dtype=np.intp)
-        block_id[self.blocks] = block_id[self.blocks[::-1]] = np.arange(len(self.blocks[0]))
         entry_id = np.zeros((d, d), dtype=np.intp)
         entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
         m, i = np.divmod(np.arange(K * d), d)
-        src = block_id[m[:, None], m[None, :]] * len(xi) + entry_id[i[:, None], i[None, :]]
+        src = (m[:, None] * K + m[None, :]) * len(xi) + entry_id[i[:, None], i[None, :]]
         self.h_src = src.ravel()
         # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2)
         self.h_pen = np.kron(np.eye(K) + 1.0, self.pen)
@@ -111,26 +127,35 @@ class SoftmaxGating:
     def weights(self):
         return self.w  # (B, 1, U)
 
-    def _log_gate(self, alpha, X=None):
-        X = self.X if X is None else X
-        return log_softmax(mm(alpha, X.T))  # (log p, p), each (B, M, U)
+    def _gate(self, alpha, w):
+        """(z, p, ln) at alpha: log P(m | phi(u)) = z - log Z_u with max_m z = 0, P itself,
+        and ln = sum_u w_u log Z_u. The E-step and Q need log Z only in that sum, so it is
+        never formed per region (``sum_log``)."""
+        z = mm(alpha, self.X.T)  # (B, M, U)
+        z -= z.max(axis=-2, keepdims=True)
+        p = np.exp(z)
+        tot = p.sum(axis=-2, keepdims=True)
+        p /= tot
+        return z, p, sum_log(tot, w, self.M)
 
     def log_gate(self):
-        if self._log_g is None:  # m_step leaves the gate of its accepted alpha here
-            self._log_g, self._p = self._log_gate(self.alpha)
-        return self._log_g
+        """log P(m | phi(u)) up to a constant per region; ``log_norm`` sums the constants."""
+        return self._z
+
+    def log_norm(self):
+        return self._ln
 
     def predictive_log_gate(self, obs):
-        return self._log_gate(self.alpha, self._design(obs))[0]
+        return log_softmax(mm(self.alpha, self._design(obs).T))[0]
 
     def init(self, R):
-        self._log_g = np.full(R.shape, -np.log(self.M))
-        self._p = np.full(R.shape, 1.0 / self.M)
+        self._z, self._p, self._ln = self._gate(self.alpha, self.w)
         self.m_step(R, np.ones(len(R), dtype=bool))
 
-    def _q(self, alpha, R, log_g):
+    def _q(self, alpha, R, z, ln):
+        """Q at alpha; sum_m R_mu = 1 turns the per-region log Z_u into ``ln``."""
         w = alpha[..., 1:]
-        fit = (self.w * R * log_g).sum((-2, -1))
+        fit = (self.w * R * z).sum((-2, -1)) - ln
         return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
 
     def _grad(self, alpha, R, p):
@@ -140,13 +165,15 @@ class SoftmaxGating:
         """alpha + H^{-1} grad with the exact Hessian of Q, in the sum-to-zero coordinates."""
         B, M, U = p.shape
         K, d = M - 1, self.X.shape[1]
-        bm, bn = self.blocks
-        wp = self.w * p
-        # s_mn = w p_m (delta_mn - p_n), reduced: s_mn - s_mM - s_Mn + s_MM
-        s = -wp[:, bm] * p[:, bn] + wp[:, bm] * p[:, -1:] + wp[:, bn] * p[:, -1:]
-        s -= wp[:, -1:] * (p[:, -1:] - 1.0)
-        s[:, bm == bn] += wp[:, :K]
-        h = mm(s, self.xx_tri).reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
+        # s_mn = w p_m (delta_mn - p_n) reduced, s_mn - s_mM - s_Mn + s_MM, is
+        # w p_m delta_mn + w p_M - w d_m d_n with d_m = p_m - p_M: three sums over regions
+        dev = p[:, :K] - p[:, -1:]
+        ddev = ((self.w * dev)[:, :, None] * dev[:, None]).reshape(B, K * K, U)
+        h = -mm(ddev, self.xx_tri).reshape(B, K, K, -1)
+        t = mm(self.w * p, self.xx_tri)  # (B, M, d(d+1)/2)
+        h += t[:, -1, None, None]
+        h[:, np.arange(K), np.arange(K)] += t[:, :K]
+        h = h.reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
         h += self.h_pen * self.reg
         # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
         # leaves the likelihood Hessian singular; badly scaled observations make it huge)
@@ -163,27 +190,26 @@ class SoftmaxGating:
         """Newton steps on Q; where one would lower Q, the bound step is taken instead."""
         if self.M == 1:  # the gate is the constant 1
             return
-        alpha, log_g, p = self.alpha, self._log_g, self._p
-        q = self._q(alpha, R, log_g)
+        now = (self.alpha, self._z, self._p, self._ln)  # alpha and its gate
+        q = self._q(self.alpha, R, self._z, self._ln)
         for _ in range(NEWTON_STEPS):
+            alpha, _, p, _ = now
             grad = self._grad(alpha, R, p)
             cand = self._newton(alpha, grad, p)
-            cand_g, cand_p = self._log_gate(cand)
-            qc = self._q(cand, R, cand_g)
+            new = (cand, *self._gate(cand, self.w))
+            qc = self._q(cand, R, new[1], new[3])
             bad = ~(qc > q)
             if bad.any():  # rare: fall back to the bound step, which cannot lower Q
                 mm_a = alpha[bad] + grad[bad] @ np.swapaxes(self.step[bad], -1, -2)
-                mm_g, mm_p = self._log_gate(mm_a)
-                q_mm = take(self, bad)._q(mm_a, R[bad], mm_g)
-                ok = (q_mm > q[bad])[:, None, None]
-                cand[bad] = np.where(ok, mm_a, alpha[bad])
-                cand_g[bad] = np.where(ok, mm_g, log_g[bad])
-                cand_p[bad] = np.where(ok, mm_p, p[bad])
-                qc[bad] = np.where(ok[:, 0, 0], q_mm, q[bad])
-            alpha, log_g, p, q = cand, cand_g, cand_p, qc
-        self.alpha = where_active(active, alpha, self.alpha)
-        self._log_g = where_active(active, log_g, self._log_g)
-        self._p = where_active(active, p, self._p)
+                bound = (mm_a, *self._gate(mm_a, self.w[bad]))
+                q_mm = take(self, bad)._q(mm_a, R[bad], bound[1], bound[3])
+                ok = q_mm > q[bad]
+                for x, b, old in zip(new, bound, now, strict=True):
+                    x[bad] = where_active(ok, b, old[bad])
+                qc[bad] = np.where(ok, q_mm, q[bad])
+            now, q = new, qc
+        for name, x in zip(("alpha", "_z", "_p", "_ln"), now, strict=True):
+            setattr(self, name, where_active(active, x, getattr(self, name)))
 
     def log_prior(self):
         w = self.alpha[..., 1:]
@@ -201,8 +227,7 @@ class SoftmaxGating:
         if not mask.any():
             return
         self.alpha = np.where(mask[:, None, None], theta[0], self.alpha)
-        log_g, p = self._log_gate(self.alpha[mask])
-        self._log_g[mask], self._p[mask] = log_g, p
+        self._z[mask], self._p[mask], self._ln[mask] = self._gate(self.alpha[mask], self.w[mask])
 
 
 class NaiveBayesGating:
@@ -253,6 +278,9 @@ class NaiveBayesGating:
     def log_gate(self, onehot=None):
         onehot = self.onehot if onehot is None else onehot
         return self.log_pi + mm(self.log_alpha, onehot.T)  # (B, M, U)
+
+    def log_norm(self):
+        return 0.0  # log_gate is the joint log P(m, phi(u)) itself
 
     def predictive_log_gate(self, obs):
         return log_softmax(self.log_gate(self._onehot(obs)))[0]

@@ -1,0 +1,82 @@
+"""The gating's numerical pieces (gating.py): the blockwise sum of logs, the Newton step's
+reduced Hessian, and the gate's log-normaliser against plain log-softmax."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import log_softmax
+
+from orl_cli.estimators.gating import SoftmaxGating, sum_log
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    B=st.integers(1, 4),
+    U=st.integers(0, 700),
+    cap=st.sampled_from([1.0, 2.0, 3.0, 10.0, 2.0**200]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_sum_log_is_the_weighted_sum_of_logs(B, U, cap, seed):
+    """Blocks of every length, a remainder or none, zero weights, x at both ends of [1, cap]."""
+    rng = np.random.default_rng(seed)
+    x = np.exp(rng.uniform(0.0, np.log(cap), size=(B, 1, U)))
+    x[..., : U // 7] = cap
+    w = (rng.random((B, 1, U)) < 0.8).astype(float)
+    want = (w * np.log(x)).sum(axis=(-2, -1))
+    np.testing.assert_allclose(sum_log(x, w, cap), want, rtol=1e-12, atol=1e-9)
+
+
+def test_sum_log_never_overflows_at_the_cap():
+    x = np.full((2, 1, 5000), 3.0)
+    got = sum_log(x, np.ones_like(x), 3.0)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, 5000 * np.log(3.0), rtol=1e-12)
+
+
+def gating(M, seed=0, B=3, U=40, K=2):
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(U, K))
+    has_data = rng.random((1, U)) < 0.7
+    regs = rng.choice([0.0, 1e-3, 1.0], size=B)
+    gate = SoftmaxGating(obs, regs, has_data, np.zeros(B, dtype=int), M)
+    alpha = rng.normal(size=(B, M, K + 1))
+    gate.alpha = alpha - alpha.mean(axis=1, keepdims=True)  # the sum-to-zero subspace
+    R = rng.dirichlet(np.ones(M), size=(B, U)).swapaxes(-1, -2)
+    return gate, R
+
+
+@pytest.mark.parametrize("M", [2, 3, 4])
+def test_gate_log_normaliser_matches_log_softmax(M):
+    gate, _ = gating(M)
+    z, p, ln = gate._gate(gate.alpha, gate.w)
+    full = log_softmax(gate.alpha @ gate.X.T, axis=-2)
+    np.testing.assert_allclose(z - z.max(axis=-2, keepdims=True), z, atol=0)
+    np.testing.assert_allclose(np.log(p), full, atol=1e-12)
+    log_z = (z - full)[:, :1]  # the per-region constant log Z_u
+    np.testing.assert_allclose(ln, (gate.w * log_z).sum(axis=(-2, -1)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("M", [2, 3, 4])
+def test_newton_step_solves_the_reduced_hessian_of_q(M):
+    """alpha + T H^-1 T' g with H = T' (X' W (diag p - p p') X + reg pen) T built by hand,
+    T the map from the first M-1 classes to all M (alpha_M = -sum of the others)."""
+    gate, R = gating(M, seed=M)
+    alpha, p = gate.alpha, gate._gate(gate.alpha, gate.w)[1]
+    grad = gate._grad(alpha, R, p)
+    got = gate._newton(alpha, grad, p)
+    d = gate.X.shape[1]
+    T = np.kron(np.vstack([np.eye(M - 1), -np.ones((1, M - 1))]), np.eye(d))
+    for b in range(len(alpha)):
+        w, pb = gate.w[b, 0], p[b]
+        H = np.zeros((M * d, M * d))
+        for m in range(M):
+            for n in range(M):
+                s = w * pb[m] * ((m == n) - pb[n])
+                H[m * d : (m + 1) * d, n * d : (n + 1) * d] = gate.X.T @ (s[:, None] * gate.X)
+        H += np.kron(np.eye(M), gate.reg[b, 0, 0] * gate.pen)
+        Hr = T.T @ H @ T
+        step = T @ np.linalg.solve(Hr, T.T @ grad[b].ravel())
+        np.testing.assert_allclose(got[b], alpha[b] + step.reshape(M, d), rtol=1e-7, atol=1e-9)
