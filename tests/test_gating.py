@@ -51,12 +51,14 @@ def gating(M, seed=0, B=3, U=40, K=2):
 @pytest.mark.parametrize("M", [2, 3, 4])
 def test_gate_log_normaliser_matches_log_softmax(M):
     gate, _ = gating(M)
-    z, p, ln = gate._gate(gate.alpha, gate.w)
+    _, z, p, ln, lp = gate._at(gate.alpha)
     full = log_softmax(gate.alpha @ gate.X.T, axis=-2)
     np.testing.assert_allclose(z - z.max(axis=-2, keepdims=True), z, atol=0)
     np.testing.assert_allclose(np.log(p), full, atol=1e-12)
     log_z = (z - full)[:, :1]  # the per-region constant log Z_u
     np.testing.assert_allclose(ln, (gate.w * log_z).sum(axis=(-2, -1)), rtol=1e-12)
+    w = gate.alpha[..., 1:]  # intercepts are not penalised
+    np.testing.assert_allclose(lp, -0.5 * gate.reg[:, 0, 0] * (w**2).sum(axis=(1, 2)), rtol=1e-12)
 
 
 @pytest.mark.parametrize("M", [2, 3, 4])
@@ -64,7 +66,7 @@ def test_newton_step_solves_the_reduced_hessian_of_q(M):
     """alpha + T H^-1 T' g with H = T' (X' W (diag p - p p') X + reg pen) T built by hand,
     T the map from the first M-1 classes to all M (alpha_M = -sum of the others)."""
     gate, R = gating(M, seed=M)
-    alpha, p = gate.alpha, gate._gate(gate.alpha, gate.w)[1]
+    alpha, p = gate.alpha, gate._at(gate.alpha)[2]
     grad = gate._grad(alpha, R, p)
     got = gate._newton(alpha, grad, p)
     d = gate.X.shape[1]

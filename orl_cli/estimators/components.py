@@ -35,7 +35,16 @@ from .base import (
     single_task_rows,
     smooth,
 )
-from .gating import gating_class, log_softmax, mm, put, sum_log, where_active
+from .gating import (
+    gating_class,
+    log_softmax,
+    mm,
+    params,
+    put,
+    set_params,
+    sum_log,
+    where_active,
+)
 
 PREDICTIVES = ("prior", "posterior")
 # EM defaults shared by Comp(M), Comp(CV) and em_fit
@@ -233,11 +242,12 @@ def squarem_step(st, gate, theta0, theta1):
     if not try_.any():
         return
     st.beta = where_active(try_, beta, beta2)
+    saved = params(gate)
     gate.set_theta(gate.normalize_theta(new[1:]), try_)
     R, obj = st.evaluate(gate)
     better = try_ & (obj > st.obj)
     st.beta = where_active(better, beta, beta2)
-    gate.set_theta(theta2[1:], try_ & ~better)
+    set_params(gate, saved, try_ & ~better)
     st.R = where_active(better, R, st.R)
     st.obj = np.where(better, obj, st.obj)
 

@@ -50,31 +50,28 @@ def sum_log(x: np.ndarray, w: np.ndarray, cap: float) -> np.ndarray:
     The relative rounding error grows to about block x 1e-16.
     """
     x = np.maximum(x * w, 1.0).reshape(len(x), -1)  # log 1 = 0 where w = 0
-    block = max(1, int(1000 // max(np.log2(cap), 1.0)))
+    block = max(1, int(1000 // max(math.log2(cap), 1.0)))
     B, U = x.shape
+    if U <= block:  # the usual case: one product per problem
+        return np.log(x.prod(axis=-1))
     n = U // block
-    out = np.log(x[:, n * block :].prod(axis=-1))
-    if n:
-        out += np.log(x[:, : n * block].reshape(B, n, block).prod(axis=-1)).sum(axis=-1)
-    return out
-
-
-NEWTON_STEPS = 1
+    out = np.log(x[:, : n * block].reshape(B, n, block).prod(axis=-1)).sum(axis=-1)
+    return out + np.log(x[:, n * block :].prod(axis=-1))
 
 
 class SoftmaxGating:
     """Multinomial logistic regression with intercept and L2 penalty (eq. 7), continuous obs.
 
     The M-step raises ``Q(alpha) = sum_u w_u sum_m R_mu log P(m | phi(u)) - reg/2 |W|^2`` by
-    Newton steps, each checked against a minorise-maximise step with Boehning's curvature
-    bound ``1/2 X'WX + reg D`` (a fixed matrix per fold and reg, inverted once, whose step can
-    never lower Q): the better is kept, so EM stays monotone (a generalized EM). One Newton
-    step per M-step is enough for that and is the fastest (``benchmarks/bench.py``). Only
-    regions with data in some fold are fitted (weight 0 where a fold has none for them).
+    one Newton step; where that would not raise Q, a minorise-maximise step with Boehning's
+    curvature bound ``1/2 X'WX + reg D`` is taken instead (a fixed matrix per fold and reg,
+    inverted once, whose step can never lower Q), so EM stays monotone (a generalized EM).
+    Only regions with data in some fold are fitted (weight 0 where a fold has none).
     """
 
     uses_all_regions = False
-    batch_fields = ("w", "reg", "step", "alpha", "_z", "_p", "_ln")
+    param_fields = ("alpha", "_z", "_p", "_ln", "_lp")  # alpha and what follows from it
+    batch_fields = ("w", "reg", "step", *param_fields)
 
     def __init__(self, obs, regs, has_data, fold, n_components):
         """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
@@ -92,7 +89,7 @@ class SoftmaxGating:
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
         self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
         self.alpha = np.zeros((len(self.reg), n_components, d))
-        self._z = self._p = self._ln = None
+        self._z = self._p = self._ln = self._lp = None
 
     def _hessian_layout(self, d):
         """Index maps for Newton steps in the coordinates of the first M-1 classes.
@@ -127,16 +124,18 @@ class SoftmaxGating:
     def weights(self):
         return self.w  # (B, 1, U)
 
-    def _gate(self, alpha, w):
-        """(z, p, ln) at alpha: log P(m | phi(u)) = z - log Z_u with max_m z = 0, P itself,
-        and ln = sum_u w_u log Z_u. The E-step and Q need log Z only in that sum, so it is
-        never formed per region (``sum_log``)."""
+    def _at(self, alpha):
+        """(alpha, z, p, ln, lp), the ``param_fields`` at alpha: log P(m | phi(u)) = z - log Z_u
+        with max_m z = 0, P itself, ln = sum_u w_u log Z_u (the E-step and Q need log Z only
+        in that sum, so it is never formed per region: ``sum_log``) and the log-prior."""
         z = mm(alpha, self.X.T)  # (B, M, U)
         z -= z.max(axis=-2, keepdims=True)
         p = np.exp(z)
         tot = p.sum(axis=-2, keepdims=True)
         p /= tot
-        return z, p, sum_log(tot, w, self.M)
+        w = alpha[..., 1:]
+        lp = -0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
+        return alpha, z, p, sum_log(tot, self.w, self.M), lp
 
     def log_gate(self):
         """log P(m | phi(u)) up to a constant per region; ``log_norm`` sums the constants."""
@@ -149,14 +148,14 @@ class SoftmaxGating:
         return log_softmax(mm(self.alpha, self._design(obs).T))[0]
 
     def init(self, R):
-        self._z, self._p, self._ln = self._gate(self.alpha, self.w)
+        set_params(self, self._at(self.alpha))
         self.m_step(R, np.ones(len(R), dtype=bool))
 
-    def _q(self, alpha, R, z, ln):
-        """Q at alpha; sum_m R_mu = 1 turns the per-region log Z_u into ``ln``."""
-        w = alpha[..., 1:]
-        fit = (self.w * R * z).sum((-2, -1)) - ln
-        return fit - 0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
+    def _gain(self, R, old, new):
+        """Q(new) - Q(old) for two ``_at`` tuples; sum_m R_mu = 1 turns the per-region
+        log Z_u into ``ln``."""
+        fit = (self.w * R * (new[1] - old[1])).sum((-2, -1)) - (new[3] - old[3])
+        return fit + new[4] - old[4]
 
     def _grad(self, alpha, R, p):
         return mm(self.w * (R - p), self.X) - self.reg * (alpha * self.pen_diag)
@@ -172,7 +171,7 @@ class SoftmaxGating:
         h = -mm(ddev, self.xx_tri).reshape(B, K, K, -1)
         t = mm(self.w * p, self.xx_tri)  # (B, M, d(d+1)/2)
         h += t[:, -1, None, None]
-        h[:, np.arange(K), np.arange(K)] += t[:, :K]
+        h.reshape(B, K * K, -1)[:, :: K + 1] += t[:, :K]  # the diagonal blocks m = n
         h = h.reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
         h += self.h_pen * self.reg
         # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
@@ -187,33 +186,23 @@ class SoftmaxGating:
         return alpha + np.concatenate([delta, -delta.sum(axis=1, keepdims=True)], axis=1)
 
     def m_step(self, R, active):
-        """Newton steps on Q; where one would lower Q, the bound step is taken instead."""
+        """One Newton step on Q; where it would lower Q, the bound step is taken instead."""
         if self.M == 1:  # the gate is the constant 1
             return
-        now = (self.alpha, self._z, self._p, self._ln)  # alpha and its gate
-        q = self._q(self.alpha, R, self._z, self._ln)
-        for _ in range(NEWTON_STEPS):
-            alpha, _, p, _ = now
-            grad = self._grad(alpha, R, p)
-            cand = self._newton(alpha, grad, p)
-            new = (cand, *self._gate(cand, self.w))
-            qc = self._q(cand, R, new[1], new[3])
-            bad = ~(qc > q)
-            if bad.any():  # rare: fall back to the bound step, which cannot lower Q
-                mm_a = alpha[bad] + grad[bad] @ np.swapaxes(self.step[bad], -1, -2)
-                bound = (mm_a, *self._gate(mm_a, self.w[bad]))
-                q_mm = take(self, bad)._q(mm_a, R[bad], bound[1], bound[3])
-                ok = q_mm > q[bad]
-                for x, b, old in zip(new, bound, now, strict=True):
-                    x[bad] = where_active(ok, b, old[bad])
-                qc[bad] = np.where(ok, q_mm, q[bad])
-            now, q = new, qc
-        for name, x in zip(("alpha", "_z", "_p", "_ln"), now, strict=True):
-            setattr(self, name, where_active(active, x, getattr(self, name)))
+        now = params(self)
+        grad = self._grad(self.alpha, R, self._p)
+        new = self._at(self._newton(self.alpha, grad, self._p))
+        bad = ~(self._gain(R, now, new) > 0)
+        if bad.any():  # rare: fall back to the bound step, which cannot lower Q
+            sub, old = take(self, bad), tuple(x[bad] for x in now)
+            bound = sub._at(old[0] + grad[bad] @ np.swapaxes(sub.step, -1, -2))
+            ok = sub._gain(R[bad], old, bound) > 0
+            for x, b, o in zip(new, bound, old, strict=True):
+                x[bad] = where_active(ok, b, o)
+        set_params(self, new, active)
 
     def log_prior(self):
-        w = self.alpha[..., 1:]
-        return -0.5 * self.reg[:, 0, 0] * np.sum(w * w, axis=(-2, -1))
+        return self._lp
 
     def theta(self):
         return [self.alpha]
@@ -223,11 +212,17 @@ class SoftmaxGating:
         return theta
 
     def set_theta(self, theta, mask):
-        """Set alpha where ``mask`` (problems), with the gate that goes with it."""
+        """Set alpha where ``mask`` (problems), with the gate that goes with it; the arrays
+        are replaced, not written into, so ``params`` taken before stay valid."""
         if not mask.any():
             return
-        self.alpha = np.where(mask[:, None, None], theta[0], self.alpha)
-        self._z[mask], self._p[mask], self._ln[mask] = self._gate(self.alpha[mask], self.w[mask])
+        if mask.all():
+            set_params(self, self._at(theta[0]))
+            return
+        new = tuple(x.copy() for x in params(self))
+        for x, sub in zip(new, take(self, mask)._at(theta[0][mask]), strict=True):
+            x[mask] = sub
+        set_params(self, new)
 
 
 class NaiveBayesGating:
@@ -240,7 +235,8 @@ class NaiveBayesGating:
     """
 
     uses_all_regions = True
-    batch_fields = ("w", "reg", "log_pi", "log_alpha")
+    param_fields = ("log_pi", "log_alpha")
+    batch_fields = ("w", "reg", *param_fields)
 
     def __init__(self, obs, regs, has_data, fold, n_components):
         obs = np.asarray(obs)
@@ -329,6 +325,17 @@ def take(gate, idx):
         if value is not None:
             setattr(sub, name, value[idx])
     return sub
+
+
+def params(gate) -> tuple:
+    """The gating's current parameters (``param_fields``), to restore with ``set_params``."""
+    return tuple(getattr(gate, name) for name in gate.param_fields)
+
+
+def set_params(gate, values, mask=None):
+    """Set the ``param_fields`` to ``values``, only for the problems in ``mask`` if given."""
+    for name, new in zip(gate.param_fields, values, strict=True):
+        setattr(gate, name, new if mask is None else where_active(mask, new, getattr(gate, name)))
 
 
 def put(gate, idx, sub):
