@@ -192,7 +192,7 @@ class SoftmaxGating:
         now = params(self)
         grad = self._grad(self.alpha, R, self._p)
         new = self._at(self._newton(self.alpha, grad, self._p))
-        bad = ~(self._gain(R, now, new) > 0)
+        bad = active & ~(self._gain(R, now, new) > 0)  # frozen problems: discarded below
         if bad.any():  # rare: fall back to the bound step, which cannot lower Q
             sub, old = take(self, bad), tuple(x[bad] for x in now)
             bound = sub._at(old[0] + grad[bad] @ np.swapaxes(sub.step, -1, -2))
