@@ -18,7 +18,7 @@ from rich.text import Text
 
 from . import __version__
 from .errors import OrlError
-from .estimators.methods import VALID_FORMS
+from .labels import VALID_FORMS
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "

@@ -40,7 +40,7 @@ import pandas as pd
 from scipy import stats
 
 from .errors import OrlError
-from .estimators.methods import PAPER_ORDER
+from .labels import PAPER_ORDER
 
 DEFAULT_PAPER_CSV = (
     Path(__file__).resolve().parent.parent / "data" / "paper" / "published_tables.csv"

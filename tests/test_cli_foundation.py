@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -28,6 +30,18 @@ def test_every_command_has_help_with_an_example(cmd):
 
 def test_version():
     assert ok("--version").stdout == f"orl {__version__}\n"
+
+
+def test_cli_starts_without_the_heavy_libraries():
+    """`orl --help` and `orl world show` must not pay for scikit-learn, SciPy's stats or
+    pandas (about 2 s at start-up): the commands import what they need when they run."""
+    code = (
+        "import sys, orl_cli.cli, orl_cli.worlds\n"
+        "heavy = [m for m in ('sklearn', 'scipy.stats', 'pandas') if m in sys.modules]\n"
+        "print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
 
 
 # --- world --------------------------------------------------------------------------------

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from ..errors import OrlError
+from ..labels import PAPER_ORDER
 from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import TransitionEstimator
 from .components import ComponentModel
 from .crossval import ComponentCV, SimilarityCV
-from .methods import PAPER_ORDER, Method, parse_method
+from .methods import Method, parse_method
 from .similarity import Similarity
 from .single import Pooled, SingleTask
 

@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass, field
 
 from ..errors import OrlError
+from ..labels import VALID_FORMS
 from .components import ComponentModel
 from .crossval import ComponentCV, SimilarityCV
 from .similarity import Similarity
@@ -19,11 +20,6 @@ from .single import Pooled, SingleTask
 
 SIM_FIXED_SIGMA = 2.5
 COMP_FIXED_REG = 1e-3
-VALID_FORMS = (
-    "Single task, Comp(1), Comp(2), Comp(3), Comp(CV), Comp(M=2, reg=0.1), "
-    "Sim(fixed), Sim(CV), Sim(sigma=3), Comp-post(2), Comp-post(CV)"
-)
-PAPER_ORDER = ("Comp(1)", "Comp(2)", "Comp(3)", "Comp(CV)", "Sim(fixed)", "Sim(CV)", "Single task")
 
 
 @dataclass(frozen=True)
