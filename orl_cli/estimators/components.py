@@ -18,6 +18,7 @@ The default ``tol`` (1e-5 per transition) is 100 times stricter than scikit-lear
 from __future__ import annotations
 
 import copy
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -214,30 +215,37 @@ class _EMState:
             getattr(self, f)[idx] = getattr(sub, f)
 
 
-def theta(st, gate) -> list:
-    """The parameters in unconstrained coordinates: log beta, then the gating's."""
-    return [np.log(st.beta), *gate.theta()]
+def theta(st, gate) -> np.ndarray:
+    """(B, P) the parameters in unconstrained coordinates, one row per problem: log beta,
+    then the gating's (``split_theta`` takes them apart again)."""
+    parts = [np.log(st.beta), *gate.theta()]
+    return np.concatenate([x.reshape(len(x), -1) for x in parts], axis=1)
+
+
+def split_theta(flat: np.ndarray, st, gate) -> list:
+    """The arrays of a ``theta`` row block: log beta, then the gating's, in their shapes."""
+    shapes = [st.beta.shape[1:], *(x.shape[1:] for x in gate.theta())]
+    cuts = np.cumsum([math.prod(sh) for sh in shapes])[:-1]
+    parts = np.split(flat, cuts, axis=1)
+    return [x.reshape(len(flat), *sh) for x, sh in zip(parts, shapes, strict=True)]
 
 
 def squarem_step(st, gate, theta0, theta1):
     """One SQUAREM extrapolation (Varadhan and Roland 2008, scheme S3) from the last three
     EM iterates theta0 -> theta1 -> theta2 (the current parameters), kept only where it does
     not lower the objective, so EM stays monotone; elsewhere theta2 stands."""
-    theta2 = theta(st, gate)
-    r = [b - a for a, b in zip(theta0, theta1, strict=True)]
-    v = [c - 2.0 * b + a for a, b, c in zip(theta0, theta1, theta2, strict=True)]
-    sr = sum((x * x).reshape(len(x), -1).sum(-1) for x in r)
-    sv = sum((x * x).reshape(len(x), -1).sum(-1) for x in v)
+    r = theta1 - theta0
+    v = theta(st, gate) - theta1 - r
+    sr, sv = (r * r).sum(axis=1), (v * v).sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         step = np.clip(-np.sqrt(sr / sv), -SQUAREM_MAX_STEP, -1.0)  # -1 gives theta2 back
     step = np.where(np.isfinite(step), step, -1.0)
-    k = step.reshape(-1, 1, 1)
-    new = [a - 2.0 * k * x + k * k * y for a, x, y in zip(theta0, r, v, strict=True)]
+    k = step[:, None]
+    flat = theta0 - 2.0 * k * r + k * k * v
+    new = split_theta(flat, st, gate)
     beta2, beta = st.beta, normalize_beta(new[0])
     # a far jump can underflow some beta to 0 (log -inf): such a problem keeps theta2
-    sane = (beta > 0).all(axis=(-2, -1)) & np.all(
-        [np.isfinite(x).all(axis=(-2, -1)) for x in new], 0
-    )
+    sane = (beta > 0).all(axis=(-2, -1)) & np.isfinite(flat).all(axis=1)
     try_ = st.active & (step < -1.0) & sane
     if not try_.any():
         return

@@ -160,18 +160,28 @@ class SoftmaxGating:
     def _grad(self, alpha, R, p):
         return mm(self.w * (R - p), self.X) - self.reg * (alpha * self.pen_diag)
 
+    def _hessian_weights(self, p):
+        """(B, K K, U) weights s of the reduced Hessian's blocks, H'_mn = X' diag(s_mn) X.
+
+        s_mn = w p_m (delta_mn - p_n) reduced, s_mn - s_mM - s_Mn + s_MM, is
+        w p_m delta_mn + w p_M - w d_m d_n with d_m = p_m - p_M; for M = 2, 4 w p_1 p_2.
+        """
+        B, M, U = p.shape
+        if M == 2:  # the common case, in a third of the operations
+            return 4.0 * self.w * p[:, :1] * p[:, 1:]
+        K = M - 1
+        dev = p[:, :K] - p[:, -1:]
+        s = (-self.w * dev)[:, :, None] * dev[:, None]  # (B, K, K, U)
+        s += (self.w * p[:, -1:])[:, None]
+        s = s.reshape(B, K * K, U)
+        s[:, :: K + 1] += self.w * p[:, :K]  # the diagonal blocks m = n
+        return s
+
     def _newton(self, alpha, grad, p):
         """alpha + H^{-1} grad with the exact Hessian of Q, in the sum-to-zero coordinates."""
-        B, M, U = p.shape
+        B, M, _ = p.shape
         K, d = M - 1, self.X.shape[1]
-        # s_mn = w p_m (delta_mn - p_n) reduced, s_mn - s_mM - s_Mn + s_MM, is
-        # w p_m delta_mn + w p_M - w d_m d_n with d_m = p_m - p_M: three sums over regions
-        dev = p[:, :K] - p[:, -1:]
-        ddev = ((self.w * dev)[:, :, None] * dev[:, None]).reshape(B, K * K, U)
-        h = -mm(ddev, self.xx_tri).reshape(B, K, K, -1)
-        t = mm(self.w * p, self.xx_tri)  # (B, M, d(d+1)/2)
-        h += t[:, -1, None, None]
-        h.reshape(B, K * K, -1)[:, :: K + 1] += t[:, :K]  # the diagonal blocks m = n
+        h = mm(self._hessian_weights(p), self.xx_tri)  # (B, K K, d(d+1)/2)
         h = h.reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
         h += self.h_pen * self.reg
         # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
