@@ -196,13 +196,13 @@ class _EMState:
         """E-step at the current parameters; problems that gained less than tol converge."""
         R, obj = self.evaluate(gate)
         a = self.active
-        obj = np.where(a, obj, self.obj)
-        self.R = where_active(a, R, self.R)
+        if not a.all():  # between compactions: the frozen keep theirs
+            obj, R = np.where(a, obj, self.obj), where_active(a, R, self.R)
         done = a & (obj - self.obj < self.tol_abs)
         self.converged |= done
         self.n_iter[a] = it
         self.active = a & ~done
-        self.obj = obj
+        self.R, self.obj = R, obj
 
     def take(self, idx):
         sub = copy.copy(self)

@@ -71,7 +71,7 @@ class SoftmaxGating:
 
     uses_all_regions = False
     param_fields = ("alpha", "_z", "_p", "_ln", "_lp")  # alpha and what follows from it
-    batch_fields = ("w", "reg", "step", *param_fields)
+    batch_fields = ("w", "reg", "step", "h_pen", "g_pen", *param_fields)
 
     def __init__(self, obs, regs, has_data, fold, n_components):
         """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
@@ -83,7 +83,7 @@ class SoftmaxGating:
         d = self.X.shape[1]
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
-        self.pen_diag = np.diag(self.pen).copy()  # the penalty's diagonal: intercepts free
+        self.g_pen = self.reg * np.diag(self.pen)  # (B, 1, d) the penalty's gradient factor
         self._hessian_layout(d)
         xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
@@ -110,8 +110,9 @@ class SoftmaxGating:
         m, i = np.divmod(np.arange(K * d), d)
         src = (m[:, None] * K + m[None, :]) * len(xi) + entry_id[i[:, None], i[None, :]]
         self.h_src = src.ravel()
-        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2)
-        self.h_pen = np.kron(np.eye(K) + 1.0, self.pen)
+        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2), per problem
+        self.h_pen = np.kron(np.eye(K) + 1.0, self.pen) * self.reg
+        self.to_full = np.vstack([np.eye(K), -np.ones((1, K))])  # alpha = to_full @ reduced
 
     def take(self, idx):
         return take(self, idx)
@@ -158,7 +159,7 @@ class SoftmaxGating:
         return fit + new[4] - old[4]
 
     def _grad(self, alpha, R, p):
-        return mm(self.w * (R - p), self.X) - self.reg * (alpha * self.pen_diag)
+        return mm(self.w * (R - p), self.X) - alpha * self.g_pen
 
     def _hessian_weights(self, p):
         """(B, K K, U) weights s of the reduced Hessian's blocks, H'_mn = X' diag(s_mn) X.
@@ -183,17 +184,17 @@ class SoftmaxGating:
         K, d = M - 1, self.X.shape[1]
         h = mm(self._hessian_weights(p), self.xx_tri)  # (B, K K, d(d+1)/2)
         h = h.reshape(B, -1)[:, self.h_src].reshape(B, K * d, K * d)
-        h += self.h_pen * self.reg
+        h += self.h_pen
         # a ridge relative to the Hessian's scale (reg = 0 with separable or collinear data
         # leaves the likelihood Hessian singular; badly scaled observations make it huge)
         diag = h.reshape(B, -1)[:, :: K * d + 1]  # a view of each diagonal
         diag += (1e-10 / (K * d)) * diag.sum(axis=1, keepdims=True) + 1e-12
-        g = (grad[:, :K] - grad[:, -1:]).reshape(B, K * d, 1)
+        g = (self.to_full.T @ grad).reshape(B, K * d, 1)  # the gradient in reduced coordinates
         try:
             delta = np.linalg.solve(h, g).reshape(B, K, d)
         except np.linalg.LinAlgError:  # still singular somewhere: no Newton step, the bound
             return alpha.copy()  # step of m_step takes over for every problem
-        return alpha + np.concatenate([delta, -delta.sum(axis=1, keepdims=True)], axis=1)
+        return alpha + self.to_full @ delta
 
     def m_step(self, R, active):
         """One Newton step on Q; where it would lower Q, the bound step is taken instead."""
@@ -202,8 +203,9 @@ class SoftmaxGating:
         now = params(self)
         grad = self._grad(self.alpha, R, self._p)
         new = self._at(self._newton(self.alpha, grad, self._p))
-        bad = active & ~(self._gain(R, now, new) > 0)  # frozen problems: discarded below
-        if bad.any():  # rare: fall back to the bound step, which cannot lower Q
+        up = self._gain(R, now, new) > 0
+        bad = None if up.all() else active & ~up  # frozen problems: discarded below
+        if bad is not None and bad.any():  # rare: the bound step, which cannot lower Q
             sub, old = take(self, bad), tuple(x[bad] for x in now)
             bound = sub._at(old[0] + grad[bad] @ np.swapaxes(sub.step, -1, -2))
             ok = sub._gain(R[bad], old, bound) > 0
@@ -344,8 +346,9 @@ def params(gate) -> tuple:
 
 def set_params(gate, values, mask=None):
     """Set the ``param_fields`` to ``values``, only for the problems in ``mask`` if given."""
+    every = mask is None or mask.all()
     for name, new in zip(gate.param_fields, values, strict=True):
-        setattr(gate, name, new if mask is None else where_active(mask, new, getattr(gate, name)))
+        setattr(gate, name, new if every else where_active(mask, new, getattr(gate, name)))
 
 
 def put(gate, idx, sub):
