@@ -281,18 +281,14 @@ def fold_matmul(a: np.ndarray, fold: np.ndarray, mats: np.ndarray) -> np.ndarray
 def _best_restart(st, log_gate, post, shape, history) -> EMResult:
     F, G, n_init = shape
     best = st.obj.reshape(F, G, n_init).argmax(axis=-1)  # first best restart on ties
-
-    def pick(a):
-        a = a.reshape(F, G, n_init, *a.shape[1:])
-        return np.take_along_axis(a, best.reshape(F, G, 1, *([1] * (a.ndim - 3))), 2)[:, :, 0]
-
+    rows = (np.arange(F * G) * n_init + best.ravel()).reshape(F, G)  # problems are (F, G, n_init)
     return EMResult(
-        beta=pick(st.beta),
-        log_gate=pick(log_gate),
-        posterior=pick(post),
-        lower_bound=pick(st.obj),
-        converged=pick(st.converged),
-        n_iter=pick(st.n_iter),
+        beta=st.beta[rows],
+        log_gate=log_gate[rows],
+        posterior=post[rows],
+        lower_bound=st.obj[rows],
+        converged=st.converged[rows],
+        n_iter=st.n_iter[rows],
         history=history,
     )
 

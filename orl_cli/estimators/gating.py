@@ -11,6 +11,7 @@ problems) and, for SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 
 import numpy as np
@@ -102,17 +103,9 @@ class SoftmaxGating:
         symmetric: only the distinct entries of x x' are built (``xx_tri``), and ``h_src``
         maps (block m n, entry) to the (m d + i, n d + j) place of the (M-1) d matrix.
         """
-        K = self.M - 1
-        xi, xj = np.triu_indices(d)
+        xi, xj, self.h_src, pen, self.to_full = _reduced_layout(d, self.M - 1)
         self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
-        entry_id = np.zeros((d, d), dtype=np.intp)
-        entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
-        m, i = np.divmod(np.arange(K * d), d)
-        src = (m[:, None] * K + m[None, :]) * len(xi) + entry_id[i[:, None], i[None, :]]
-        self.h_src = src.ravel()
-        # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2), per problem
-        self.h_pen = np.kron(np.eye(K) + 1.0, self.pen) * self.reg
-        self.to_full = np.vstack([np.eye(K), -np.ones((1, K))])  # alpha = to_full @ reduced
+        self.h_pen = pen * self.reg  # per problem
 
     def take(self, idx):
         return take(self, idx)
@@ -235,6 +228,25 @@ class SoftmaxGating:
         for x, sub in zip(new, take(self, mask)._at(theta[0][mask]), strict=True):
             x[mask] = sub
         set_params(self, new)
+
+
+@functools.cache
+def _reduced_layout(d: int, K: int):
+    """(xi, xj, h_src, penalty, to_full) of ``SoftmaxGating._hessian_layout`` for d design
+    columns and K = M - 1 reduced classes; the same for every fit of that shape."""
+    xi, xj = np.triu_indices(d)
+    entry_id = np.zeros((d, d), dtype=np.intp)
+    entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
+    m, i = np.divmod(np.arange(K * d), d)
+    src = (m[:, None] * K + m[None, :]) * len(xi) + entry_id[i[:, None], i[None, :]]
+    pen = np.eye(d)
+    pen[0, 0] = 0.0  # intercepts are not penalised
+    # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2)
+    penalty = np.kron(np.eye(K) + 1.0, pen)
+    to_full = np.vstack([np.eye(K), -np.ones((1, K))])  # alpha = to_full @ reduced
+    for a in (xi, xj, src, penalty, to_full):
+        a.flags.writeable = False  # shared between fits
+    return xi, xj, src.ravel(), penalty, to_full
 
 
 class NaiveBayesGating:
