@@ -224,10 +224,12 @@ def theta(st, gate) -> np.ndarray:
 
 def split_theta(flat: np.ndarray, st, gate) -> list:
     """The arrays of a ``theta`` row block: log beta, then the gating's, in their shapes."""
-    shapes = [st.beta.shape[1:], *(x.shape[1:] for x in gate.theta())]
-    cuts = np.cumsum([math.prod(sh) for sh in shapes])[:-1]
-    parts = np.split(flat, cuts, axis=1)
-    return [x.reshape(len(flat), *sh) for x, sh in zip(parts, shapes, strict=True)]
+    out, lo = [], 0
+    for sh in [st.beta.shape[1:], *(x.shape[1:] for x in gate.theta())]:
+        hi = lo + math.prod(sh)
+        out.append(flat[:, lo:hi].reshape(len(flat), *sh))
+        lo = hi
+    return out
 
 
 def squarem_step(st, gate, theta0, theta1):

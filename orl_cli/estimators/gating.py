@@ -72,7 +72,7 @@ class SoftmaxGating:
 
     uses_all_regions = False
     param_fields = ("alpha", "_z", "_p", "_ln", "_lp")  # alpha and what follows from it
-    batch_fields = ("w", "reg", "step", "h_pen", "g_pen", *param_fields)
+    batch_fields = ("w", "reg", "step", "h_pen", "g_pen", "lp_pen", *param_fields)
 
     def __init__(self, obs, regs, has_data, fold, n_components):
         """obs (U, K); regs (B,); has_data (F, U) each fold's data mask; fold (B,) each
@@ -85,6 +85,7 @@ class SoftmaxGating:
         self.pen = np.eye(d)
         self.pen[0, 0] = 0.0
         self.g_pen = self.reg * np.diag(self.pen)  # (B, 1, d) the penalty's gradient factor
+        self.lp_pen = -0.5 * self.reg[:, 0, 0]  # (B,) and its log-prior factor
         self._hessian_layout(d)
         xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
@@ -128,7 +129,7 @@ class SoftmaxGating:
         tot = p.sum(axis=-2, keepdims=True)
         p /= tot
         w = alpha[..., 1:]
-        lp = -0.5 * self.reg[:, 0, 0] * (w * w).sum((-2, -1))
+        lp = self.lp_pen * (w * w).sum((-2, -1))
         return alpha, z, p, sum_log(tot, self.w, self.M), lp
 
     def log_gate(self):
