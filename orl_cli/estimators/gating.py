@@ -21,8 +21,9 @@ from ..errors import OrlError
 
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b for a stack a (..., k) and one matrix b (k, n), as a single BLAS call."""
-    rows = math.prod(a.shape[:-1])  # not -1: a may be empty (no region has data)
-    return (a.reshape(rows, a.shape[-1]) @ b).reshape(*a.shape[:-1], b.shape[-1])
+    s = a.shape  # an empty a (no region has data) cannot reshape to (-1, 0)
+    flat = a.reshape(-1, s[-1]) if a.size else a.reshape(math.prod(s[:-1]), s[-1])
+    return np.dot(flat, b).reshape(s[:-1] + (b.shape[-1],))
 
 
 def where_active(active: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
