@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import log_softmax
 
-from orl_cli.estimators.gating import SoftmaxGating, sum_log
+from orl_cli.estimators.gating import SoftmaxGating, params, set_params, sum_log
 
 
 @settings(max_examples=60, deadline=None)
@@ -43,7 +43,7 @@ def gating(M, seed=0, B=3, U=40, K=2):
     regs = rng.choice([0.0, 1e-3, 1.0], size=B)
     gate = SoftmaxGating(obs, regs, has_data, np.zeros(B, dtype=int), M)
     alpha = rng.normal(size=(B, M, K + 1))
-    gate.alpha = alpha - alpha.mean(axis=1, keepdims=True)  # the sum-to-zero subspace
+    set_params(gate, gate._at(alpha - alpha.mean(axis=1, keepdims=True)))  # sum-to-zero
     R = rng.dirichlet(np.ones(M), size=(B, U)).swapaxes(-1, -2)
     return gate, R
 
@@ -82,3 +82,20 @@ def test_newton_step_solves_the_reduced_hessian_of_q(M):
         Hr = T.T @ H @ T
         step = T @ np.linalg.solve(Hr, T.T @ grad[b].ravel())
         np.testing.assert_allclose(got[b], alpha[b] + step.reshape(M, d), rtol=1e-7, atol=1e-9)
+
+
+def test_shorter_step_raises_q_where_the_full_step_would_lower_it():
+    """An overshooting step (30 Newton steps long) lowers Q; the fallback takes a fraction of
+    it or the bound step, raises Q for every problem, and never returns the overshoot."""
+    gate, R = gating(3, seed=7, B=4)
+    old = params(gate)
+    grad = gate._grad(gate.alpha, R, gate._p)
+    newton = gate._newton(gate.alpha, grad, gate._p)
+    far = gate.alpha + 30.0 * (newton - gate.alpha)
+    assert np.all(gate._gain(R, old, gate._at(far)) < 0)  # the case the fallback is for
+    got = gate._shorter_step(R, old, far, grad)
+    assert np.all(gate._gain(R, old, got) > 0)
+    bound = gate.alpha + grad @ np.swapaxes(gate.step, -1, -2)
+    for b in range(len(R)):
+        options = [gate.alpha[b] + t * (far[b] - gate.alpha[b]) for t in (0.5, 0.25, 0.125)]
+        assert any(np.allclose(got[0][b], x) for x in [*options, bound[b]])

@@ -61,13 +61,17 @@ def sum_log(x: np.ndarray, w: np.ndarray, cap: float) -> np.ndarray:
     return out + np.log(x[:, n * block :].prod(axis=-1))
 
 
+NEWTON_FRACTIONS = (0.5, 0.25, 0.125)  # of a Newton step that would lower Q, tried in turn
+
+
 class SoftmaxGating:
     """Multinomial logistic regression with intercept and L2 penalty (eq. 7), continuous obs.
 
     The M-step raises ``Q(alpha) = sum_u w_u sum_m R_mu log P(m | phi(u)) - reg/2 |W|^2`` by
-    one Newton step; where that would not raise Q, a minorise-maximise step with Boehning's
-    curvature bound ``1/2 X'WX + reg D`` is taken instead (a fixed matrix per fold and reg,
-    inverted once, whose step can never lower Q), so EM stays monotone (a generalized EM).
+    one Newton step; where that would not raise Q, by a half, quarter or eighth of it, and
+    failing those by a minorise-maximise step with Boehning's curvature bound
+    ``1/2 X'WX + reg D`` (a fixed matrix per fold and reg, inverted once, whose step can
+    never lower Q); only a step that raises Q is taken, so EM stays monotone (a generalized EM).
     Only regions with data in some fold are fitted (weight 0 where a fold has none).
     """
 
@@ -192,7 +196,7 @@ class SoftmaxGating:
         return alpha + self.to_full @ delta
 
     def m_step(self, R, active):
-        """One Newton step on Q; where it would lower Q, the bound step is taken instead."""
+        """One Newton step on Q; where it would lower Q, a shorter one (``_shorter_step``)."""
         if self.M == 1:  # the gate is the constant 1
             return
         now = params(self)
@@ -200,13 +204,28 @@ class SoftmaxGating:
         new = self._at(self._newton(self.alpha, grad, self._p))
         up = self._gain(R, now, new) > 0
         bad = None if up.all() else active & ~up  # frozen problems: discarded below
-        if bad is not None and bad.any():  # rare: the bound step, which cannot lower Q
-            sub, old = take(self, bad), tuple(x[bad] for x in now)
-            bound = sub._at(old[0] + grad[bad] @ np.swapaxes(sub.step, -1, -2))
-            ok = sub._gain(R[bad], old, bound) > 0
-            for x, b, o in zip(new, bound, old, strict=True):
-                x[bad] = where_active(ok, b, o)
+        if bad is not None and bad.any():  # rare: a shorter step instead
+            old = tuple(x[bad] for x in now)
+            fallback = take(self, bad)._shorter_step(R[bad], old, new[0][bad], grad[bad])
+            for x, b in zip(new, fallback, strict=True):
+                x[bad] = b
         set_params(self, new, active)
+
+    def _shorter_step(self, R, old, newton, grad):
+        """Where the full Newton step would lower Q: the first of 1/2, 1/4, 1/8 of it that
+        raises Q (Q is concave, so a short enough step along it does), else the bound step,
+        which cannot lower Q, else no step. Returns the ``_at`` tuple per problem."""
+        tries = [old[0] + t * (newton - old[0]) for t in NEWTON_FRACTIONS]
+        tries.append(old[0] + grad @ np.swapaxes(self.step, -1, -2))
+        best, todo = old, np.ones(len(R), dtype=bool)
+        for alpha in tries:
+            cand = self._at(alpha)
+            ok = todo & (self._gain(R, old, cand) > 0)
+            best = tuple(where_active(ok, c, b) for c, b in zip(cand, best, strict=True))
+            todo &= ~ok
+            if not todo.any():
+                break
+        return best
 
     def log_prior(self):
         return self._lp
