@@ -223,8 +223,10 @@ def sweep_figure(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     r = min(runs)
+    dims = "/".join(str(int(d)) for d in sorted(df["obs_dim"].unique())) if "obs_dim" in df else "?"
     ax.set_title(
-        f"{title}\n2-D observations, mean ± std over {r} run{'s' if r != 1 else ''}", fontsize=10
+        f"{title}\n{dims}-D observations, mean ± std over {r} run{'s' if r != 1 else ''}",
+        fontsize=10,
     )
     return fig
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec
-from orl_cli.figures import curve_data, make_figures
+from orl_cli.figures import curve_data, make_figures, sweep_figure
 from orl_cli.store import ResultStore
 from orl_cli.sweep import run_sweep
 from orl_cli.worlds import World
@@ -141,3 +141,18 @@ def test_cli_figures_bad_inputs(tmp_path, args, match):
     res = invoke("figures", store, "--out", tmp_path / "f", *args)
     assert res.exit_code == 2
     assert res.stderr.count("\n") == 1 and match in res.stderr
+
+
+@pytest.mark.parametrize("dim", [2, 10])
+def test_sweep_figure_title_names_the_observation_dimension(dim):
+    df = pd.DataFrame(
+        {
+            "n": [100, 100],
+            "obs_dim": [dim, dim],
+            "method": ["Comp(M=2, reg=0.1)", "Comp(M=2, reg=1)"],
+            "params": ['{"M": 2, "reg": 0.1}', '{"M": 2, "reg": 1.0}'],
+            "kl": [0.2, 0.1],
+        }
+    )
+    fig = sweep_figure(df, "reg", log_x=True, title="Figure 3(a)", xlabel="reg")
+    assert f"\n{dim}-D observations, mean ± std over 1 run" in fig.axes[0].get_title()
