@@ -304,6 +304,7 @@ def run(
     """
     from .experiments import load_spec, shipped_specs
     from .store import ResultStore
+    from .sweep import check_options
 
     if list_specs:
         for path in shipped_specs():
@@ -317,6 +318,7 @@ def run(
     if not specs:
         raise OrlError("give a spec (file or shipped name), or --list to see them")
     sweeps = [load_spec(name).with_runs(runs) for name in specs]  # all valid before any runs
+    check_options(jobs, backend)
     store = ResultStore(results)
     for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
         store.check(sp, run_id)  # sweeps (the first one is checked as its sweep opens)

@@ -127,6 +127,14 @@ def _keyed(spec, key):
     return key, run_task(spec, key)
 
 
+def check_options(jobs: int, backend: str) -> None:
+    """The sweep options' one-line errors, for the CLI to raise before it draws anything."""
+    if backend not in BACKENDS:
+        raise OrlError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    if jobs < 1:
+        raise OrlError(f"--jobs {jobs}: give at least 1")
+
+
 def run_sweep(
     spec: Spec,
     store: ResultStore,
@@ -143,10 +151,7 @@ def run_sweep(
     ``on_start(total, skipped)`` and ``on_task(key)`` feed a progress display. A
     KeyboardInterrupt stops dispatching and is re-raised after the finished tasks are stored.
     """
-    if backend not in BACKENDS:
-        raise OrlError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
-    if jobs < 1:
-        raise OrlError(f"--jobs {jobs}: give at least 1")
+    check_options(jobs, backend)
     done = store.open(spec, run_id)  # each task file is read once, here
     keys = spec.tasks()
     todo = [k for k in keys if k not in done]

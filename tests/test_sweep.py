@@ -306,6 +306,16 @@ def test_cli_run_list_results_and_bad_backend(spec_file, tmp_path):
     assert res.exit_code == 2 and "not a result store" in res.stderr
 
 
+@pytest.mark.parametrize("option", [["--jobs", "0"], ["--backend", "spark"]])
+def test_cli_run_bad_options_fail_before_any_progress_or_store(spec_file, tmp_path, option):
+    args = ["run", str(spec_file), "--results", str(tmp_path / "s"), *option]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("error: ")
+    assert res.stdout == ""  # no progress bar drawn
+    assert not (tmp_path / "s").exists()
+
+
 def test_cli_run_several_specs_in_one_command(spec_file, tmp_path):
     other = tmp_path / "tiny-b.toml"
     other.write_text(FAST_SPEC.replace('name = "tiny"', 'name = "tiny-b"'))
