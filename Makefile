@@ -32,8 +32,7 @@ format: install
 reproduce: install
 	$(BIN)/orl world show
 	$(BIN)/orl run paper-2d paper-10d fig3a fig3b --results $(RESULTS) --jobs $(JOBS)
-	$(BIN)/orl report $(RESULTS) --format md --out $(RESULTS)/report.md
-	$(BIN)/orl report $(RESULTS) --format latex --out $(RESULTS)/report.tex
+	$(BIN)/orl report $(RESULTS) --out $(RESULTS)/report.md --out $(RESULTS)/report.tex
 	$(BIN)/orl figures $(RESULTS) --out $(RESULTS)
 	$(BIN)/orl report $(RESULTS)
 

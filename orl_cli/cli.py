@@ -446,8 +446,14 @@ def _write_text_atomic(path: Path, text: str) -> None:
 @user_errors
 def report_cmd(
     results: Path = typer.Argument(..., help="Result store directory."),
-    fmt: str = typer.Option("terminal", "--format", help="terminal, md or latex."),
-    out_file: Path | None = typer.Option(None, "--out", help="Write the report to this file."),
+    fmt: str | None = typer.Option(
+        None,
+        "--format",
+        help="terminal, md or latex (default: each --out file's by its suffix, .md or .tex).",
+    ),
+    out_files: list[Path] = typer.Option(
+        [], "--out", help="Write the report to this file; repeat for several files."
+    ),
     paper: Path | None = typer.Option(
         None, help="Published tables CSV (default: data/paper/published_tables.csv)."
     ),
@@ -464,11 +470,11 @@ def report_cmd(
     Cells are mean ± std over runs; bold marks the best method of each column and those not
     significantly different from it; the paper's figures are shown beside ours.
 
-    Example: orl report results/paper --format md --out tables.md
+    Example: orl report results/paper --out tables.md --out tables.tex
     """
-    from .report import FORMATS, render, report, terminal_renderables
+    from .report import FORMATS, format_of, render, report, terminal_renderables
 
-    if fmt not in FORMATS:
+    if fmt is not None and fmt not in FORMATS:
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
     if no_paper and paper is not None:
         raise OrlError("give either --paper CSV or --no-paper, not both")
@@ -480,10 +486,12 @@ def report_cmd(
         paper=False if no_paper else paper,
         all_methods=all_methods,
     )
-    if out_file is not None:
-        _write_text_atomic(out_file, render(tables, fmt))
+    for out_file in out_files:
+        _write_text_atomic(out_file, render(tables, fmt or format_of(out_file)))
         err.print(f"wrote {len(tables)} tables to {out_file}", highlight=False)
-    elif fmt == "terminal":
+    if out_files:
+        return
+    if fmt in (None, "terminal"):
         for r in terminal_renderables(tables, marker=out.color_system is None):
             out.print(r)
     else:

@@ -49,6 +49,7 @@ PAPER_CSV_COLUMNS = ("table", "obs_dim", "metric", "method", "N", "mean", "std")
 PAPER_RUNS = 50
 PAPER_OPTIMAL_VALUE = 0.799  # the text of section 5.1 (not in the published tables)
 FORMATS = ("terminal", "md", "latex")
+SUFFIX_FORMATS = {".md": "md", ".markdown": "md", ".tex": "latex"}  # anything else: terminal
 TESTS = ("paired", "welch")
 METRICS = ("kl", "value")
 BOOTSTRAP_RESAMPLES = 2000
@@ -569,6 +570,11 @@ def _opt_text(t: Table, n: int) -> str:
     if v is None:
         return "–"
     return _num(v) + (f" (paper {_num(t.paper_optimal)})" if t.paper_optimal is not None else "")
+
+
+def format_of(path: str | Path) -> str:
+    """The report format a file name asks for: md for .md, latex for .tex, else terminal."""
+    return SUFFIX_FORMATS.get(Path(path).suffix.lower(), "terminal")
 
 
 def render(tables: list[Table], fmt: str = "terminal", width: int = 200) -> str:

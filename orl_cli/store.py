@@ -10,7 +10,9 @@ file; a task whose file exists is done and is never recomputed.
 from __future__ import annotations
 
 import json
+import os
 import re
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -174,7 +176,9 @@ class ResultStore:
             raise OrlError(
                 f"{self.root} holds no results: run 'orl run SPEC --results {self.root}'"
             )
-        df = pa.concat_tables([_read_task_file(p) for p in files]).to_pandas()
+        with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:  # Arrow frees
+            tables = list(pool.map(_read_task_file, files))  # the GIL; errors in file order
+        df = pa.concat_tables(tables).to_pandas()
         keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
         return df.sort_values(keys, kind="stable").reset_index(drop=True)
 

@@ -441,6 +441,19 @@ def test_cli_report_to_stdout_and_file(tiny_store, tmp_path):
     )
 
 
+def test_cli_report_several_outs_each_in_the_format_of_its_suffix(tiny_store, tmp_path):
+    md, tex, txt = tmp_path / "r.md", tmp_path / "r.tex", tmp_path / "r.txt"
+    res = invoke("report", tiny_store, "--out", md, "--out", tex, "--out", txt)
+    assert res.exit_code == 0, res.stderr
+    tables = report(tiny_store)
+    assert md.read_text() == render(tables, "md")
+    assert tex.read_text() == render(tables, "latex")
+    assert txt.read_text() == render(tables, "terminal")
+    assert res.stderr.count("wrote ") == 3 and res.stdout == ""
+    res = invoke("report", tiny_store, "--format", "md", "--out", tex)  # --format wins
+    assert res.exit_code == 0 and tex.read_text() == render(tables, "md")
+
+
 def test_cli_report_help_has_an_example():
     res = invoke("report", "--help")
     assert res.exit_code == 0 and "Example: orl report" in res.stdout
