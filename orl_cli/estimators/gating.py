@@ -5,7 +5,8 @@ and restart), so that a whole cross-validation runs in the same arrays; the comp
 comes before the region axis, (B, M, U), so sums over components are fast. Each offers the
 hooks the EM loop in ``components.py`` calls: ``init``, ``log_gate`` with ``log_norm``,
 ``m_step``, ``log_prior``, ``predictive_log_gate``, ``weights``, ``take`` (a subset of
-problems) and, for SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
+problems), ``param_fields`` (what ``params`` saves and ``set_params`` restores) and, for
+SQUAREM, ``theta``, ``normalize_theta`` and ``set_theta``.
 """
 
 from __future__ import annotations
