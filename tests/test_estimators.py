@@ -681,6 +681,7 @@ def test_convergence_warning_once_when_max_iter_is_tiny(cls, kw):
     caught = _convergence_warnings(lambda: est.fit(ds.X, ds.y))
     assert len(caught) == 1
     assert "max_iter" in str(caught[0].message)
+    assert caught[0].filename == __file__  # points at the caller's fit, not into orl_cli
     assert est.converged_ is False and est.n_iter_ == 2
     fine = cls(ds.observations, n_init=2, random_state=0, **kw)
     assert _convergence_warnings(lambda: fine.fit(ds.X, ds.y)) == []

@@ -18,9 +18,11 @@ The default ``tol`` (1e-5 per transition) is 100 times stricter than scikit-lear
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
@@ -321,8 +323,18 @@ def warn_unconverged(converged: bool, max_iter: int):
             f"EM did not converge in max_iter={max_iter} iterations for the best restart; "
             "raise max_iter or tol",
             ConvergenceWarning,
-            stacklevel=3,
+            stacklevel=_caller_stacklevel(),
         )
+
+
+def _caller_stacklevel() -> int:
+    """warnings.warn's stacklevel (called from our caller) of the first frame outside
+    orl_cli, so a warning points at the user's call however deep in orl_cli it was raised."""
+    package = str(Path(__file__).resolve().parent.parent)
+    frame, level = inspect.currentframe().f_back, 1  # the function that calls warnings.warn
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 class ComponentModel(TransitionEstimator):
