@@ -464,6 +464,9 @@ def report_cmd(
     all_methods: bool = typer.Option(
         False, "--all-methods", help="Also show methods the paper leaves out of Tables 2 and 4."
     ),
+    paper_std: bool = typer.Option(
+        False, "--paper-std", help="Show the paper's std beside its mean: (paper 0.375 ± 0.065)."
+    ),
 ):
     """Tables 1-4 of the paper (and one per other experiment and metric) from a result store.
 
@@ -485,6 +488,7 @@ def report_cmd(
         bootstrap=bootstrap,
         paper=False if no_paper else paper,
         all_methods=all_methods,
+        paper_std=paper_std,
     )
     for out_file in out_files:
         _write_text_atomic(out_file, render(tables, fmt or format_of(out_file)))

@@ -249,6 +249,7 @@ class Table:
     paper_optimal: float | None = None
     notes: list[str] = field(default_factory=list)
     summary: list[str] = field(default_factory=list)
+    paper_std_shown: bool = False  # cells read (paper mean ± std) instead of (paper mean)
 
     @property
     def description(self) -> str:
@@ -312,11 +313,13 @@ def build_tables(
     bootstrap: bool = False,
     paper: pd.DataFrame | None = None,
     all_methods: bool = False,
+    paper_std: bool = False,
 ) -> list[Table]:
     """One table per (experiment, run id, obs_dim, metric) with data, paper tables first.
 
     ``paper``: the published numbers (``load_published()``) to compare with, or None.
     ``all_methods``: also show the methods the paper leaves out of Tables 2 and 4.
+    ``paper_std``: show the paper's standard deviation beside its mean.
     """
     _check_test(test)
     _check_alpha(alpha)
@@ -349,6 +352,7 @@ def build_tables(
                 paper,
                 all_methods,
             )
+            t.paper_std_shown = paper_std
             if (exp, run_id) in dup_note:
                 t.notes.append(
                     f"The store holds {dup_note[(exp, run_id)]} duplicate row(s) of this "
@@ -557,12 +561,17 @@ def _num(x: float | None) -> str:
     return "0.000" if s == "-0.000" else s
 
 
-def _cell_parts(c: Cell) -> tuple[str, str, str]:
-    """(mean ± std, ' [lo, hi]' or '', ' (paper x)' or '')."""
+def _cell_parts(c: Cell, paper_std: bool = False) -> tuple[str, str, str]:
+    """(mean ± std, ' [lo, hi]' or '', ' (paper x)', ' (paper x ± s)' or '')."""
     main = f"{_num(c.mean)} ± {_num(c.std)}"
     ci = f" [{_num(c.ci[0])}, {_num(c.ci[1])}]" if c.ci else ""
-    pap = f" (paper {_num(c.paper_mean)})" if c.paper_mean is not None else ""
+    pap = f" (paper {_paper_text(c, paper_std)})" if c.paper_mean is not None else ""
     return main, ci, pap
+
+
+def _paper_text(c: Cell, paper_std: bool, pm: str = " ± ") -> str:
+    shown = paper_std and c.paper_std is not None
+    return _num(c.paper_mean) + (f"{pm}{_num(c.paper_std)}" if shown else "")
 
 
 def _opt_text(t: Table, n: int) -> str:
@@ -616,7 +625,7 @@ def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
                 if c is None:
                     row.append(Text("–"))
                     continue
-                main, ci, pap = _cell_parts(c)
+                main, ci, pap = _cell_parts(c, t.paper_std_shown)
                 txt = Text()
                 txt.append(main + ("*" if marker and c.bold else ""), "bold" if c.bold else "")
                 txt.append(ci)
@@ -656,7 +665,7 @@ def render_markdown(t: Table) -> str:
             if c is None:
                 cells.append("–")
                 continue
-            main, ci, pap = _cell_parts(c)
+            main, ci, pap = _cell_parts(c, t.paper_std_shown)
             cells.append((f"**{main}**" if c.bold else main) + ci + pap)
         lines.append("| " + " | ".join(cells) + " |")
     if t.optimal:
@@ -697,7 +706,7 @@ def latex_escape(text: str) -> str:
     return out
 
 
-def _latex_cell(c: Cell | None) -> str:
+def _latex_cell(c: Cell | None, paper_std: bool = False) -> str:
     if c is None:
         return "--"
     mean, std = _num(c.mean), _num(c.std)
@@ -708,7 +717,8 @@ def _latex_cell(c: Cell | None) -> str:
     if c.ci:
         s += rf" {{\scriptsize $[{_num(c.ci[0])}, {_num(c.ci[1])}]$}}"
     if c.paper_mean is not None:
-        s += rf" {{\scriptsize (paper ${_num(c.paper_mean)}$)}}"
+        paper = _paper_text(c, paper_std, pm=r" \pm ")
+        s += rf" {{\scriptsize (paper ${paper}$)}}"
     return s
 
 
@@ -730,7 +740,8 @@ def render_latex(t: Table) -> str:
         r"\midrule",
     ]
     for m in t.methods:
-        cells = [latex_escape(m)] + [_latex_cell(t.cells.get((m, n))) for n in t.ns]
+        cells = [latex_escape(m)]
+        cells += [_latex_cell(t.cells.get((m, n)), t.paper_std_shown) for n in t.ns]
         lines.append(" & ".join(cells) + r" \\")
     if t.optimal:
         lines.append(r"\midrule")
@@ -758,6 +769,7 @@ def report(
     bootstrap: bool = False,
     paper: str | Path | None | bool = None,
     all_methods: bool = False,
+    paper_std: bool = False,
 ) -> list[Table]:
     """Tables of a result store directory. ``paper``: CSV path, None (default CSV) or False."""
     from .store import ResultStore
@@ -769,7 +781,13 @@ def report(
     published = None if paper is False else load_published(paper)
     df = ResultStore(store_dir).read()
     return build_tables(
-        df, test=test, alpha=alpha, bootstrap=bootstrap, paper=published, all_methods=all_methods
+        df,
+        test=test,
+        alpha=alpha,
+        bootstrap=bootstrap,
+        paper=published,
+        all_methods=all_methods,
+        paper_std=paper_std,
     )
 
 

@@ -204,6 +204,23 @@ def test_paper_tables_rows_columns_and_sample_std():
     assert "| Optimal policy | 0.798 (paper 0.799) |" in md
 
 
+def test_paper_std_is_shown_only_when_asked():
+    df = paper2d_frame()
+    pub = load_published()
+    std = pub[(pub.table == 1) & (pub.method == "Comp(2)") & (pub.N == 100)]["std"].iloc[0]
+    plain = build_tables(df, paper=pub)[0]
+    shown = build_tables(df, paper=pub, paper_std=True)[0]
+    assert "(paper 0.177)" in render([plain], "md") and "(paper 0.177 ±" not in render(
+        [plain], "md"
+    )
+    for fmt, text in (
+        ("md", f"(paper 0.177 ± {std:.3f})"),
+        ("terminal", f"(paper 0.177 ± {std:.3f})"),
+        ("latex", f"(paper $0.177 \\pm {std:.3f}$)"),
+    ):
+        assert text in render([shown], fmt), fmt
+
+
 def test_welch_is_stated_and_bootstrap_adds_intervals():
     df = paper2d_frame()
     t1 = build_tables(df, test="welch", bootstrap=True)[0]
