@@ -405,17 +405,23 @@ def _progress(quiet: bool, name: str):
 def results_summary(
     results: Path = typer.Argument(..., help="Result store directory."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+    verify: bool = typer.Option(
+        False, "--verify", help="Read every task file whole, not only its footer (slower)."
+    ),
 ):
     """Summarise a result store: experiments, tasks done/total, methods.
 
-    Example: orl results results/paper
+    A task counts as done if its file's footer reads; --verify also reads its data, so a file
+    with damaged data pages is listed as unusable.
+
+    Example: orl results results/paper --verify
     """
     from .store import ResultStore
 
     store = ResultStore(results)
     if not store.manifest_path.exists():
         raise OrlError(f"{results} is not a result store (no manifest.json): run 'orl run' first")
-    rows = store.summary()
+    rows = store.summary(verify=verify)
     for message in (m for r in rows for m in r["unusable"]):  # not counted as done
         err.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
     if as_json:

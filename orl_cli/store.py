@@ -182,11 +182,12 @@ class ResultStore:
         keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
         return df.sort_values(keys, kind="stable").reset_index(drop=True)
 
-    def summary(self) -> list[dict]:
+    def summary(self, verify: bool = False) -> list[dict]:
         """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files.
 
         A task counts as done only if its footer reads and has the SCHEMA columns (cheap: the
-        footer only); the others are listed under ``unusable`` with what is wrong.
+        footer only), and with ``verify`` only if its data read too (as ``read`` does); the
+        others are listed under ``unusable`` with what is wrong.
         """
         rows = []
         for key, entry in sorted(self.manifest()["experiments"].items()):
@@ -198,7 +199,7 @@ class ResultStore:
                 for p in self.task_dir(name, run_id).glob("*.parquet")
                 if TASK_FILE.fullmatch(p.name)
             )
-            problems = [_bad_file_message(p, q) for p in files if (q := _footer_problem(p))]
+            problems = [q for p in files if (q := _file_problem(p, verify))]
             rows.append(
                 {
                     "experiment": name,
@@ -235,6 +236,20 @@ def _bad_file_message(path: Path, problem: str) -> str:
         f"{path} is {problem}: move it away or delete it, then rerun 'orl run' to recompute "
         "that task; nothing else is lost"
     )
+
+
+def _file_problem(path: Path, verify: bool) -> str | None:
+    """The one-line message of what is wrong with a task file (its footer; with ``verify``
+    its data too), or None."""
+    problem = _footer_problem(path)
+    if problem:
+        return _bad_file_message(path, problem)
+    if verify:
+        try:
+            _read_task_file(path)
+        except OrlError as exc:
+            return str(exc)
+    return None
 
 
 def _read_task_file(path: Path) -> pa.Table:

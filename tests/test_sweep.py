@@ -418,10 +418,15 @@ def test_damaged_task_file_is_a_one_line_error_and_never_done(spec_file, tmp_pat
     _one_line_error(res, files[0], "move it away")
     res = _invoke("results", store, "--json")
     assert res.exit_code == 0 and "Traceback" not in res.output
-    # orl results only reads footers: damaged data pages pass there, orl run catches them
+    # orl results reads footers only: damaged data pages pass there (orl run catches them)
     if how != "data pages":
         assert json.loads(res.stdout)[0]["done"] == 3
         assert str(files[0]) in res.stderr and "warning" in res.stderr
+    else:
+        assert json.loads(res.stdout)[0]["done"] == 4
+    res = _invoke("results", store, "--json", "--verify")  # reads the data too
+    assert res.exit_code == 0 and json.loads(res.stdout)[0]["done"] == 3
+    assert str(files[0]) in res.stderr and "warning" in res.stderr
     # nothing deleted or rewritten behind the user's back
     assert all(f.exists() for f in files) and files[0].read_bytes() == damaged
     files[0].unlink()
