@@ -780,15 +780,8 @@ def report(
     _check_alpha(alpha)
     published = None if paper is False else load_published(paper)
     df = ResultStore(store_dir).read()
-    return build_tables(
-        df,
-        test=test,
-        alpha=alpha,
-        bootstrap=bootstrap,
-        paper=published,
-        all_methods=all_methods,
-        paper_std=paper_std,
-    )
+    options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
+    return build_tables(df, paper=published, paper_std=paper_std, **options)
 
 
 __all__ = [
