@@ -88,11 +88,9 @@ class SoftmaxGating:
         self.reg = np.asarray(regs, dtype=float)[:, None, None]  # (B, 1, 1)
         self.w = has_data.astype(float)[fold, None, :]  # (B, 1, U)
         d = self.X.shape[1]
-        self.pen = np.eye(d)
-        self.pen[0, 0] = 0.0
+        self._hessian_layout(d)  # also self.pen, the (d, d) penalty: intercepts free
         self.g_pen = self.reg * np.diag(self.pen)  # (B, 1, d) the penalty's gradient factor
         self.lp_pen = -0.5 * self.reg[:, 0, 0]  # (B,) and its log-prior factor
-        self._hessian_layout(d)
         xx = (self.X[:, :, None] * self.X[:, None, :]).reshape(len(obs), d * d)
         xtwx = (has_data.astype(float) @ xx).reshape(-1, d, d)[fold]  # one X'WX per fold
         self.step = np.linalg.inv(0.5 * xtwx + self.reg * self.pen + 1e-10 * np.eye(d))
@@ -110,9 +108,9 @@ class SoftmaxGating:
         symmetric: only the distinct entries of x x' are built (``xx_tri``), and ``h_src``
         maps (block m n, entry) to the (m d + i, n d + j) place of the (M-1) d matrix.
         """
-        xi, xj, self.h_src, pen, self.to_full = _reduced_layout(d, self.M - 1)
+        xi, xj, self.h_src, self.pen, penalty, self.to_full = _reduced_layout(d, self.M - 1)
         self.xx_tri = self.X[:, xi] * self.X[:, xj]  # (U, d(d+1)/2)
-        self.h_pen = pen * self.reg  # per problem
+        self.h_pen = penalty * self.reg  # per problem
 
     def take(self, idx):
         return take(self, idx)
@@ -204,13 +202,18 @@ class SoftmaxGating:
         grad = self._grad(self.alpha, R, self._p)
         new = self._at(self._newton(self.alpha, grad, self._p))
         up = self._gain(R, now, new) > 0
-        bad = None if up.all() else active & ~up  # frozen problems: discarded below
-        if bad is not None and bad.any():  # rare: a shorter step instead
-            old = tuple(x[bad] for x in now)
-            fallback = take(self, bad)._shorter_step(R[bad], old, new[0][bad], grad[bad])
-            for x, b in zip(new, fallback, strict=True):
-                x[bad] = b
+        if not up.all():  # rare: a shorter step where it lowers Q (frozen ones: discarded)
+            self._replace_by_shorter_steps(R, now, new, grad, active & ~up)
         set_params(self, new, active)
+
+    def _replace_by_shorter_steps(self, R, now, new, grad, bad):
+        """Write ``_shorter_step`` into the ``new`` tuple for the problems in ``bad``."""
+        if not bad.any():
+            return
+        old = tuple(x[bad] for x in now)
+        fallback = take(self, bad)._shorter_step(R[bad], old, new[0][bad], grad[bad])
+        for x, b in zip(new, fallback, strict=True):
+            x[bad] = b
 
     def _shorter_step(self, R, old, newton, grad):
         """Where the full Newton step would lower Q: the first of 1/2, 1/4, 1/8 of it that
@@ -254,8 +257,8 @@ class SoftmaxGating:
 
 @functools.cache
 def _reduced_layout(d: int, K: int):
-    """(xi, xj, h_src, penalty, to_full) of ``SoftmaxGating._hessian_layout`` for d design
-    columns and K = M - 1 reduced classes; the same for every fit of that shape."""
+    """(xi, xj, h_src, pen, penalty, to_full) of ``SoftmaxGating._hessian_layout`` for d
+    design columns and K = M - 1 reduced classes; the same for every fit of that shape."""
     xi, xj = np.triu_indices(d)
     entry_id = np.zeros((d, d), dtype=np.intp)
     entry_id[xi, xj] = entry_id[xj, xi] = np.arange(len(xi))
@@ -266,9 +269,9 @@ def _reduced_layout(d: int, K: int):
     # penalty reg/2 (sum_{m<M} |w_m|^2 + |sum_{m<M} w_m|^2)
     penalty = np.kron(np.eye(K) + 1.0, pen)
     to_full = np.vstack([np.eye(K), -np.ones((1, K))])  # alpha = to_full @ reduced
-    for a in (xi, xj, src, penalty, to_full):
+    for a in (xi, xj, src, pen, penalty, to_full):
         a.flags.writeable = False  # shared between fits
-    return xi, xj, src.ravel(), penalty, to_full
+    return xi, xj, src.ravel(), pen, penalty, to_full
 
 
 class NaiveBayesGating:
