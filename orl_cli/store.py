@@ -240,15 +240,14 @@ def _bad_file_message(path: Path, problem: str) -> str:
 
 def _file_problem(path: Path, verify: bool) -> str | None:
     """The one-line message of what is wrong with a task file (its footer; with ``verify``
-    its data too), or None."""
-    problem = _footer_problem(path)
-    if problem:
-        return _bad_file_message(path, problem)
-    if verify:
-        try:
-            _read_task_file(path)
-        except OrlError as exc:
-            return str(exc)
+    its data too, by reading it as ``read`` does), or None."""
+    if not verify:
+        problem = _footer_problem(path)
+        return _bad_file_message(path, problem) if problem else None
+    try:
+        _read_task_file(path)  # checks the footer first
+    except OrlError as exc:
+        return str(exc)
     return None
 
 
