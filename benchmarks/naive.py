@@ -72,13 +72,8 @@ class NaiveSingleTask(_NaiveEstimator):
         return self
 
 
-class NaivePooled(_NaiveEstimator):
+class NaivePooled(NaiveSingleTask):
     """Comp(1): all observed regions pooled; tasks in no region by their own counts."""
-
-    def __init__(self, observations=None, smoothing=0.25, n_tasks=None):
-        self.observations = observations
-        self.smoothing = smoothing
-        self.n_tasks = n_tasks
 
     def fit(self, X, y):
         X = np.asarray(X)

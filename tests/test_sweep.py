@@ -173,6 +173,13 @@ def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
     pd.testing.assert_frame_equal(_rows(full), _rows(store))
 
 
+def _reseeded_spec(tmp_path):
+    """The test spec with another base seed (so another fingerprint), one run."""
+    changed = tmp_path / "tiny2.toml"
+    changed.write_text(FAST_SPEC.replace("base_seed = 7", "base_seed = 8"))
+    return load_spec(changed).with_runs(1)
+
+
 def test_task_files_of_another_spec_are_refused_even_without_the_manifest(spec_file, tmp_path):
     """After a corrupt manifest is moved away (as its error says), old task files must not be
     taken as done under a changed spec: their spec_fingerprint column is checked."""
@@ -180,9 +187,7 @@ def test_task_files_of_another_spec_are_refused_even_without_the_manifest(spec_f
     run_sweep(spec, ResultStore(tmp_path / "s"))
     before = _rows(tmp_path / "s")
     (tmp_path / "s" / "manifest.json").unlink()
-    changed = tmp_path / "tiny2.toml"
-    changed.write_text(FAST_SPEC.replace("base_seed = 7", "base_seed = 8"))
-    spec2 = load_spec(changed).with_runs(1)
+    spec2 = _reseeded_spec(tmp_path)
     with pytest.raises(OrlError, match="--run-id") as exc:
         run_sweep(spec2, ResultStore(tmp_path / "s"))
     assert spec.fingerprint in str(exc.value) and spec2.fingerprint in str(exc.value)
@@ -196,9 +201,7 @@ def test_another_fingerprint_is_refused_unless_a_new_run_id(spec_file, tmp_path)
     spec = load_spec(spec_file).with_runs(1)
     run_sweep(spec, ResultStore(tmp_path / "s"))
     before = _rows(tmp_path / "s")
-    changed = tmp_path / "tiny2.toml"
-    changed.write_text(FAST_SPEC.replace("base_seed = 7", "base_seed = 8"))
-    spec2 = load_spec(changed).with_runs(1)
+    spec2 = _reseeded_spec(tmp_path)
     with pytest.raises(OrlError, match="fingerprint") as exc:
         run_sweep(spec2, ResultStore(tmp_path / "s"))
     assert spec.fingerprint in str(exc.value) and spec2.fingerprint in str(exc.value)

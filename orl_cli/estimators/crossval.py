@@ -213,8 +213,8 @@ class ComponentCV(_CrossValidated):
 
     def _refit(self, counts, obs, best):
         """ComponentModel with the chosen M and reg; its warning, if any, is the fit's."""
-        shared = ("gating", "predictive", "n_init", "tol", "max_iter", "smoothing")
-        params = {k: getattr(self, k) for k in (*shared, "random_state")}
+        shared = ("gating", "predictive", "n_init", "tol", "max_iter", "smoothing", "random_state")
+        params = {k: getattr(self, k) for k in shared}
         one = ComponentModel(n_components=best["M"], reg=best["reg"], **params)
         table = one._estimate(counts, obs)
         self.converged_, self.n_iter_ = one.converged_, one.n_iter_
