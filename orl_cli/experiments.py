@@ -23,9 +23,10 @@ from . import __version__
 from .errors import OrlError
 from .estimators import parse_method
 from .observations import OBS_KINDS
+from .resources import data_path
 from .worlds import DEFAULT_LAYOUT, World, load_world, random_layout
 
-SPEC_DIR = Path(__file__).resolve().parent.parent / "data" / "experiments"
+SPEC_DIR = data_path("experiments")
 WORLD_DIR = DEFAULT_LAYOUT.parent
 METRICS = ("kl", "value")
 REQUIRED = ("name", "obs_dims", "ns", "runs", "methods", "base_seed")

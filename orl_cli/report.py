@@ -41,10 +41,9 @@ from scipy import stats
 
 from .errors import OrlError
 from .labels import PAPER_ORDER
+from .resources import data_path
 
-DEFAULT_PAPER_CSV = (
-    Path(__file__).resolve().parent.parent / "data" / "paper" / "published_tables.csv"
-)
+DEFAULT_PAPER_CSV = data_path("paper", "published_tables.csv")
 PAPER_CSV_COLUMNS = ("table", "obs_dim", "metric", "method", "N", "mean", "std")
 PAPER_RUNS = 50
 PAPER_OPTIMAL_VALUE = 0.799  # the text of section 5.1 (not in the published tables)

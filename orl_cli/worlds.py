@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OrlError
+from .resources import data_path
 
 ACTIONS = ("up", "down", "left", "right")
 ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -26,7 +27,7 @@ N_ACTIONS = 4
 N_OUTCOMES = 9
 STAY = 4
 CELL_CHARS = {"#": "edge", ".": "normal", "~": "slippery", "S": "start", "G": "goal"}
-DEFAULT_LAYOUT = Path(__file__).resolve().parent.parent / "data" / "worlds" / "default.txt"
+DEFAULT_LAYOUT = data_path("worlds", "default.txt")
 
 
 def outcome_index(dr: int, dc: int) -> int:
