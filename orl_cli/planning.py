@@ -39,8 +39,10 @@ def sparse_model(world: World, outcome_probs: np.ndarray) -> SparseModel:
     n = world.n_learnable
     probs = np.asarray(outcome_probs, dtype=float).reshape(n * N_ACTIONS, -1)
     nxt = np.repeat(world.outcome_next_state, N_ACTIONS, axis=0)  # (n*4, 9)
-    r = (probs * world.rewards[nxt]).sum(axis=1)
-    col = world.learnable_index[nxt]
+    r = (probs * world.outcome_rewards.reshape(n * N_ACTIONS, -1)).sum(axis=1)
+    col = np.where(
+        np.repeat(world.outcome_terminal, N_ACTIONS, axis=0), -1, world.learnable_index[nxt]
+    )
     keep = (col >= 0) & (probs > 0)
     rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
     P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))

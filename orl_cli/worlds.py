@@ -133,6 +133,17 @@ class World:
         nc = cols[:, None] + OUTCOME_DELTAS[None, :, 1]
         return nr * self.width + nc
 
+    @cached_property
+    def outcome_rewards(self) -> np.ndarray:
+        """(n_learnable, 4, 9) reward of each displacement outcome of each learnable pair."""
+        r = self.rewards[self.outcome_next_state]
+        return np.broadcast_to(r[:, None, :], (self.n_learnable, N_ACTIONS, N_OUTCOMES))
+
+    @cached_property
+    def outcome_terminal(self) -> np.ndarray:
+        """(n_learnable, 9) True where an outcome ends the episode."""
+        return self.terminal[self.outcome_next_state]
+
     def outcome_of(self, state: np.ndarray, next_state: np.ndarray) -> np.ndarray:
         """Displacement index of each transition; -1 where it is not a one-cell step."""
         state, next_state = np.asarray(state), np.asarray(next_state)
