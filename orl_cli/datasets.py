@@ -81,6 +81,13 @@ def sample_transitions(world: World, n: int, rng: np.random.Generator):
     return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
+def draw_observations(
+    world: World, regions: RegionMap, obs_dim: int, obs_kind: str, rng: np.random.Generator
+) -> np.ndarray:
+    """(n_regions, obs_dim) observation vectors phi(u) of the regions of ``world``."""
+    return sample_observations(regions.region_class(world), obs_dim, obs_kind, rng)
+
+
 def sample_dataset(
     world: World,
     n: int,
@@ -93,9 +100,7 @@ def sample_dataset(
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
-    obs = sample_observations(
-        regions.region_class(world), obs_dim, obs_kind, np.random.default_rng(obs_seed)
-    )
+    obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
     s, a, s2 = sample_transitions(world, n, np.random.default_rng(trans_seed))
     return Dataset(world, s, a, s2, obs, regions)
 
