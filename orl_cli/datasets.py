@@ -85,7 +85,18 @@ def draw_observations(
     world: World, regions: RegionMap, obs_dim: int, obs_kind: str, rng: np.random.Generator
 ) -> np.ndarray:
     """(n_regions, obs_dim) observation vectors phi(u) of the regions of ``world``."""
-    return sample_observations(regions.region_class(world), obs_dim, obs_kind, rng)
+    if not world.is_terrain_world:  # the paper's classes, exactly as they always were drawn
+        return sample_observations(regions.region_class(world), obs_dim, obs_kind, rng)
+    tab = world.tables
+    return sample_observations(
+        regions.region_class(world),
+        obs_dim,
+        obs_kind,
+        rng,
+        means=tab.obs_mean,
+        stds=tab.obs_std,
+        levels=tab.obs_levels,
+    )
 
 
 def sample_dataset(

@@ -19,19 +19,37 @@ DISCRETE_PROBS = np.array([[0.7, 0.2, 0.1], [0.1, 0.2, 0.7]])
 OBS_KINDS = ("gaussian", "discrete")
 
 
-def sample_observations(classes: np.ndarray, dim: int, kind: str, rng: np.random.Generator):
-    """(n_regions, dim) observations for regions of the given classes (0/1)."""
+def sample_observations(
+    classes: np.ndarray,
+    dim: int,
+    kind: str,
+    rng: np.random.Generator,
+    means: np.ndarray = GAUSS_MEANS,
+    stds: np.ndarray | float = GAUSS_STD,
+    levels: np.ndarray = DISCRETE_PROBS,
+):
+    """(n_regions, dim) observations for regions of the given classes.
+
+    Row c of ``means`` / ``stds`` is the Gaussian of class c's informative dimensions (terrain
+    worlds: one class per distinct observation distribution of their terrains), row c of
+    ``levels`` the distribution over the discrete levels; the defaults are the paper's two
+    classes (0 normal, 1 slippery). Dimensions beyond the informative ones are noise.
+    """
     if kind not in OBS_KINDS:
         raise OrlError(f"unknown observation kind {kind!r}: use one of {', '.join(OBS_KINDS)}")
     if dim < 1:
         raise OrlError(f"observation dimension {dim} must be at least 1")
     classes = np.asarray(classes, dtype=np.int64)
-    n, k = len(classes), min(2, dim)
+    means = np.asarray(means, dtype=float)
+    n, k = len(classes), min(means.shape[1], dim)
     if kind == "gaussian":
-        info = GAUSS_MEANS[classes, :k] + GAUSS_STD * rng.standard_normal((n, k))
+        std = np.asarray(stds, dtype=float)
+        std = std[classes, :k] if std.ndim == 2 else std
+        info = means[classes, :k] + std * rng.standard_normal((n, k))
         noise = rng.standard_normal((n, dim - k))
         return np.hstack([info, noise])
-    cum = DISCRETE_PROBS[classes].cumsum(axis=1)
+    levels = np.asarray(levels, dtype=float)
+    cum = levels[classes].cumsum(axis=1)
     info = (rng.random((n, k, 1)) > cum[:, None, :]).sum(axis=2)
-    noise = rng.integers(0, 3, size=(n, dim - k))
+    noise = rng.integers(0, levels.shape[1], size=(n, dim - k))
     return np.hstack([info, noise]).astype(np.int64)

@@ -50,9 +50,19 @@ class RegionMap:
         return self.n_regions + int((self.region < 0).sum())
 
     def region_class(self, world: World) -> np.ndarray:
-        """(n_regions,) 1 where most of a region's pairs lie on slippery cells, else 0."""
-        slip = np.repeat(world.slippery[world.learnable_states][:, None], N_ACTIONS, axis=1)
+        """(n_regions,) observation class of each region: that of most of its pairs' cells.
+
+        The paper's world: 1 where most pairs lie on slippery cells, else 0 (a tie is 0).
+        Terrain worlds: the class of the terrains' observation distributions (ties go to the
+        class declared first).
+        """
+        if not world.is_terrain_world:
+            slip = world.slippery[world.learnable_states]
+        else:
+            slip = world.tables.obs_class[world.terrain_of[world.learnable_states]]
+        cls = np.repeat(slip[:, None].astype(np.int64), N_ACTIONS, axis=1)
         mask = self.region >= 0
-        tot = np.bincount(self.region[mask], minlength=self.n_regions)
-        hits = np.bincount(self.region[mask], weights=slip[mask], minlength=self.n_regions)
-        return (hits * 2 > tot).astype(np.int64)
+        n_cls = max(int(cls.max(initial=0)) + 1, 2)
+        hits = np.zeros((self.n_regions, n_cls))
+        np.add.at(hits, (self.region[mask], cls[mask]), 1.0)
+        return np.argmax(hits, axis=1).astype(np.int64)

@@ -162,8 +162,12 @@ def test_world_from_dict_defaults_and_errors():
         world_from_dict({"gamma": 0.9}, source="x.json")
     with pytest.raises(OrlError, match="list of row strings"):
         world_from_dict({"layout": "#####"})
-    with pytest.raises(OrlError, match="must be numbers"):
+    with pytest.raises(OrlError, match="'gamma' must be a number, not 'high'"):
         world_from_dict({"layout": list(CORRIDOR), "gamma": "high"})
+    with pytest.raises(OrlError, match="'fail_normal' must be a number, not '0.5'"):
+        world_from_dict({"layout": list(CORRIDOR), "fail_normal": "0.5"})
+    with pytest.raises(OrlError, match="unknown key.*fail_slipery"):
+        world_from_dict({"layout": list(CORRIDOR), "fail_slipery": 0.5})
     with pytest.raises(OrlError, match=r"^x\.json: gamma"):
         world_from_dict({"layout": list(CORRIDOR), "gamma": 2.0}, source="x.json")
     with pytest.raises(OrlError, match=r"x\.json: found 0 goal"):
