@@ -33,11 +33,12 @@ REQUIRED = ("name", "obs_dims", "ns", "runs", "methods", "base_seed")
 OPTIONAL = {
     "description": "",
     "layout": "default",
+    "world": "",
     "random_size": None,
     "layout_seed": 0,
-    "gamma": 0.99,
-    "fail_slippery": 0.8,
-    "fail_normal": 0.15,
+    "gamma": None,
+    "fail_slippery": None,
+    "fail_normal": None,
     "obs_kind": "gaussian",
     "metrics": ["kl", "value"],
 }
@@ -53,11 +54,12 @@ class Spec:
     base_seed: int
     description: str = ""
     layout: str = "default"
+    world_file: str = ""
     random_size: int | None = None
     layout_seed: int = 0
-    gamma: float = 0.99
-    fail_slippery: float = 0.8
-    fail_normal: float = 0.15
+    gamma: float | None = None  # None: the world file's (layouts: 0.99, 0.8, 0.15)
+    fail_slippery: float | None = None
+    fail_normal: float | None = None
     obs_kind: str = "gaussian"
     metrics: tuple[str, ...] = ("kl", "value")
     source: str = ""
@@ -65,10 +67,12 @@ class Spec:
     def world(self) -> World:
         if self.random_size is not None:
             rows = random_layout(self.random_size, self.layout_seed)
-            return World(rows, self.gamma, self.fail_slippery, self.fail_normal)
-        return load_world(
-            _layout_path(self.layout, self.source), self.gamma, self.fail_slippery, self.fail_normal
-        )
+            g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
+            return World(
+                rows, 0.99 if g is None else g, 0.8 if fs is None else fs, 0.15 if fn is None else fn
+            )
+        path = _layout_path(self.world_file or self.layout, self.source)
+        return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
 
     def tasks(self, runs: int | None = None) -> list[tuple[int, int, int]]:
         """Task keys (obs_dim, N, run), in a fixed order."""
@@ -88,9 +92,16 @@ class Spec:
         content = asdict(self)
         for key in ("runs", "ns", "obs_dims", "description", "source", "name"):
             content.pop(key)
-        content["world"] = self.world().fingerprint
+        world = self.world()
+        content["world"] = world.fingerprint
         content["methods"] = [parse_method(m).label for m in self.methods]
         content["layout"] = None
+        # the numbers in effect (the world's fingerprint holds them too): stores written before
+        # these keys became optional keep their fingerprints
+        content.pop("world_file")
+        content["gamma"] = world.gamma
+        content["fail_slippery"] = world.fail_slippery
+        content["fail_normal"] = world.fail_normal
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -115,10 +126,11 @@ def _layout_path(layout: str, source: str) -> Path:
     for base in (Path(source).parent if source else None, WORLD_DIR, Path.cwd()):
         if base is not None:
             cand = base / layout
-            for c in (cand, cand.with_suffix(".txt")):
-                if c.is_file():
+            for c in (cand, cand.with_suffix(".txt"), cand.with_suffix(".toml")):
+                # a world named like its spec (terrains-3.toml beside terrains-3.toml) is not it
+                if c.is_file() and not (source and c.resolve() == Path(source).resolve()):
                     return c
-    raise OrlError(f"layout {layout!r} not found (looked beside the spec, in {WORLD_DIR}, here)")
+    raise OrlError(f"world {layout!r} not found (looked beside the spec, in {WORLD_DIR}, here)")
 
 
 def shipped_specs() -> list[Path]:
@@ -157,6 +169,10 @@ def _number(v, key: str, path: Path) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise OrlError(f"{path}: '{key}' must be a number, not {v!r}")
     return float(v)
+
+
+def _optional_number(v, key: str, path: Path) -> float | None:
+    return None if v is None else _number(v, key, path)
 
 
 def _str(v, key: str, path: Path) -> str:
@@ -209,6 +225,8 @@ def load_spec(spec: str | Path) -> Spec:
     metrics = d["metrics"]
     if not isinstance(metrics, list) or not metrics or any(m not in METRICS for m in metrics):
         raise OrlError(f"{path}: 'metrics' must be a non-empty list from {', '.join(METRICS)}")
+    if "world" in raw and ("layout" in raw or "random_size" in raw):
+        raise OrlError(f"{path}: give one of 'world', 'layout' or 'random_size'")
     random_size = d["random_size"]
     if random_size is not None:  # TOML has no null: absent means the layout file
         random_size = _int(random_size, "random_size", path, None, "an integer")
@@ -221,11 +239,12 @@ def load_spec(spec: str | Path) -> Spec:
         base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
         description=_str(d["description"], "description", path),
         layout=_str(d["layout"], "layout", path),
+        world_file=_str(d["world"], "world", path),
         random_size=random_size,
         layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
-        gamma=_number(d["gamma"], "gamma", path),
-        fail_slippery=_number(d["fail_slippery"], "fail_slippery", path),
-        fail_normal=_number(d["fail_normal"], "fail_normal", path),
+        gamma=_optional_number(d["gamma"], "gamma", path),
+        fail_slippery=_optional_number(d["fail_slippery"], "fail_slippery", path),
+        fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),
         obs_kind=d["obs_kind"],
         metrics=tuple(metrics),
         source=str(path),

@@ -430,11 +430,14 @@ def load_world(
     if is_world_file(path):
         world = read_world_file(path)
         if world.is_terrain_world:
-            return (
-                world
-                if gamma is None
-                else _world(str(path), world.layout, **_with_gamma(world, gamma))
-            )
+            if fail_slippery is not None or fail_normal is not None:
+                raise OrlError(
+                    f"{path}: failure probabilities are for the paper's two-kind layouts; a "
+                    "terrain world's moves are set in its file"
+                )
+            if gamma is None:
+                return world
+            return _world(str(path), world.layout, **_with_gamma(world, gamma))
         return replace(
             world,
             gamma=world.gamma if gamma is None else gamma,
@@ -554,11 +557,11 @@ def _numbers(d: dict, source: str, keys: tuple[str, ...]) -> dict:
     return out
 
 
-def _world(source: str, layout, **kwargs) -> World:
+def _world(where: str, layout, **kwargs) -> World:
     try:
         return World(layout, **kwargs)
     except OrlError as exc:
-        raise OrlError(f"{source}: {exc}") from None
+        raise OrlError(f"{where}: {exc}") from None
 
 
 def read_world_file(path: str | Path) -> World:
