@@ -75,68 +75,114 @@ def _world(
     layout: Path | None,
     random_size: int | None,
     layout_seed: int,
-    gamma: float,
-    fail_slippery: float,
-    fail_normal: float,
+    gamma: float | None,
+    fail_slippery: float | None,
+    fail_normal: float | None,
 ):
     from .worlds import World, load_world, random_layout
 
     if layout is not None and random_size is not None:
-        raise OrlError("give either --layout or --random-size, not both")
+        raise OrlError("give either a world file or --random-size, not both")
     if random_size is not None:
         return World(
             random_layout(random_size, layout_seed),
-            gamma,
-            fail_slippery,
-            fail_normal,
+            0.99 if gamma is None else gamma,
+            0.8 if fail_slippery is None else fail_slippery,
+            0.15 if fail_normal is None else fail_normal,
             name=f"random-{random_size}-{layout_seed}",
         )
     return load_world(layout, gamma, fail_slippery, fail_normal)
 
 
+WORLD_HELP = (
+    "World file: a layout (.txt), a world TOML or a world.json (default: the paper-like map)."
+)
+GAMMA_HELP = "Discount factor (default: the world file's, 0.99 for layouts)."
+FAIL_S_HELP = "Failure probability on slippery cells (layouts; default 0.8)."
+FAIL_N_HELP = "Failure probability on normal cells (layouts; default 0.15)."
+
+
+def _cell_styles(world) -> dict[str, str]:
+    if not world.is_terrain_world:
+        return CELL_STYLE
+    from .figures import terrain_colours
+
+    styles = {}
+    for t, colour in zip(world.terrain_set, terrain_colours(world), strict=True):
+        styles[t.char] = f"bold black on {colour}" if t.start else f"black on {colour}"
+    return styles
+
+
 def _render(world) -> Text:
+    styles = _cell_styles(world)
     text = Text()
     for row in world.layout:
         for ch in row:
-            text.append(f" {ch} ", style=CELL_STYLE[ch])
+            text.append(f" {ch} ", style=styles[ch])
         text.append("\n")
     return text
+
+
+def _legend(world) -> str:
+    if not world.is_terrain_world:
+        return "legend: grey edge, white normal, cyan slippery, S start, G goal"
+    counts = world.terrain_counts()
+    return "terrains: " + ", ".join(
+        f"{t.char} {t.name} ({counts[t.name]})" for t in world.terrain_set
+    )
 
 
 @world_app.command("show")
 @user_errors
 def world_show(
-    layout: Path | None = typer.Argument(None, help="Layout file (default: the paper-like map)."),
+    layout: Path | None = typer.Argument(None, help=WORLD_HELP),
     random_size: int | None = typer.Option(None, help="Show a seeded random KxK layout instead."),
     layout_seed: int = typer.Option(0, help="Seed of the random layout."),
-    gamma: float = typer.Option(0.99, help="Discount factor."),
-    fail_slippery: float = typer.Option(0.8, help="Failure probability on slippery cells."),
-    fail_normal: float = typer.Option(0.15, help="Failure probability on normal cells."),
+    gamma: float | None = typer.Option(None, help=GAMMA_HELP),
+    fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
+    fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
+    png: Path | None = typer.Option(None, "--png", help="Also draw the world into this file."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of the map."),
 ):
-    """Print a world's map, its slippery fraction and the optimal value from S.
+    """Print a world's map, its terrains and the optimal value from S.
 
-    Example: orl world show data/worlds/default.txt
+    Example: orl world show data/worlds/terrains-3.toml --png runs/terrains-3.png
     """
     from .metrics import optimal_value
 
     w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
     info = {
+        "name": w.name,
         "height": w.height,
         "width": w.width,
         "slippery_fraction": w.slippery_fraction,
+        "terrains": w.terrain_counts(),
+        "n_learnable_states": w.n_learnable,
         "optimal_value": optimal_value(w),
         "gamma": w.gamma,
+        "fingerprint": w.fingerprint,
         "layout": list(w.layout),
     }
+    if not w.is_terrain_world:
+        del info["terrains"]
+    if png is not None:
+        from .figures import save_figure, world_figure
+
+        save_figure(world_figure(w), png)
+        err.print(f"wrote {png}", highlight=False)
     if as_json:
         print(json.dumps(info, indent=2))
         return
     out.print(_render(w), end="")
-    out.print("legend: grey edge, white normal, cyan slippery, S start, G goal")
+    out.print(escape(_legend(w)), highlight=False)
+    kind = (
+        f"{w.n_learnable} learnable states"
+        if w.is_terrain_world
+        else f"slippery fraction {w.slippery_fraction:.3f}"
+    )
     out.print(
-        f"size {w.height}x{w.width}, slippery fraction {w.slippery_fraction:.3f}, "
-        f"gamma {w.gamma}, optimal value {info['optimal_value']:.4f}"
+        f"size {w.height}x{w.width}, {kind}, gamma {w.gamma}, "
+        f"optimal value {info['optimal_value']:.4f}"
     )
 
 
@@ -167,16 +213,16 @@ def world_random(
 @user_errors
 def data(
     out_dir: Path = typer.Option(..., "--out", help="Directory to write the dataset into."),
-    layout: Path | None = typer.Option(None, help="Layout file (default: the paper-like map)."),
+    layout: Path | None = typer.Option(None, "--world", "--layout", help=WORLD_HELP),
     random_size: int | None = typer.Option(None, help="Use a seeded random KxK layout."),
     layout_seed: int = typer.Option(0, help="Seed of the random layout."),
     obs_dim: int = typer.Option(2, help="Observation dimension (2 or 10 in the paper)."),
     obs_kind: str = typer.Option("gaussian", help="gaussian or discrete observations."),
     n: int = typer.Option(200, "-n", "--n", help="Number of transitions."),
     seed: int = typer.Option(0, help="Seed of observations and transitions."),
-    gamma: float = typer.Option(0.99, help="Discount factor."),
-    fail_slippery: float = typer.Option(0.8, help="Failure probability on slippery cells."),
-    fail_normal: float = typer.Option(0.15, help="Failure probability on normal cells."),
+    gamma: float | None = typer.Option(None, help=GAMMA_HELP),
+    fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
+    fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
 ):
     """Sample N transitions uniformly over learnable state-action pairs, with observations.
 

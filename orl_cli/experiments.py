@@ -69,7 +69,10 @@ class Spec:
             rows = random_layout(self.random_size, self.layout_seed)
             g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
             return World(
-                rows, 0.99 if g is None else g, 0.8 if fs is None else fs, 0.15 if fn is None else fn
+                rows,
+                0.99 if g is None else g,
+                0.8 if fs is None else fs,
+                0.15 if fn is None else fn,
             )
         path = _layout_path(self.world_file or self.layout, self.source)
         return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)

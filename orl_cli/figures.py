@@ -72,8 +72,14 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+PALETTE = ("#e8f5d0", "#9fd8f0", "#b08a5a", "#f2b6c6", "#c8b6f2", "#f6e7a1", "#a7e3c3")
+
+
 def world_figure(world):
-    """Figure 1: edge / normal / slippery cells, S and G marked, with a legend."""
+    """Figure 1: edge / normal / slippery cells, S and G marked, with a legend (a terrain
+    world: its terrains, each in its colour)."""
+    if world.is_terrain_world:
+        return terrain_figure(world)
     kinds = np.zeros((world.height, world.width), dtype=int)
     for r, row in enumerate(world.layout):
         for c, ch in enumerate(row):
@@ -114,6 +120,75 @@ def world_figure(world):
     return fig
 
 
+def terrain_colours(world) -> list[str]:
+    """One colour per terrain: its own, else the next of a fixed palette."""
+    spare = iter(PALETTE * 4)
+    return [t.colour or next(spare) for t in world.terrain_set]
+
+
+def _describe(t) -> str:
+    if t.terminal:
+        return f"{t.name} (ends, reward {t.reward:g})"
+    if t.blocking:
+        return f"{t.name} (wall: bounces)"
+    if t.teleport:
+        return f"{t.name} (reward {t.reward:g}, back to {t.teleport})"
+    from .terrains import relative_moves
+
+    moves = ", ".join(f"{k} {p:.2g}" for k, p in relative_moves(t.moves).items())
+    extra = f", reward {t.reward:g}" if t.reward else ""
+    return f"{t.name} ({moves}{extra})"
+
+
+def terrain_figure(world):
+    """A terrain world: every cell in its terrain's colour, the start marked S, ends by
+    their reward sign, a legend naming each terrain and its dynamics."""
+    colours = terrain_colours(world)
+    grid = world.terrain_of.reshape(world.height, world.width)
+    size = 6.2 * max(1.0, world.width / 15) if world.width <= 60 else 14.0
+    fig, ax = plt.subplots(figsize=(size, size * world.height / world.width + 0.8))
+    ax.imshow(
+        grid,
+        cmap=ListedColormap(colours),
+        vmin=-0.5,
+        vmax=len(colours) - 0.5,
+        interpolation="nearest",
+    )
+    if world.width <= 60 and world.height <= 60:
+        ax.set_xticks(np.arange(-0.5, world.width, 1), minor=True)
+        ax.set_yticks(np.arange(-0.5, world.height, 1), minor=True)
+        ax.grid(which="minor", color="#b0b0b0", linewidth=0.6)
+        r, c = divmod(world.start, world.width)
+        ax.text(c, r, "S", ha="center", va="center", fontsize=12, fontweight="bold")
+    ax.tick_params(which="both", bottom=False, left=False, labelbottom=False, labelleft=False)
+    used = set(np.unique(world.terrain_of).tolist())
+    handles = [
+        Patch(facecolor=colours[i], edgecolor="grey", label=_describe(t))
+        for i, t in enumerate(world.terrain_set)
+        if i in used
+    ]
+    ax.legend(
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.02),
+        ncol=2,
+        fontsize=8,
+        frameon=False,
+    )
+    name = world.name or "terrain world"
+    ax.set_title(f"{name}: {world.height}x{world.width}, {len(used)} terrains", fontsize=11)
+    return fig
+
+
+def save_figure(fig, path: Path) -> Path:
+    """Write a figure atomically in the format of the file's suffix (png or pdf)."""
+    path = Path(path)
+    if path.suffix.lstrip(".") not in FIG_FORMATS:
+        plt.close(fig)
+        raise OrlError(f"{path}: give a .png or .pdf file name")
+    return _save(fig, path)
+
+
 def observations_figure(world, seed: int = 0):
     """Figure 2: one seeded draw of the 2-D observations of every region, by class."""
     from .datasets import sample_dataset
@@ -122,6 +197,8 @@ def observations_figure(world, seed: int = 0):
     cls = ds.regions.region_class(world)
     obs = ds.observations
     fig, ax = plt.subplots(figsize=(6, 5))
+    if world.is_terrain_world:
+        return _terrain_observations(world, obs, cls, seed, fig, ax)
     normal, slip = obs[cls == 0], obs[cls == 1]
     ax.scatter(
         normal[:, 0],
@@ -147,6 +224,29 @@ def observations_figure(world, seed: int = 0):
         f"(one per state), seed {seed}",
         fontsize=10,
     )
+    return fig
+
+
+def _terrain_observations(world, obs, cls, seed, fig, ax):
+    """Figure 2 of a terrain world: one colour per observation class, named by its terrains."""
+    colours = terrain_colours(world)
+    for c in np.unique(cls):
+        members = [i for i, t in enumerate(world.terrain_set) if world.tables.obs_class[i] == c]
+        name = "/".join(world.terrain_set[i].name for i in members)
+        pts = obs[cls == c]
+        ax.scatter(
+            pts[:, 0],
+            pts[:, 1],
+            color=colours[members[0]],
+            edgecolors="black",
+            linewidths=0.4,
+            label=f"{name} ({len(pts)})",
+        )
+    ax.set_xlabel("observation dimension 1")
+    ax.set_ylabel("observation dimension 2")
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"2-D observations of the {len(obs)} regions of {world.name}, seed {seed}")
     return fig
 
 

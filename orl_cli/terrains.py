@@ -151,6 +151,14 @@ def _compass_name(o: int) -> str:
     return next(k for k, v in COMPASS.items() if v == (dr - 1, dc - 1))
 
 
+def relative_moves(moves) -> dict[str, float]:
+    """The moves of action "up" named relative to it (forward, left, ...): how a terrain
+    reads; absolute-only dynamics (wind) show as compass names when they are not symmetric."""
+    up = np.asarray(moves[0])
+    names = {outcome_index(*_relative_delta(k, ACTION_DELTAS[0])): k for k in RELATIVE}
+    return {names[o]: float(p) for o, p in enumerate(up) if p > 0}
+
+
 def fail_to_stay(fail: float) -> tuple[tuple[float, ...], ...]:
     """The paper's dynamics: the move succeeds with probability 1 - fail, else stay."""
     rows = []

@@ -59,11 +59,14 @@ def test_world_show_prints_map_and_optimal_value(default_world):
 def test_world_show_json(default_world):
     info = json.loads(ok("world", "show", "--json").stdout)
     assert info == {
+        "name": "default",
         "height": 15,
         "width": 15,
         "slippery_fraction": pytest.approx(default_world.slippery_fraction),
+        "n_learnable_states": default_world.n_learnable,
         "optimal_value": pytest.approx(optimal_value(default_world), abs=1e-12),
         "gamma": 0.99,
+        "fingerprint": default_world.fingerprint,
         "layout": list(default_world.layout),
     }
     assert 0.7 < info["optimal_value"] < 0.9
@@ -192,7 +195,7 @@ BAD_INPUTS = {
     ),
     "layout and random size": (
         lambda t: ["data", "--out", t / "d", "--layout", _bad_layout(t), "--random-size", "7"],
-        "either --layout or --random-size",
+        "either a world file or --random-size",
     ),
     "random size too small": (lambda t: ["world", "random", "--size", "3"], "too small"),
     "gamma out of range": (lambda t: ["world", "show", "--gamma", "1.5"], "gamma"),
