@@ -29,6 +29,10 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="Show or make grid worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
+gym_app = typer.Typer(
+    help="Gymnasium grid environments as orl worlds (needs orl[gym]).", no_args_is_help=True
+)
+app.add_typer(gym_app, name="gym")
 
 out = Console()
 err = Console(stderr=True)
@@ -209,6 +213,41 @@ def world_random(
     err.print(f"wrote {out_file}")
 
 
+def _gym_kwargs(map_name: str | None, slippery: bool | None) -> dict:
+    kwargs = {}
+    if map_name is not None:
+        kwargs["map_name"] = map_name
+    if slippery is not None:
+        kwargs["is_slippery"] = slippery
+    return kwargs
+
+
+@gym_app.command("import")
+@user_errors
+def gym_import(
+    env_id: str = typer.Argument(..., help="FrozenLake-v1 or CliffWalking-v1."),
+    out_file: Path = typer.Option(..., "--out", help="World TOML file to write."),
+    map_name: str | None = typer.Option(None, help="FrozenLake: its map (4x4, 8x8)."),
+    slippery: bool | None = typer.Option(
+        None, "--slippery/--no-slippery", help="The environment's is_slippery (default: its own)."
+    ),
+    gamma: float = typer.Option(0.99, help="Discount factor of the world."),
+):
+    """Build an orl terrain world from a Gymnasium grid environment.
+
+    Its true model is the environment's own P (every state, action, next state, probability,
+    reward and end), so orl's values are value iteration on P.
+
+    Example: orl gym import FrozenLake-v1 --map-name 8x8 --out runs/frozenlake8.toml
+    """
+    from .gym_import import world_from_gym
+    from .worlds import world_to_toml
+
+    w = world_from_gym(env_id, gamma=gamma, **_gym_kwargs(map_name, slippery))
+    _write_text_atomic(out_file, world_to_toml(w))
+    err.print(f"wrote {out_file} ({w.height}x{w.width}, {w.n_learnable} learnable states)")
+
+
 @app.command("data")
 @user_errors
 def data(
@@ -223,11 +262,19 @@ def data(
     gamma: float | None = typer.Option(None, help=GAMMA_HELP),
     fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
     fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
+    from_gym: str | None = typer.Option(
+        None, "--from-gym", help="Collect from this Gymnasium environment instead (see orl gym)."
+    ),
+    map_name: str | None = typer.Option(None, help="--from-gym FrozenLake: its map (4x4, 8x8)."),
+    slippery: bool | None = typer.Option(
+        None, "--slippery/--no-slippery", help="--from-gym: the environment's is_slippery."
+    ),
 ):
     """Sample N transitions uniformly over learnable state-action pairs, with observations.
 
     Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
-    (schemas in docs/formats.md).
+    (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
+    the Gymnasium environment itself, put in each drawn pair's state.
 
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1
     """
@@ -235,8 +282,19 @@ def data(
 
     if n < 0:
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
-    w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
-    ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind)
+    if from_gym is not None:
+        if layout is not None or random_size is not None:
+            raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
+        from .gym_import import gym_dataset
+
+        kwargs = _gym_kwargs(map_name, slippery)
+        g = 0.99 if gamma is None else gamma
+        ds = gym_dataset(from_gym, n, seed, obs_dim, obs_kind, gamma=g, **kwargs)
+    else:
+        if map_name is not None or slippery is not None:
+            raise OrlError("--map-name and --slippery go with --from-gym")
+        w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+        ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind)
     save_dataset(ds, out_dir)
     err.print(
         f"wrote {ds.n} transitions, {len(ds.observations)} regions "

@@ -40,6 +40,7 @@ class Dataset:
     next_states: np.ndarray
     observations: np.ndarray  # (n_regions, dim)
     regions: RegionMap
+    rewards: np.ndarray | None = None  # the reward of each transition, where recorded
 
     @property
     def n(self) -> int:
@@ -184,13 +185,14 @@ def save_dataset(ds: Dataset, out: str | Path) -> Path:
     except OSError as exc:
         raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
     w = ds.world
-    trans = pa.table(
-        {
-            "state": pa.array(ds.states, pa.int64()),
-            "action": pa.array(ds.actions, pa.int64()),
-            "next_state": pa.array(ds.next_states, pa.int64()),
-        }
-    )
+    columns = {
+        "state": pa.array(ds.states, pa.int64()),
+        "action": pa.array(ds.actions, pa.int64()),
+        "next_state": pa.array(ds.next_states, pa.int64()),
+    }
+    if ds.rewards is not None:
+        columns["reward"] = pa.array(np.asarray(ds.rewards, dtype=float), pa.float64())
+    trans = pa.table(columns)
     obs_type = pa.int64() if ds.observations.dtype.kind in "iu" else pa.float64()
     obs = {"region": pa.array(np.arange(len(ds.observations)), pa.int64())}
     for k in range(ds.observations.shape[1]):
@@ -272,8 +274,24 @@ def _load_transitions(path: Path, world: World):
     if len(a) and ((a < 0) | (a >= N_ACTIONS)).any():
         raise OrlError(f"{path}: column 'action' must be 0..3 (up, down, left, right)")
     if (world.outcome_of(s, s2) < 0).any() or ((s2 < 0) | (s2 >= world.n_states)).any():
-        raise OrlError(f"{path}: column 'next_state' must be a cell next to (or equal to) state")
-    return s, a, s2
+        raise OrlError(
+            f"{path}: column 'next_state' must be a cell the state can reach in one step "
+            "(next to or equal to it, or a teleport's destination)"
+        )
+    return s, a, s2, _reward_column(t, path)
+
+
+def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
+    """The optional 'reward' column: finite numbers, no missing values."""
+    if "reward" not in t.column_names:
+        return None
+    col = t.column("reward")
+    if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+        raise OrlError(f"{path}: column 'reward' must hold numbers, found {col.type}")
+    r = np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
+    if col.null_count or not np.isfinite(r).all():
+        raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
+    return r
 
 
 def _load_observations(path: Path) -> np.ndarray:
@@ -330,7 +348,7 @@ def load_dataset(directory: str | Path) -> Dataset:
     if not d.is_dir():
         raise OrlError(f"dataset directory {d} not found: make one with 'orl data --out {d}'")
     world = _load_world(d / "world.json")
-    s, a, s2 = _load_transitions(d / "transitions.parquet", world)
+    s, a, s2, rewards = _load_transitions(d / "transitions.parquet", world)
     obs = _load_observations(d / "observations.parquet")
     regions = _load_regions(d / "regions.parquet", world, len(obs))
-    return Dataset(world, s, a, s2, obs, regions)
+    return Dataset(world, s, a, s2, obs, regions, rewards)

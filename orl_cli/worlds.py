@@ -594,3 +594,48 @@ def read_world_file(path: str | Path) -> World:
 def is_world_file(path: str | Path) -> bool:
     """A TOML or JSON world (anything else is read as a layout text file)."""
     return Path(path).suffix.lower() in (".toml", ".json")
+
+
+# --- writing world TOML ---------------------------------------------------------------------
+def world_to_toml(world: World) -> str:
+    """The world as a world TOML file (docs/formats.md), read back by ``load_world``."""
+    d = world.to_dict()
+    lines = [f"schema_version = {d['schema_version']}"]
+    if world.name:
+        lines.append(f"name = {_toml_value(world.name)}")
+    lines.append(f"gamma = {_toml_value(world.gamma)}")
+    lines.append('layout = """\n' + "\n".join(world.layout) + '\n"""')
+    for key in ("fail_slippery", "fail_normal"):
+        if key in d:
+            lines.append(f"{key} = {_toml_value(d[key])}")
+    if "source" in d:
+        lines += ["", "[source]"]
+        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d["source"].items()]
+    for t in d.get("terrains", []):
+        lines += ["", f"[terrains.{_toml_key(t['name'])}]"]
+        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in t.items() if k != "name"]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_key(k: str) -> str:
+    bare = k.replace("-", "").replace("_", "")
+    return k if bare.isascii() and bare.isalnum() else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not np.isfinite(v):
+            raise OrlError(f"cannot write {v} to a world file: TOML worlds hold finite numbers")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        items = [f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None]
+        return "{ " + ", ".join(items) + " }" if items else "{}"
+    raise OrlError(f"cannot write {v!r} to a world file")
