@@ -441,7 +441,7 @@ MALFORMED = {
             lambda t: _first(t, "next_state", t.column("state")[0].as_py() + 2),
         ),
         "transitions.parquet",
-        "column 'next_state' must be a cell next to",
+        "column 'next_state' must be a cell the state can reach in one step",
     ),
     "next_state negative": (
         lambda d: _rewrite(d, "transitions.parquet", lambda t: _first(t, "next_state", -1)),
