@@ -98,6 +98,10 @@ def _world(
     return load_world(layout, gamma, fail_slippery, fail_normal)
 
 
+TRUTH_HELP = (
+    "True model: a model file, 'world' (the dataset world's dynamics) or 'none' (unknown); "
+    "default: the dataset's truth.parquet if any, else 'world'."
+)
 WORLD_HELP = (
     "World file: a layout (.txt), a world TOML or a world.json (default: the paper-like map)."
 )
@@ -306,7 +310,9 @@ def data(
 @user_errors
 def fit(
     directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
-    method: str = typer.Option("Comp(CV)", "--method", "-m", help=f"Method: {VALID_FORMS}."),
+    methods: list[str] = typer.Option(
+        ["Comp(CV)"], "--method", "-m", help=f"Method: {VALID_FORMS}."
+    ),
     seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
     out_file: Path = typer.Option(..., "--out", help="Model file to write (Parquet)."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
@@ -325,7 +331,12 @@ def fit(
     from .estimators import fit_dataset, parse_method
     from .modelfile import write_model
 
-    m = parse_method(method)
+    if len(methods) > 1:
+        raise OrlError(
+            "orl fit fits one method (-m given more than once): use 'orl compare DIR -m A -m B' "
+            "to fit several on one dataset"
+        )
+    m = parse_method(methods[0])
     ds = load_dataset(directory)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -348,37 +359,115 @@ def fit(
 def evaluate(
     directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
     model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    seed: int = typer.Option(0, help="Seed of the CV folds (when there is no truth)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
     """KL of a model to the true one, and the value of the policy planned on it.
 
-    The policy is planned on the model and evaluated exactly on the true world from S.
+    The policy is planned on the model and evaluated exactly on the truth from S. With
+    --truth none (no true model known) it reports what can be known instead: the policy's
+    value under the model itself, and the held-out log-likelihood of the model's method by
+    5-fold CV on the dataset.
 
-    Example: orl eval runs/d1 --model true --json
+    Example: orl eval runs/d1 --model runs/d1/comp_cv.parquet --truth none --json
     """
+    from .compare import cv_loglik, resolve_truth
     from .datasets import load_dataset
-    from .metrics import evaluate_model
+    from .metrics import evaluate_model, model_value
     from .modelfile import read_model
+    from .planning import PLANNERS
+    from .rewards import estimate_rewards
+
+    if planner not in PLANNERS:
+        raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
+    ds = load_dataset(directory)
+    p_true, where = resolve_truth(directory, ds.world, truth)
+    info: dict = {"model": model, "truth": where}
+    if model == "true":
+        if p_true is None:
+            raise OrlError("--model true needs a truth: leave out --truth none")
+        probs, meta = p_true, {}
+    else:
+        probs, meta = read_model(Path(model), ds.world)
+        info.update({k: meta[k] for k in ("method", "params") if k in meta})
+    rewards = estimate_rewards(ds)
+    info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
+    if p_true is not None:
+        info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
+    info["model_value"] = model_value(ds.world, probs, planner, rewards)
+    if p_true is None and "method" in meta:
+        info["cv_loglik"] = cv_loglik(ds, meta["method"], seed)
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    if p_true is None:
+        cv = f", CV log-likelihood {info['cv_loglik']:.4f}" if "cv_loglik" in info else ""
+        out.print(
+            f"model {model}: no true model known (KL and true value undefined); value under "
+            f"the model {info['model_value']:.4f}{cv}",
+            highlight=False,
+        )
+        return
+    out.print(
+        f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
+        f"(optimal {info['optimal_value']:.4f})",
+        highlight=False,
+    )
+
+
+@app.command("compare")
+@user_errors
+def compare_cmd(
+    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data' or by hand)."),
+    methods: list[str] = typer.Option(
+        ..., "--method", "-m", help=f"A method to fit; repeat for several ({VALID_FORMS})."
+    ),
+    truth: str | None = typer.Option(None, help=TRUTH_HELP),
+    seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
+    planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+):
+    """Fit several methods on one dataset and print one table.
+
+    Per method: KL, true value and optimal value against the truth (where one is known), the
+    held-out log-likelihood by 5-fold CV (always), the value under its own model, the chosen
+    parameters and the fit time.
+
+    Example: orl compare runs/d1 -m "Comp(CV)" -m "Sim(CV)" -m "Single task"
+    """
+    from .compare import compare, resolve_truth
+    from .datasets import load_dataset
     from .planning import PLANNERS
 
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
     ds = load_dataset(directory)
-    info: dict = {"model": model}
-    if model == "true":
-        probs = ds.world.true_outcome_probs
-    else:
-        probs, meta = read_model(Path(model), ds.world)
-        info.update({k: meta[k] for k in ("method", "params") if k in meta})
-    info.update(evaluate_model(ds.world, probs, planner))
+    p_true, where = resolve_truth(directory, ds.world, truth)
+    rows = compare(ds, methods, seed=seed, truth=p_true, planner=planner)
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json.dumps({"truth": where, "n": ds.n, "methods": rows}, indent=2))
         return
-    out.print(
-        f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
-        f"(optimal {info['optimal_value']:.4f})"
-    )
+    from rich.table import Table
+
+    table = Table(title=f"{directory}: {ds.n} transitions, truth: {where}")
+    cols = ["method", "KL", "value", "CV log-lik", "value (own model)", "params", "fit s"]
+    for c in cols:
+        table.add_column(c, justify="left" if c in ("method", "params") else "right")
+    for r in rows:
+        table.add_row(
+            Text(r["method"]),
+            f"{r['kl']:.4f}" if "kl" in r else "-",
+            f"{r['value']:.4f}" if "value" in r else "-",
+            f"{r['cv_loglik']:.4f}",
+            f"{r['model_value']:.4f}",
+            Text(", ".join(f"{k}={v:g}" for k, v in sorted(r["params"].items()))),
+            f"{r['fit_seconds']:.3f}",
+        )
+    out.print(table)
+    if p_true is not None:
+        out.print(f"optimal value {rows[0]['optimal_value']:.4f}", highlight=False)
 
 
 @app.command("run")

@@ -23,22 +23,46 @@ def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
     return float(per_pair.mean())
 
 
-def optimal_value(world: World, planner: str = "policy-iteration") -> float:
-    """Value from S of the optimal policy of the true model."""
-    return policy_value(world, world.true_outcome_probs, planner)
+def optimal_value(world: World, planner: str = "policy-iteration", truth=None) -> float:
+    """Value from S of the optimal policy of the true model (``truth``: a (n_learnable, 4, 9)
+    true model other than the world's own, e.g. a dataset's truth.parquet)."""
+    truth = world.true_outcome_probs if truth is None else truth
+    return policy_value(world, truth, planner, truth=truth)
 
 
-def policy_value(world: World, outcome_probs: np.ndarray, planner: str = "policy-iteration"):
-    """Plan on the estimated model, evaluate the greedy policy exactly on the true model."""
-    policy = plan(sparse_model(world, outcome_probs), planner)
-    true = sparse_model(world, world.true_outcome_probs)
+def policy_value(
+    world: World,
+    outcome_probs: np.ndarray,
+    planner: str = "policy-iteration",
+    truth=None,
+    rewards=None,
+):
+    """Plan on the estimated model (with estimated ``rewards`` where given), evaluate the
+    greedy policy exactly on the true model (the world's, or ``truth``) with the true rewards."""
+    policy = plan(sparse_model(world, outcome_probs, rewards), planner)
+    true = sparse_model(world, world.true_outcome_probs if truth is None else truth)
     return float(evaluate_policy(true, policy)[true.start])
 
 
-def evaluate_model(world: World, outcome_probs: np.ndarray, planner: str = "policy-iteration"):
-    """The metrics of one estimated model, as a dict (kl, value, optimal_value)."""
+def model_value(world: World, outcome_probs, planner="policy-iteration", rewards=None) -> float:
+    """Value from S of the policy planned on a model, under that same model: what can be
+    known of a policy when no true model is."""
+    model = sparse_model(world, outcome_probs, rewards)
+    return float(evaluate_policy(model, plan(model, planner))[model.start])
+
+
+def evaluate_model(
+    world: World,
+    outcome_probs: np.ndarray,
+    planner: str = "policy-iteration",
+    truth=None,
+    rewards=None,
+):
+    """The metrics of one estimated model, as a dict (kl, value, optimal_value), against the
+    world's true model or ``truth``."""
+    p_true = world.true_outcome_probs if truth is None else truth
     return {
-        "kl": kl_divergence(world.true_outcome_probs, outcome_probs),
-        "value": policy_value(world, outcome_probs, planner),
-        "optimal_value": optimal_value(world, planner),
+        "kl": kl_divergence(p_true, outcome_probs),
+        "value": policy_value(world, outcome_probs, planner, truth=truth, rewards=rewards),
+        "optimal_value": optimal_value(world, planner, truth=truth),
     }

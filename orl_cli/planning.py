@@ -34,12 +34,17 @@ class SparseModel:
         return self.P.shape[1]
 
 
-def sparse_model(world: World, outcome_probs: np.ndarray) -> SparseModel:
-    """Build the sparse model from (n_learnable, 4, 9) displacement probabilities."""
+def sparse_model(
+    world: World, outcome_probs: np.ndarray, rewards: np.ndarray | None = None
+) -> SparseModel:
+    """Build the sparse model from (n_learnable, 4, 9) displacement probabilities and the
+    rewards of the outcomes (default: the world's, known rewards; else an estimate of the
+    same shape, orl_cli/rewards.py)."""
     n = world.n_learnable
     probs = np.asarray(outcome_probs, dtype=float).reshape(n * N_ACTIONS, -1)
     nxt = np.repeat(world.outcome_next_state, N_ACTIONS, axis=0)  # (n*4, 9)
-    r = (probs * world.outcome_rewards.reshape(n * N_ACTIONS, -1)).sum(axis=1)
+    rew = world.outcome_rewards if rewards is None else np.asarray(rewards, dtype=float)
+    r = (probs * rew.reshape(n * N_ACTIONS, -1)).sum(axis=1)
     col = np.where(
         np.repeat(world.outcome_terminal, N_ACTIONS, axis=0), -1, world.learnable_index[nxt]
     )
