@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce bench clean
+.PHONY: install test lint format reproduce beyond bench clean
 
 install: $(STAMP)
 
@@ -35,6 +35,12 @@ reproduce: install
 	$(BIN)/orl report $(RESULTS) --out $(RESULTS)/report.md --out $(RESULTS)/report.tex
 	$(BIN)/orl figures $(RESULTS) --out $(RESULTS)
 	$(BIN)/orl report $(RESULTS)
+
+# Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each).
+BEYOND ?= results/beyond
+beyond: install
+	$(BIN)/orl run terrains-3 frozenlake-8x8 --results $(BEYOND) --jobs $(JOBS)
+	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
 
 bench: install
 	$(BIN)/python benchmarks/bench.py
