@@ -11,6 +11,7 @@ Comp(1) and Single task figures of Tables 1-2).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import tomllib
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
 from .observations import OBS_KINDS
@@ -32,6 +34,7 @@ METRICS = ("kl", "value")
 REQUIRED = ("name", "obs_dims", "ns", "runs", "methods", "base_seed")
 OPTIONAL = {
     "description": "",
+    "dataset": "",
     "layout": "default",
     "world": "",
     "random_size": None,
@@ -55,6 +58,7 @@ class Spec:
     description: str = ""
     layout: str = "default"
     world_file: str = ""
+    dataset: str = ""  # a user's dataset directory: runs are bootstrap resamples of it
     random_size: int | None = None
     layout_seed: int = 0
     gamma: float | None = None  # None: the world file's (layouts: 0.99, 0.8, 0.15)
@@ -65,6 +69,8 @@ class Spec:
     source: str = ""
 
     def world(self) -> World:
+        if self.dataset:
+            return user_data(self.dataset)[0].world
         if self.random_size is not None:
             rows = random_layout(self.random_size, self.layout_seed)
             g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
@@ -76,6 +82,18 @@ class Spec:
             )
         path = _layout_path(self.world_file or self.layout, self.source)
         return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
+
+    def task_data(self, obs_dim: int, n: int, run: int):
+        """The task's dataset and the true model it is judged against: a fresh draw from
+        the world, or (``dataset`` specs) a bootstrap resample of size n of the user's
+        transitions with the dataset's own truth (truth.parquet, else its world's dynamics)."""
+        ss = task_seed(self, n, run)
+        if self.dataset:
+            base, truth, _ = user_data(self.dataset)
+            return bootstrap(base, n, np.random.default_rng(ss)), truth
+        world = self.world()
+        ds = sample_dataset(world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind)
+        return ds, world.true_outcome_probs
 
     def tasks(self, runs: int | None = None) -> list[tuple[int, int, int]]:
         """Task keys (obs_dim, N, run), in a fixed order."""
@@ -102,6 +120,10 @@ class Spec:
         # the numbers in effect (the world's fingerprint holds them too): stores written before
         # these keys became optional keep their fingerprints
         content.pop("world_file")
+        if self.dataset:  # what the files hold, not where they are
+            content["dataset"] = user_data(self.dataset)[2]
+        else:
+            content.pop("dataset")
         content["gamma"] = world.gamma
         content["fail_slippery"] = world.fail_slippery
         content["fail_normal"] = world.fail_normal
@@ -112,6 +134,37 @@ class Spec:
         d = asdict(self)
         d["version"] = __version__
         return d
+
+
+@functools.cache
+def user_data(directory: str):
+    """(dataset, truth, content hash) of a dataset directory, read once per process."""
+    from .compare import resolve_truth
+
+    ds = load_dataset(directory)
+    truth, _ = resolve_truth(directory, ds.world, None)
+    h = hashlib.sha256()
+    for f in sorted(Path(directory).iterdir()):
+        if f.is_file() and f.suffix in (".parquet", ".json"):
+            h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return ds, truth, h.hexdigest()[:16]
+
+
+def bootstrap(base: Dataset, n: int, rng: np.random.Generator) -> Dataset:
+    """n transitions of ``base`` drawn with replacement (its observations and regions kept)."""
+    if base.n == 0:
+        raise OrlError("the dataset has no transitions to resample")
+    idx = rng.integers(0, base.n, size=n)
+    rewards = None if base.rewards is None else base.rewards[idx]
+    return Dataset(
+        base.world,
+        base.states[idx],
+        base.actions[idx],
+        base.next_states[idx],
+        base.observations,
+        base.regions,
+        rewards,
+    )
 
 
 def task_seed(spec: Spec, n: int, run: int) -> np.random.SeedSequence:
@@ -194,6 +247,30 @@ def _int_list(v, key: str, path: Path, minimum: int) -> tuple[int, ...]:
     return tuple(v)
 
 
+def _dataset_keys(raw: dict, path: Path) -> dict:
+    """A spec on a user's dataset: the directory resolved (beside the spec, else as given),
+    its world and observation dimension taken from it."""
+    d = raw["dataset"]
+    if not isinstance(d, str) or not d:
+        raise OrlError(f"{path}: 'dataset' must be the path of a dataset directory")
+    clash = [k for k in ("world", "layout", "random_size", "obs_kind") if k in raw]
+    if clash:
+        raise OrlError(
+            f"{path}: 'dataset' brings its own world and observations: drop {clash[0]!r}"
+        )
+    beside = path.parent / d
+    directory = beside if beside.is_dir() else Path(d)
+    try:
+        ds = user_data(str(directory.resolve()))[0]
+    except OrlError as exc:
+        raise OrlError(f"{path}: dataset: {exc}") from None
+    dim = ds.observations.shape[1]
+    dims = raw.get("obs_dims", [dim])
+    if dims != [dim]:
+        raise OrlError(f"{path}: the dataset's observations are {dim}-D: give obs_dims = [{dim}]")
+    return {**raw, "dataset": str(directory.resolve()), "obs_dims": dims}
+
+
 def load_spec(spec: str | Path) -> Spec:
     """Read and validate a spec; every problem is a one-line OrlError naming file and key."""
     path = resolve_spec_path(str(spec))
@@ -207,6 +284,8 @@ def load_spec(spec: str | Path) -> Spec:
     if unknown:
         valid = ", ".join((*REQUIRED, *OPTIONAL))
         raise OrlError(f"{path}: unknown key(s) {', '.join(unknown)}; valid keys: {valid}")
+    if "dataset" in raw:
+        raw = _dataset_keys(raw, path)
     missing = [k for k in REQUIRED if k not in raw]
     if missing:
         raise OrlError(f"{path}: missing key(s) {', '.join(missing)}")
@@ -243,6 +322,7 @@ def load_spec(spec: str | Path) -> Spec:
         description=_str(d["description"], "description", path),
         layout=_str(d["layout"], "layout", path),
         world_file=_str(d["world"], "world", path),
+        dataset=d["dataset"],
         random_size=random_size,
         layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
         gamma=_optional_number(d["gamma"], "gamma", path),

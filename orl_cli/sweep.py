@@ -15,11 +15,11 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from . import __version__
-from .datasets import sample_dataset
 from .errors import OrlError
 from .estimators import fit_dataset, parse_method
 from .experiments import Spec, method_seed, task_seed
 from .metrics import kl_divergence, optimal_value, policy_value
+from .rewards import estimate_rewards
 from .store import ResultStore
 from .threads import one_thread
 
@@ -39,9 +39,10 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     obs_dim, n, run = key
     world = spec.world()
     ss = task_seed(spec, n, run)
-    ds = sample_dataset(world, n, ss, obs_dim=obs_dim, obs_kind=spec.obs_kind)
+    ds, truth = spec.task_data(obs_dim, n, run)
+    rewards = estimate_rewards(ds)
     seed = method_seed(spec, n, run)
-    opt = optimal_value(world) if "value" in spec.metrics else None
+    opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
     rows = []
     for label in spec.methods:
         method = parse_method(label)
@@ -50,8 +51,12 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
             warnings.simplefilter("always")
             probs, est = fit_dataset(ds, method, seed=seed)
         t1 = time.perf_counter()
-        kl = kl_divergence(world.true_outcome_probs, probs) if "kl" in spec.metrics else None
-        value = policy_value(world, probs) if "value" in spec.metrics else None
+        kl = kl_divergence(truth, probs) if "kl" in spec.metrics else None
+        value = (
+            policy_value(world, probs, truth=truth, rewards=rewards)
+            if "value" in spec.metrics
+            else None
+        )
         t2 = time.perf_counter()
         rows.append(
             {

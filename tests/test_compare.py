@@ -126,3 +126,40 @@ def test_bad_reward_column_is_refused(tmp_path, default_world):
     pq.write_table(good, d / "transitions.parquet")
     assert load_dataset(d).rewards.tolist() == [1.0] * 20
     assert load_world().fingerprint == default_world.fingerprint
+
+
+def test_spec_on_a_users_dataset(windy, tmp_path):
+    """Runs are seeded bootstrap resamples of the user's transitions, judged against the
+    dataset's own truth; the spec's fingerprint follows the files, not their path."""
+    from orl_cli.experiments import load_spec
+    from orl_cli.sweep import run_task
+
+    d, other = windy
+    spec_file = tmp_path / "mine.toml"
+    spec_file.write_text(
+        f'name = "mine"\ndataset = "{d}"\nns = [100]\nruns = 2\n'
+        'methods = ["Comp(1)", "Sim(CV)"]\nbase_seed = 3\n'
+    )
+    spec = load_spec(spec_file)
+    assert spec.obs_dims == (2,)
+    ds0, truth = spec.task_data(2, 100, 0)
+    again, _ = spec.task_data(2, 100, 0)
+    np.testing.assert_array_equal(ds0.states, again.states)
+    assert ds0.n == 100 and not np.array_equal(ds0.states, spec.task_data(2, 100, 1)[0].states)
+    np.testing.assert_array_equal(truth, other.true_outcome_probs)
+    rows = run_task(spec, (2, 100, 0))
+    probs, _ = fit_dataset(ds0, "Comp(1)", seed=rows[0]["method_seed"])
+    want = evaluate_model(ds0.world, probs, truth=truth)
+    assert rows[0]["kl"] == pytest.approx(want["kl"]) and rows[0]["value"] == pytest.approx(
+        want["value"]
+    )
+    ok("run", spec_file, "--results", tmp_path / "store", "-q")
+    report = ok("report", tmp_path / "store", "--no-paper", "--format", "md").stdout
+    assert "mine" in report and "N = 100" in report
+    bad = tmp_path / "bad.toml"
+    bad.write_text(spec_file.read_text() + 'layout = "default"\n')
+    res = run("run", bad, "--results", tmp_path / "s2")
+    assert res.exit_code == 2 and "brings its own world" in res.stderr
+    bad.write_text(spec_file.read_text().replace("ns = [100]", "ns = [100]\nobs_dims = [10]"))
+    res = run("run", bad, "--results", tmp_path / "s2")
+    assert res.exit_code == 2 and "obs_dims = [2]" in res.stderr
