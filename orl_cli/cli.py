@@ -378,6 +378,7 @@ def evaluate(
     from .metrics import evaluate_model, model_value
     from .modelfile import read_model
     from .planning import PLANNERS
+    from .policy import plan_policy
     from .rewards import estimate_rewards
 
     if planner not in PLANNERS:
@@ -400,6 +401,7 @@ def evaluate(
     if p_true is None and "method" in meta:
         info["cv_loglik"] = cv_loglik(ds, meta["method"], seed)
     if as_json:
+        info["policy"] = plan_policy(ds.world, probs, planner).action_names()
         print(json.dumps(info, indent=2))
         return
     if p_true is None:
@@ -414,6 +416,110 @@ def evaluate(
         f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
         f"(optimal {info['optimal_value']:.4f})",
         highlight=False,
+    )
+
+
+@app.command("plan")
+@user_errors
+def plan_cmd(
+    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    out_file: Path = typer.Option(..., "--out", help="Policy file to write (Parquet)."),
+    png: Path | None = typer.Option(
+        None, "--png", help="Also draw the policy: arrows, value as colour (.png or .pdf)."
+    ),
+    planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+):
+    """Plan the greedy policy on a model and write it: one row (state, action, value) per
+    learnable state, value being the policy's exact value under that model.
+
+    The summary also gives the policy's value on the true world from S (as 'orl eval').
+
+    Example: orl plan runs/d1 --model true --out runs/d1/policy.parquet --png runs/d1/policy.png
+    """
+    from .datasets import load_dataset
+    from .modelfile import load_model
+    from .policy import check_figure_path, draw_policy, plan_policy, policy_value_on, write_policy
+
+    if png is not None:
+        check_figure_path(png)  # before any work
+    ds = load_dataset(directory)
+    probs, meta = load_model(ds.world, model)
+    origin = {"model": model, **{k: meta[k] for k in ("method", "params") if k in meta}}
+    policy = plan_policy(ds.world, probs, planner, **origin)
+    write_policy(out_file, ds.world, policy)
+    if png is not None:
+        label = origin.get("method", "the true model" if model == "true" else model)
+        title = f"greedy policy planned on {label}: value from S {policy.start_value:.4f}"
+        draw_policy(png, ds.world, policy, title)
+    info = {
+        **policy.meta,
+        "model_value": policy.start_value,
+        "value": policy_value_on(ds.world, ds.world.true_outcome_probs, policy),
+        "out": str(out_file),
+        "png": None if png is None else str(png),
+    }
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    drawn = f" and {png}" if png is not None else ""
+    out.print(
+        f"policy planned on model {model}: value from S {info['model_value']:.4f} under the "
+        f"model, {info['value']:.4f} on the true world -> {out_file}{drawn}",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
+@app.command("export")
+@user_errors
+def export_cmd(
+    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    to: str = typer.Option(..., "--to", help="quantecon, mdptoolbox or npz."),
+    out_file: Path = typer.Option(..., "--out", help="File to write (.npz)."),
+    max_bytes: int | None = typer.Option(
+        None,
+        help="Refuse when the dense (S, 4, S) array needs more bytes "
+        "(default: half the available memory).",
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+):
+    """Write a model as dense arrays for other MDP libraries (a NumPy .npz, no pickle).
+
+    States: the learnable states in ascending id, then one absorbing state for all terminals
+    (reward 0, loops on itself). quantecon: R (S, A), Q (S, A, S), beta, for
+    DiscreteDP(R, Q, beta). mdptoolbox: P (A, S, S), R (S, A), discount. npz: transitions
+    (S, A, S), rewards (S, A). Every file also holds gamma, state_ids (-1 for the absorbing
+    state), absorbing, start, actions and meta (JSON). The dense float64 array has
+    8 * S * 4 * S bytes: an export that needs more than --max-bytes is refused (exit 2).
+
+    Example: orl export runs/d1 --model true --to quantecon --out runs/d1/mdp.npz
+    """
+    from .datasets import load_dataset
+    from .export import write_export
+    from .modelfile import load_model
+
+    ds = load_dataset(directory)
+    probs, meta = load_model(ds.world, model)
+    origin = {"model": model, **{k: meta[k] for k in ("method", "params") if k in meta}}
+    mdp = write_export(out_file, ds.world, probs, to, max_bytes, **origin)
+    info = {
+        "format": to,
+        "states": mdp.n_states,
+        "absorbing": mdp.absorbing,
+        "start": mdp.start,
+        "out": str(out_file),
+    }
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(
+        f"wrote the {to} export of model {model} to {out_file}: {mdp.n_states} states "
+        f"(absorbing {mdp.absorbing}, S at {mdp.start}), 4 actions",
+        highlight=False,
+        soft_wrap=True,
     )
 
 
