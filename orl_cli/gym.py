@@ -9,7 +9,9 @@
   ``options={"state": id}``, any learnable state) and terminates on entering a terminal cell.
 - ``info``: ``region`` and ``observation``, the observation vector phi(u) of the region of the
   current state (one region per learnable state, as ``orl data`` makes them; ``-1`` / ``None``
-  on terminal cells), and ``prob``, the probability of the step's outcome. The vectors are
+  on terminal cells), ``outcome``, the index (0..8) of the step's displacement outcome (-1 after
+  a reset; with bounces and teleports several outcomes can lead to one next state), and
+  ``prob``, its probability. The vectors are
   drawn once per env seed, exactly those of ``sample_dataset(world, n, seed)`` (and
   ``orl data --seed``), so an agent's observations match an orl dataset of the same seed.
 - ``max_episode_steps``: truncate after that many steps (``gymnasium.make`` takes the same
@@ -55,19 +57,13 @@ AGENT_COLOUR = (220, 20, 60)
 
 
 def as_world(world: World | str | Path | None) -> World:
-    """A World from a World, None (the paper's default), a layout file, a ``world.json`` or a
-    dataset directory (its ``world.json``)."""
-    if world is None:
-        return load_world()
-    if isinstance(world, World):
-        return world
+    """A World from a World, None (the paper's default), a world file (layout, world TOML or
+    ``world.json``) or a dataset directory (its ``world.json``)."""
+    if world is None or isinstance(world, World):
+        return load_world() if world is None else world
     if isinstance(world, str | Path):
-        from .datasets import _load_world
-
         path = Path(world)
-        if path.is_dir():
-            return _load_world(path / "world.json")
-        return _load_world(path) if path.suffix == ".json" else load_world(path)
+        return load_world(path / "world.json" if path.is_dir() else path)
     raise OrlError(f"world must be a World or a path, not {type(world).__name__}")
 
 
@@ -133,7 +129,7 @@ class GridEnv(gymnasium.Env):
         ):
             raise OrlError(f"options['state'] = {start!r} is not a learnable (non-terminal) state")
         self.state, self.steps, self._over = int(start), 0, False
-        return self.state, self._info(prob=1.0)
+        return self.state, self._info(prob=1.0, outcome=-1)
 
     def step(self, action):
         if self.state is None:
@@ -151,7 +147,7 @@ class GridEnv(gymnasium.Env):
         limit = self.max_episode_steps
         truncated = not terminated and limit is not None and self.steps >= limit
         self._over = terminated or truncated
-        info = self._info(prob=float(w.true_outcome_probs[li, a, o]))
+        info = self._info(prob=float(w.true_outcome_probs[li, a, o]), outcome=o)
         return self.state, float(w.outcome_rewards[li, a, o]), terminated, truncated, info
 
     def render(self):
@@ -178,11 +174,11 @@ class GridEnv(gymnasium.Env):
             raise OrlError("call reset() first: the observations are drawn per env seed")
         return self._phi.copy()
 
-    def _info(self, prob: float) -> dict:
+    def _info(self, prob: float, outcome: int) -> dict:
         li = self.world.learnable_index[self.state]
         region = int(self._region[li]) if li >= 0 else -1
         phi = self._phi[region].copy() if region >= 0 else None  # a new array every call
-        return {"region": region, "observation": phi, "prob": prob}
+        return {"region": region, "observation": phi, "outcome": outcome, "prob": prob}
 
     def render_text(self) -> str:
         """The layout, one character per cell, the agent's cell in brackets."""

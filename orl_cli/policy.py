@@ -166,8 +166,9 @@ def check_figure_path(path: Path) -> Path:
 def policy_figure(world: World, policy: Policy, title: str | None = None):
     """Arrows of the policy on the grid, each learnable cell coloured by its value.
 
-    Terminal cells are grey; those whose character is not the most common terminal one
-    (e.g. the goal among the edge cells) are labelled with it, and S is marked.
+    Cells without a policy (terminals, and in terrain worlds walls and teleports) are grey;
+    those whose character is not the most common of them (e.g. the goal among the edge cells)
+    are labelled with it, and S is marked.
     """
     import matplotlib.pyplot as plt
 
@@ -177,7 +178,7 @@ def policy_figure(world: World, policy: Policy, title: str | None = None):
     grid[policy.states] = policy.values
     grid = grid.reshape(world.height, world.width)
     fig, ax = plt.subplots(figsize=(6.6, 6.2 * world.height / world.width))
-    ax.set_facecolor("#7a7a7a")  # NaN (terminal) cells show the background
+    ax.set_facecolor("#7a7a7a")  # cells without a policy (NaN) show the background
     image = ax.imshow(np.ma.masked_invalid(grid), cmap="viridis", interpolation="nearest")
     fig.colorbar(image, ax=ax, shrink=0.8, label="value under the planning model")
     rows, cols = np.divmod(policy.states, world.width)  # drawing positions only
@@ -205,12 +206,14 @@ def policy_figure(world: World, policy: Policy, title: str | None = None):
 
 
 def _label_cells(ax, world: World, start: int) -> None:
-    terminal = np.flatnonzero(world.terminal)
-    chars = world.cells[terminal]
+    """Label the cells without a policy (terminals, walls, teleports) by their character,
+    except the most common one (the edge), and mark S."""
+    idle = np.flatnonzero(world.learnable_index < 0)
+    chars = world.cells[idle]
     if len(chars):
         kinds, counts = np.unique(chars, return_counts=True)
         common = kinds[np.argmax(counts)]
-        for s in terminal[chars != common]:
+        for s in idle[chars != common]:
             r, c = divmod(int(s), world.width)
             ax.text(c, r, world.cells[s], ha="center", va="center", fontweight="bold")
     r, c = divmod(int(start), world.width)
@@ -221,10 +224,10 @@ def _label_cells(ax, world: World, start: int) -> None:
 
 def draw_policy(path: Path, world: World, policy: Policy, title: str | None = None) -> Path:
     """Write the policy figure (PNG or PDF by the suffix, atomically, no dates inside)."""
-    from .figures import _save
+    from .figures import save_figure
 
     path = check_figure_path(path)
-    return _save(policy_figure(world, policy, title), path)
+    return save_figure(policy_figure(world, policy, title), path)
 
 
 __all__ = [

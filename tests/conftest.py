@@ -70,3 +70,55 @@ def ok(*args):
     res = run(*args)
     assert res.exit_code == 0, (res.stdout, res.stderr, res.exception)
     return res
+
+
+# A small terrain world: ice slides sideways, mud holds, a wall bounces, a cliff teleports to S.
+TINY_TERRAINS = '''schema_version = 2
+name = "tiny-terrains"
+gamma = 0.95
+layout = """
+#######
+#..~~G#
+#.%mm.#
+#S..cc#
+#######
+"""
+[terrains.grass]
+char = "."
+moves = { forward = 0.85, stay = 0.15 }
+observation = { mean = [1.0, 1.0], std = 0.5 }
+[terrains.ice]
+char = "~"
+moves = { forward = 0.4, left = 0.3, right = 0.3 }
+observation = { mean = [4.0, 1.0], std = 0.5 }
+[terrains.mud]
+char = "m"
+moves = { forward = 0.25, stay = 0.75 }
+observation = { mean = [1.0, 4.0], std = 0.5 }
+[terrains.start]
+char = "S"
+like = "grass"
+start = true
+[terrains.wall]
+char = "%"
+blocking = true
+[terrains.cliff]
+char = "c"
+teleport = "S"
+reward = -10.0
+[terrains.edge]
+char = "#"
+terminal = true
+reward = -1.0
+[terrains.goal]
+char = "G"
+terminal = true
+reward = 1.0
+'''
+
+
+@pytest.fixture(scope="session")
+def terrain_world(tmp_path_factory) -> World:
+    path = tmp_path_factory.mktemp("worlds") / "tiny-terrains.toml"
+    path.write_text(TINY_TERRAINS)
+    return load_world(path)

@@ -38,7 +38,7 @@ def assert_same_policy(world, probs, orl_policy, sigma):
     assert (Q[rows, sigma[:n]] >= Q.max(axis=1) - 1e-9).all()
     gap = np.sort(Q, axis=1)[:, -1] - np.sort(Q, axis=1)[:, -2]
     clear = gap > 1e-9
-    assert clear.sum() >= n // 4  # the open grid has many exact ties (down = right)
+    assert clear.sum() >= n // 4  # an open grid has many exact ties (down = right)
     np.testing.assert_array_equal(sigma[:n][clear], orl_policy.actions[clear])
 
 
@@ -59,8 +59,9 @@ def test_absorbing_state_and_rows(default_world):
     assert dense_nbytes(w) == mdp.Q.nbytes
 
 
-def test_quantecon_solves_the_true_model_to_orls_optimum(tmp_path, default_world):
-    w = default_world
+@pytest.mark.parametrize("name", ["default_world", "terrain_world"])
+def test_quantecon_solves_the_true_model_to_orls_optimum(tmp_path, request, name):
+    w = request.getfixturevalue(name)
     path = tmp_path / "qe.npz"
     write_export(path, w, w.true_outcome_probs, "quantecon", model="true")
     f = read_export(path)
@@ -182,3 +183,30 @@ def test_export_cli_errors_write_nothing(tmp_path, saved_dataset, args, message)
     res = run("export", d, "--out", out, *args)
     assert res.exit_code == 2 and message in res.stderr and "Traceback" not in res.stderr
     assert not out.exists() and not list(tmp_path.glob(".x.npz*"))
+
+
+def test_plan_and_export_of_a_terrain_world_dataset_agree(tmp_path):
+    from conftest import TINY_TERRAINS
+
+    world_file = tmp_path / "t.toml"
+    world_file.write_text(TINY_TERRAINS)
+    d, model = tmp_path / "ds", tmp_path / "m.parquet"
+    ok("data", "--world", world_file, "--out", d, "-n", "80", "--seed", "3")
+    ok("fit", d, "--method", "Comp(2)", "--out", model)
+    png = tmp_path / "p.png"
+    plan = json.loads(
+        ok(
+            "plan", d, "--model", model, "--out", tmp_path / "p.parquet", "--png", png, "--json"
+        ).stdout
+    )
+    out = tmp_path / "tb.npz"
+    ok("export", d, "--model", model, "--to", "mdptoolbox", "--out", out)
+    f = read_export(out)
+    P, R = f["P"], f["R"]
+    Q = np.moveaxis(P, 0, 1)  # back to (S, A, S)
+    res = solve(R, Q, f["discount"])
+    assert res.v[int(f["start"])] == pytest.approx(plan["model_value"], abs=1e-10)
+    true = dense_mdp(load_dataset(d).world, load_dataset(d).world.true_outcome_probs)
+    v = DiscreteDP(true.R, true.Q, true.gamma).evaluate_policy(res.sigma)
+    assert v[true.start] == pytest.approx(plan["value"], abs=1e-9)
+    assert png.stat().st_size > 5000

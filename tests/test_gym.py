@@ -23,8 +23,10 @@ from orl_cli.worlds import N_ACTIONS, N_OUTCOMES, World  # noqa: E402
 
 
 @pytest.mark.parametrize("render_mode", [None, "ansi", "rgb_array"])
-def test_passes_gymnasiums_env_checker(small_world, render_mode):
-    env = gymnasium.make(ENV_ID, world=small_world, render_mode=render_mode)
+@pytest.mark.parametrize("name", ["small_world", "terrain_world"])
+def test_passes_gymnasiums_env_checker(request, name, render_mode):
+    world = request.getfixturevalue(name)
+    env = gymnasium.make(ENV_ID, world=world, render_mode=render_mode)
     check_env(env.unwrapped)  # made by gymnasium.make: also checks every render mode
 
 
@@ -48,10 +50,12 @@ def test_world_from_a_path(tmp_path, small_world):
         GridEnv(world=3)
 
 
-def test_stepping_reproduces_the_true_model(small_world):
+@pytest.mark.parametrize("name", ["small_world", "terrain_world"])
+def test_stepping_reproduces_the_true_model(request, name):
     """Counts of the 9 outcomes of every pair over many seeds: chi-square against the truth;
-    every reward and episode end is the world's."""
-    w = small_world
+    every next state, reward and episode end is the world's (walls, slides and teleports in
+    the terrain world)."""
+    w = request.getfixturevalue(name)
     env = GridEnv(w)
     counts = np.zeros((w.n_learnable, N_ACTIONS, N_OUTCOMES))
     for seed in range(40):
@@ -61,8 +65,9 @@ def test_stepping_reproduces_the_true_model(small_world):
                 for _ in range(10):
                     env.reset(options={"state": int(s)})
                     nxt, reward, terminated, truncated, info = env.step(a)
-                    (o,) = np.flatnonzero(w.outcome_next_state[li] == nxt)
+                    o = info["outcome"]
                     counts[li, a, o] += 1
+                    assert nxt == w.outcome_next_state[li, o]
                     assert reward == w.outcome_rewards[li, a, o]
                     assert terminated == w.outcome_terminal[li, o] and not truncated
                     assert info["prob"] == w.true_outcome_probs[li, a, o]

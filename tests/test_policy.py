@@ -140,6 +140,14 @@ def test_figure_draws_one_arrow_per_state_in_its_direction(small_world):
     assert [t.get_text() for t in ax.texts] == ["G", "S"]
 
 
+def test_figure_of_a_terrain_world_labels_cells_without_a_policy(terrain_world):
+    w = terrain_world
+    fig = policy_figure(w, plan_policy(w, w.true_outcome_probs))
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.texts] == ["G", "%", "c", "c", "S"]
+    assert len(ax.collections[0].U) == w.n_learnable
+
+
 # --- the CLI --------------------------------------------------------------------------------
 def test_plan_help_has_an_example():
     res = ok("plan", "--help")
