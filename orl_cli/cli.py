@@ -354,6 +354,28 @@ def fit(
     out.print(f"{m.label} {params} fitted on {ds.n} transitions in {seconds:.3f} s -> {out_file}")
 
 
+def _dataset_and_model(directory: Path, model: str, truth: str | None):
+    """What eval, plan and export take: the dataset, the probabilities of ``--model`` (``true``:
+    the truth), the truth (None: unknown), the estimated rewards (None: the world's) and where
+    the model and the truth come from (model, truth, method, params)."""
+    from .compare import resolve_truth
+    from .datasets import load_dataset
+    from .modelfile import read_model
+    from .rewards import estimate_rewards
+
+    ds = load_dataset(directory)
+    p_true, where = resolve_truth(directory, ds.world, truth)
+    origin: dict = {"model": model, "truth": where}
+    if model == "true":
+        if p_true is None:
+            raise OrlError("--model true needs a truth: leave out --truth none")
+        probs = p_true
+    else:
+        probs, meta = read_model(Path(model), ds.world)
+        origin.update({k: meta[k] for k in ("method", "params") if k in meta})
+    return ds, probs, p_true, estimate_rewards(ds), origin
+
+
 @app.command("eval")
 @user_errors
 def evaluate(
@@ -366,40 +388,27 @@ def evaluate(
 ):
     """KL of a model to the true one, and the value of the policy planned on it.
 
-    The policy is planned on the model and evaluated exactly on the truth from S. With
-    --truth none (no true model known) it reports what can be known instead: the policy's
-    value under the model itself, and the held-out log-likelihood of the model's method by
-    5-fold CV on the dataset.
+    The policy is planned on the model and evaluated exactly on the truth from S (--json also
+    lists it: learnable state id -> action name). With --truth none (no true model known) it
+    reports what can be known instead: the policy's value under the model itself, and the
+    held-out log-likelihood of the model's method by 5-fold CV on the dataset.
 
     Example: orl eval runs/d1 --model runs/d1/comp_cv.parquet --truth none --json
     """
-    from .compare import cv_loglik, resolve_truth
-    from .datasets import load_dataset
+    from .compare import cv_loglik
     from .metrics import evaluate_model, model_value
-    from .modelfile import read_model
     from .planning import PLANNERS
     from .policy import plan_policy
-    from .rewards import estimate_rewards
 
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
-    ds = load_dataset(directory)
-    p_true, where = resolve_truth(directory, ds.world, truth)
-    info: dict = {"model": model, "truth": where}
-    if model == "true":
-        if p_true is None:
-            raise OrlError("--model true needs a truth: leave out --truth none")
-        probs, meta = p_true, {}
-    else:
-        probs, meta = read_model(Path(model), ds.world)
-        info.update({k: meta[k] for k in ("method", "params") if k in meta})
-    rewards = estimate_rewards(ds)
+    ds, probs, p_true, rewards, info = _dataset_and_model(directory, model, truth)
     info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
     if p_true is not None:
         info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
     info["model_value"] = model_value(ds.world, probs, planner, rewards)
-    if p_true is None and "method" in meta:
-        info["cv_loglik"] = cv_loglik(ds, meta["method"], seed)
+    if p_true is None and "method" in info:
+        info["cv_loglik"] = cv_loglik(ds, info["method"], seed)
     if as_json:
         info["policy"] = plan_policy(ds.world, probs, planner).action_names()
         print(json.dumps(info, indent=2))
@@ -423,40 +432,40 @@ def evaluate(
 @user_errors
 def plan_cmd(
     directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
-    model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
     out_file: Path = typer.Option(..., "--out", help="Policy file to write (Parquet)."),
     png: Path | None = typer.Option(
         None, "--png", help="Also draw the policy: arrows, value as colour (.png or .pdf)."
     ),
+    truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ):
     """Plan the greedy policy on a model and write it: one row (state, action, value) per
     learnable state, value being the policy's exact value under that model.
 
-    The summary also gives the policy's value on the true world from S (as 'orl eval').
+    Rewards are the world's, or estimated from the dataset's reward column (as 'orl eval').
+    The summary also gives the policy's value from S on the truth, where one is known.
 
     Example: orl plan runs/d1 --model true --out runs/d1/policy.parquet --png runs/d1/policy.png
     """
-    from .datasets import load_dataset
-    from .modelfile import load_model
     from .policy import check_figure_path, draw_policy, plan_policy, policy_value_on, write_policy
 
     if png is not None:
         check_figure_path(png)  # before any work
-    ds = load_dataset(directory)
-    probs, meta = load_model(ds.world, model)
-    origin = {"model": model, **{k: meta[k] for k in ("method", "params") if k in meta}}
+    ds, probs, p_true, rewards, origin = _dataset_and_model(directory, model, truth)
+    origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
     policy = plan_policy(ds.world, probs, planner, **origin)
     write_policy(out_file, ds.world, policy)
     if png is not None:
         label = origin.get("method", "the true model" if model == "true" else model)
         title = f"greedy policy planned on {label}: value from S {policy.start_value:.4f}"
         draw_policy(png, ds.world, policy, title)
+    true_value = None if p_true is None else policy_value_on(ds.world, p_true, policy)
     info = {
         **policy.meta,
         "model_value": policy.start_value,
-        "value": policy_value_on(ds.world, ds.world.true_outcome_probs, policy),
+        "value": true_value,
         "out": str(out_file),
         "png": None if png is None else str(png),
     }
@@ -464,9 +473,10 @@ def plan_cmd(
         print(json.dumps(info, indent=2))
         return
     drawn = f" and {png}" if png is not None else ""
+    known = "no true model known" if p_true is None else f"{true_value:.4f} on the truth"
     out.print(
-        f"policy planned on model {model}: value from S {info['model_value']:.4f} under the "
-        f"model, {info['value']:.4f} on the true world -> {out_file}{drawn}",
+        f"policy planned on model {model}: value from S {policy.start_value:.4f} under the "
+        f"model, {known} -> {out_file}{drawn}",
         highlight=False,
         soft_wrap=True,
     )
@@ -476,7 +486,7 @@ def plan_cmd(
 @user_errors
 def export_cmd(
     directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
-    model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
+    model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
     to: str = typer.Option(..., "--to", help="quantecon, mdptoolbox or npz."),
     out_file: Path = typer.Option(..., "--out", help="File to write (.npz)."),
     max_bytes: int | None = typer.Option(
@@ -484,6 +494,7 @@ def export_cmd(
         help="Refuse when the dense (S, 4, S) array needs more bytes "
         "(default: half the available memory).",
     ),
+    truth: str | None = typer.Option(None, help=TRUTH_HELP + " Used by --model true."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ):
     """Write a model as dense arrays for other MDP libraries (a NumPy .npz, no pickle).
@@ -492,18 +503,16 @@ def export_cmd(
     (reward 0, loops on itself). quantecon: R (S, A), Q (S, A, S), beta, for
     DiscreteDP(R, Q, beta). mdptoolbox: P (A, S, S), R (S, A), discount. npz: transitions
     (S, A, S), rewards (S, A). Every file also holds gamma, state_ids (-1 for the absorbing
-    state), absorbing, start, actions and meta (JSON). The dense float64 array has
+    state), absorbing, start, actions and meta (JSON). R holds the rewards orl plans with (the
+    world's, or estimated from a reward column). The dense float64 array has
     8 * S * 4 * S bytes: an export that needs more than --max-bytes is refused (exit 2).
 
     Example: orl export runs/d1 --model true --to quantecon --out runs/d1/mdp.npz
     """
-    from .datasets import load_dataset
     from .export import write_export
-    from .modelfile import load_model
 
-    ds = load_dataset(directory)
-    probs, meta = load_model(ds.world, model)
-    origin = {"model": model, **{k: meta[k] for k in ("method", "params") if k in meta}}
+    ds, probs, _, rewards, origin = _dataset_and_model(directory, model, truth)
+    origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
     mdp = write_export(out_file, ds.world, probs, to, max_bytes, **origin)
     info = {
         "format": to,

@@ -4,7 +4,6 @@ rendering, and the one-line error without Gymnasium."""
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
@@ -171,4 +170,4 @@ def test_without_gymnasium_the_import_says_how_to_install():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "OrlError orl_cli.gym needs Gymnasium: pip install 'orl[gym]'"
-    assert json.dumps(res.stderr) == '""'
+    assert res.stderr == ""
