@@ -40,16 +40,23 @@ def write_model(path: Path, world: World, outcome_probs: np.ndarray, method: str
         raise OrlError(f"cannot write model file {path}: {exc.strerror}") from None
 
 
-def read_model(path: Path, world: World):
-    """Read a model file for ``world``; returns ((n_learnable, 4, 9) probs, metadata)."""
-    t = read_parquet(path)
-    raw = (t.schema.metadata or {}).get(META_MODEL)
+def json_metadata(table: pa.Table, key: bytes, path: Path) -> dict:
+    """The JSON object stored under ``key`` in a Parquet file's metadata ({} if absent)."""
+    raw = (table.schema.metadata or {}).get(key)
+    name = key.decode()
     try:
         meta = json.loads(raw) if raw else {}
     except (json.JSONDecodeError, UnicodeDecodeError):
-        raise OrlError(f"{path}: metadata orl.model is not valid JSON") from None
+        raise OrlError(f"{path}: metadata {name} is not valid JSON") from None
     if not isinstance(meta, dict):
-        raise OrlError(f"{path}: metadata orl.model must be a JSON object")
+        raise OrlError(f"{path}: metadata {name} must be a JSON object")
+    return meta
+
+
+def read_model(path: Path, world: World):
+    """Read a model file for ``world``; returns ((n_learnable, 4, 9) probs, metadata)."""
+    t = read_parquet(path)
+    meta = json_metadata(t, META_MODEL, path)
     if meta.get("world") not in (None, world.fingerprint):
         raise OrlError(
             f"{path}: the model was fitted on another world than this dataset's "

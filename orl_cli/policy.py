@@ -19,6 +19,7 @@ import pyarrow as pa
 from . import __version__
 from .datasets import int_column, read_parquet, write_parquet_atomic
 from .errors import OrlError
+from .modelfile import json_metadata
 from .planning import PLANNERS, evaluate_policy, sparse_model
 from .worlds import ACTION_DELTAS, ACTIONS, N_ACTIONS, World
 
@@ -129,13 +130,7 @@ def read_policy(path: Path, world: World) -> Policy:
     """Read a policy file for ``world``: every learnable state once, actions 0..3."""
     path = Path(path)
     t = read_parquet(path)
-    raw = (t.schema.metadata or {}).get(META_POLICY)
-    try:
-        meta = json.loads(raw) if raw else {}
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise OrlError(f"{path}: metadata orl.policy is not valid JSON") from None
-    if not isinstance(meta, dict):
-        raise OrlError(f"{path}: metadata orl.policy must be a JSON object")
+    meta = json_metadata(t, META_POLICY, path)
     if meta.get("world") not in (None, world.fingerprint):
         raise OrlError(f"{path}: the policy was planned on another world (fingerprints differ)")
     states, actions = int_column(t, "state", path), int_column(t, "action", path)

@@ -115,6 +115,19 @@ def test_bad_policy_files_are_refused(tmp_path, small_world, change, message):
         read_policy(bad, w)
 
 
+@pytest.mark.parametrize(
+    "raw, message",
+    [(b"{oops", "metadata orl.policy is not valid JSON"), (b"[1]", "must be a JSON object")],
+)
+def test_bad_policy_metadata_is_refused(tmp_path, small_world, raw, message):
+    w = small_world
+    path = write_policy(tmp_path / "p.parquet", w, plan_policy(w, w.true_outcome_probs))
+    t = pq.read_table(path)
+    pq.write_table(t.replace_schema_metadata({b"orl.policy": raw}), path)
+    with pytest.raises(OrlError, match=message):
+        read_policy(path, w)
+
+
 def test_policy_of_another_world_is_refused(tmp_path, small_world):
     other = World(small_world.layout, gamma=0.9)
     path = write_policy(tmp_path / "p.parquet", other, plan_policy(other, other.true_outcome_probs))
