@@ -410,7 +410,7 @@ def evaluate(
     if p_true is None and "method" in info:
         info["cv_loglik"] = cv_loglik(ds, info["method"], seed)
     if as_json:
-        info["policy"] = plan_policy(ds.world, probs, planner).action_names()
+        info["policy"] = plan_policy(ds.world, probs, planner, rewards).action_names()
         print(json.dumps(info, indent=2))
         return
     if p_true is None:
@@ -455,7 +455,7 @@ def plan_cmd(
         check_figure_path(png)  # before any work
     ds, probs, p_true, rewards, origin = _dataset_and_model(directory, model, truth)
     origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    policy = plan_policy(ds.world, probs, planner, **origin)
+    policy = plan_policy(ds.world, probs, planner, rewards, origin)
     write_policy(out_file, ds.world, policy)
     if png is not None:
         label = origin.get("method", "the true model" if model == "true" else model)
@@ -513,7 +513,7 @@ def export_cmd(
 
     ds, probs, _, rewards, origin = _dataset_and_model(directory, model, truth)
     origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    mdp = write_export(out_file, ds.world, probs, to, max_bytes, **origin)
+    mdp = write_export(out_file, ds.world, probs, to, max_bytes, rewards, origin)
     info = {
         "format": to,
         "states": mdp.n_states,

@@ -4,7 +4,8 @@ The exported MDP has ``S = n_learnable + 1`` states: the learnable states in asc
 (index ``i`` is ``world.learnable_states[i]``), then one absorbing state standing for every
 terminal cell (index ``S - 1``). Mass that enters a terminal cell goes to the absorbing state,
 which loops on itself with reward 0 under every action; ``R[s, a]`` is the expected reward
-``sum_s' P(s'|s,a) R(s, a, s')`` of a step (the rewards of ``world.outcome_rewards``). The value of
+``sum_s' P(s'|s,a) R(s, a, s')`` of a step (``world.outcome_rewards``, or the rewards estimated
+from a dataset's reward column: those the planner uses). The value of
 a policy from index ``start`` is then orl's value from S (``orl_cli.planning``).
 
 Files are NumPy ``.npz`` archives (compressed, no pickle: ``np.load(FILE)`` reads them with
@@ -103,7 +104,12 @@ def check_dense_size(world: World, max_bytes: int | None = None) -> int:
     return need
 
 
-def dense_mdp(world: World, outcome_probs: np.ndarray, max_bytes: int | None = None) -> DenseMDP:
+def dense_mdp(
+    world: World,
+    outcome_probs: np.ndarray,
+    max_bytes: int | None = None,
+    rewards: np.ndarray | None = None,
+) -> DenseMDP:
     """The dense MDP of a model of displacement probabilities, absorbing state last.
 
     Parameters
@@ -114,6 +120,8 @@ def dense_mdp(world: World, outcome_probs: np.ndarray, max_bytes: int | None = N
         The model (``world.true_outcome_probs`` for the truth).
     max_bytes : int, optional
         Refuse when the (S, 4, S) array needs more bytes (default: half the available memory).
+    rewards : ndarray, shape (n_learnable, 4, 9), optional
+        Rewards of the outcomes (default: the world's; else an estimate, ``orl_cli.rewards``).
     """
     check_dense_size(world, max_bytes)
     n = world.n_learnable
@@ -125,12 +133,12 @@ def dense_mdp(world: World, outcome_probs: np.ndarray, max_bytes: int | None = N
     np.add.at(Q, (li, a, col[li, o]), probs[li, a, o])
     Q[n, :, n] = 1.0
     R = np.zeros((n + 1, N_ACTIONS))
-    R[:n] = sparse_model(world, probs).r.reshape(n, N_ACTIONS)  # the planner's rewards
+    R[:n] = sparse_model(world, probs, rewards).r.reshape(n, N_ACTIONS)  # as the planner
     ids = np.append(world.learnable_states, -1).astype(np.int64)
     return DenseMDP(Q, R, world.gamma, ids, n, int(world.learnable_index[world.start]))
 
 
-def export_arrays(mdp: DenseMDP, fmt: str, **meta) -> dict[str, np.ndarray]:
+def export_arrays(mdp: DenseMDP, fmt: str, meta: dict | None = None) -> dict[str, np.ndarray]:
     """The named arrays of one export format, plus the metadata every format carries."""
     if fmt == "quantecon":  # DiscreteDP(R, Q, beta)
         arrays = {"R": mdp.R, "Q": mdp.Q, "beta": np.float64(mdp.gamma)}
@@ -148,7 +156,7 @@ def export_arrays(mdp: DenseMDP, fmt: str, **meta) -> dict[str, np.ndarray]:
         "absorbing": np.int64(mdp.absorbing),
         "start": np.int64(mdp.start),
         "actions": np.array(ACTIONS),
-        "meta": np.array(json.dumps({**info, **meta}, sort_keys=True)),
+        "meta": np.array(json.dumps({**info, **(meta or {})}, sort_keys=True)),
     }
 
 
@@ -158,7 +166,8 @@ def write_export(
     outcome_probs: np.ndarray,
     fmt: str,
     max_bytes: int | None = None,
-    **meta,
+    rewards: np.ndarray | None = None,
+    meta: dict | None = None,
 ) -> DenseMDP:
     """Write the model in format ``fmt`` to ``path`` (atomically); returns the dense MDP.
 
@@ -170,8 +179,8 @@ def write_export(
     path = Path(path)
     if not path.parent.is_dir():
         raise OrlError(f"cannot write {path}: directory {path.parent} does not exist")
-    mdp = dense_mdp(world, outcome_probs, max_bytes)
-    arrays = export_arrays(mdp, fmt, world=world.fingerprint, **meta)
+    mdp = dense_mdp(world, outcome_probs, max_bytes, rewards)
+    arrays = export_arrays(mdp, fmt, {**(meta or {}), "world": world.fingerprint})
     fd, tmp = mkstemp_beside(path)
     try:
         with os.fdopen(fd, "wb") as fh:  # a file object: savez keeps the name as given

@@ -87,25 +87,3 @@ def read_model(path: Path, world: World):
             "a model must cover every learnable pair of the dataset's world"
         )
     return probs, meta
-
-
-def load_model(world: World, model: str | Path):
-    """The model a command names: ``"true"`` (the world's true model) or a model file.
-
-    Parameters
-    ----------
-    world : World
-        The dataset's world.
-    model : str or Path
-        ``"true"`` or the path of a file written by ``write_model`` (``orl fit``).
-
-    Returns
-    -------
-    probs : ndarray, shape (n_learnable, 4, 9)
-        Displacement probabilities of every learnable pair.
-    meta : dict
-        The file's metadata (method, params, ...); empty for ``"true"``.
-    """
-    if str(model) == "true":
-        return world.true_outcome_probs, {}
-    return read_model(Path(model), world)

@@ -63,7 +63,11 @@ class Policy:
 
 
 def plan_policy(
-    world: World, outcome_probs: np.ndarray, planner: str = "policy-iteration", **meta
+    world: World,
+    outcome_probs: np.ndarray,
+    planner: str = "policy-iteration",
+    rewards: np.ndarray | None = None,
+    meta: dict | None = None,
 ) -> Policy:
     """Plan the greedy policy on a model and evaluate it exactly on that same model.
 
@@ -75,12 +79,15 @@ def plan_policy(
         The model's displacement probabilities (``world.true_outcome_probs`` for the truth).
     planner : str
         ``policy-iteration`` or ``value-iteration`` (both end at the same greedy policy).
-    **meta
-        Provenance kept with the policy (e.g. ``model="true"``).
+    rewards : ndarray, shape (n_learnable, 4, 9), optional
+        Rewards of the outcomes to plan with (default: the world's; ``orl_cli.rewards``
+        estimates them from a dataset's reward column).
+    meta : dict, optional
+        Provenance kept with the policy (e.g. ``{"model": "true"}``).
     """
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
-    model = sparse_model(world, outcome_probs)
+    model = sparse_model(world, outcome_probs, rewards)
     _, actions = PLANNERS[planner](model)
     # value iteration returns its iterate, not the policy's value: evaluate exactly
     values = evaluate_policy(model, actions)
@@ -89,12 +96,13 @@ def plan_policy(
         np.asarray(actions, dtype=np.int64),
         np.asarray(values, dtype=float),
         int(world.start),
-        {"planner": planner, **meta},
+        {"planner": planner, **(meta or {})},
     )
 
 
 def policy_value_on(world: World, outcome_probs: np.ndarray, policy: Policy) -> float:
-    """Exact value from S of ``policy`` on another model (e.g. the true one)."""
+    """Exact value from S of ``policy`` on another model (e.g. the truth), with the world's
+    rewards (as ``metrics.policy_value`` evaluates)."""
     model = sparse_model(world, outcome_probs)
     return float(evaluate_policy(model, policy.actions)[model.start])
 

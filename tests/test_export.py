@@ -16,7 +16,7 @@ from orl_cli.estimators import fit_dataset
 from orl_cli.export import dense_mdp, dense_nbytes, read_export, write_export
 from orl_cli.metrics import optimal_value, policy_value
 from orl_cli.planning import q_values, sparse_model
-from orl_cli.policy import plan_policy
+from orl_cli.policy import plan_policy, read_policy
 from orl_cli.worlds import ACTIONS, N_ACTIONS
 
 
@@ -63,7 +63,7 @@ def test_absorbing_state_and_rows(default_world):
 def test_quantecon_solves_the_true_model_to_orls_optimum(tmp_path, request, name):
     w = request.getfixturevalue(name)
     path = tmp_path / "qe.npz"
-    write_export(path, w, w.true_outcome_probs, "quantecon", model="true")
+    write_export(path, w, w.true_outcome_probs, "quantecon", meta={"model": "true"})
     f = read_export(path)
     res = solve(f["R"], f["Q"], f["beta"])
     start = int(f["start"])
@@ -113,7 +113,7 @@ def test_mdptoolbox_layout(tmp_path, small_world):
 def test_npz_layout_and_metadata(tmp_path, small_world):
     w = small_world
     path = tmp_path / "orl.npz"
-    write_export(path, w, w.true_outcome_probs, "npz", model="true", method="x")
+    write_export(path, w, w.true_outcome_probs, "npz", meta={"model": "true", "method": "x"})
     with np.load(path, allow_pickle=False) as f:  # no pickle needed
         names = set(f.files)
         meta = json.loads(str(f["meta"]))
@@ -210,3 +210,65 @@ def test_plan_and_export_of_a_terrain_world_dataset_agree(tmp_path):
     v = DiscreteDP(true.R, true.Q, true.gamma).evaluate_policy(res.sigma)
     assert v[true.start] == pytest.approx(plan["value"], abs=1e-9)
     assert png.stat().st_size > 5000
+
+
+# --- a dataset's own truth and rewards (orl eval's rules) -------------------------------------
+@pytest.fixture
+def own_truth(tmp_path, default_world):
+    """Data of other dynamics (fail 0.5) with its truth.parquet, and a reward column paying
+    twice the world's rewards: planning must use the truth and the estimated rewards."""
+    from orl_cli.datasets import Dataset, save_dataset
+    from orl_cli.modelfile import write_model
+    from orl_cli.worlds import World
+
+    w = default_world
+    other = World(w.layout, fail_slippery=0.5, fail_normal=0.5)
+    ds = sample_dataset(other, 400, 5)
+    li = w.learnable_index[ds.states]
+    paid = 2 * w.outcome_rewards[li, ds.actions, w.outcome_of(ds.states, ds.next_states)]
+    fields = ("states", "actions", "next_states", "observations", "regions")
+    mine = Dataset(w, *(getattr(ds, k) for k in fields), paid)
+    d = save_dataset(mine, tmp_path / "own")
+    write_model(d / "truth.parquet", w, other.true_outcome_probs, "truth", {})
+    return d, other.true_outcome_probs
+
+
+def test_plan_and_export_use_the_datasets_truth_and_rewards(tmp_path, own_truth):
+    from orl_cli.rewards import estimate_rewards
+
+    d, truth = own_truth
+    ds = load_dataset(d)
+    w, rewards = ds.world, estimate_rewards(ds)
+    assert not np.allclose(rewards, w.outcome_rewards)
+    res = ok("plan", d, "--model", "true", "--out", tmp_path / "p.parquet", "--json")
+    info = json.loads(res.stdout)
+    assert info["truth"].endswith("truth.parquet") and info["rewards"] == "estimated from the data"
+    want = plan_policy(w, truth, rewards=rewards)
+    np.testing.assert_array_equal(read_policy(tmp_path / "p.parquet", w).actions, want.actions)
+    assert info["model_value"] == pytest.approx(want.start_value, rel=1e-12)
+    assert info["value"] == pytest.approx(
+        policy_value(w, truth, truth=truth, rewards=rewards), rel=1e-12
+    )
+    ev = json.loads(ok("eval", d, "--model", "true", "--json").stdout)
+    assert ev["policy"] == want.action_names() and ev["value"] == pytest.approx(info["value"])
+    out = tmp_path / "qe.npz"
+    ok("export", d, "--model", "true", "--to", "quantecon", "--out", out)
+    f = read_export(out)
+    np.testing.assert_allclose(f["R"], dense_mdp(w, truth, rewards=rewards).R, atol=1e-15)
+    np.testing.assert_allclose(f["Q"], dense_mdp(w, truth).Q, atol=1e-15)
+    assert f["meta"]["rewards"] == "estimated from the data"
+    assert solve(f["R"], f["Q"], f["beta"]).v[int(f["start"])] == pytest.approx(
+        info["model_value"], abs=1e-10
+    )
+
+
+def test_plan_without_a_truth_reports_the_value_under_the_model(tmp_path, own_truth):
+    d, _ = own_truth
+    model = tmp_path / "m.parquet"
+    ok("fit", d, "-m", "Comp(1)", "--out", model)
+    args = ("--model", model, "--out", tmp_path / "p.parquet", "--truth", "none")
+    info = json.loads(ok("plan", d, *args, "--json").stdout)
+    assert info["value"] is None and info["truth"] == "none" and np.isfinite(info["model_value"])
+    assert "no true model known" in ok("plan", d, *args).stdout
+    res = run("export", d, "--model", "true", "--truth", "none", "--to", "npz", "--out", "x.npz")
+    assert res.exit_code == 2 and "--model true needs a truth" in res.stderr

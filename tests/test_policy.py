@@ -46,7 +46,7 @@ def check_greedy_and_exact(world, probs, policy):
 @pytest.mark.parametrize("planner", ["policy-iteration", "value-iteration"])
 def test_plan_on_the_true_model_is_optimal(default_world, planner):
     w = default_world
-    policy = plan_policy(w, w.true_outcome_probs, planner, model="true")
+    policy = plan_policy(w, w.true_outcome_probs, planner, meta={"model": "true"})
     assert policy.start_value == pytest.approx(optimal_value(w), abs=1e-12)
     np.testing.assert_array_equal(policy.states, w.learnable_states)
     check_greedy_and_exact(w, w.true_outcome_probs, policy)
@@ -73,7 +73,7 @@ def test_unknown_planner_is_refused(default_world):
 
 def test_policy_file_round_trip(tmp_path, small_world):
     w = small_world
-    policy = plan_policy(w, w.true_outcome_probs, model="true")
+    policy = plan_policy(w, w.true_outcome_probs, meta={"model": "true"})
     path = write_policy(tmp_path / "p.parquet", w, policy)
     t = pq.read_table(path)
     assert t.column_names == ["state", "action", "value"]
