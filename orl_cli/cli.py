@@ -610,22 +610,25 @@ def run(
 
     Example: orl run paper-2d paper-10d fig3a fig3b --results results/paper --jobs 2
     """
-    from .experiments import load_spec, shipped_specs
+    from .experiments import load_specs, shipped_specs
     from .store import ResultStore
     from .sweep import check_options
 
     if list_specs:
         for path in shipped_specs():
-            s = load_spec(path)
+            variants = load_specs(path)
+            s, tasks = variants[0], sum(len(v.tasks()) for v in variants)
+            kinds = f", {len(variants)} variants" if len(variants) > 1 else ""
             out.print(
-                f"{s.name:10s} {len(s.tasks()):4d} tasks, {len(s.methods)} methods  "
+                f"{path.stem:10s} {tasks:4d} tasks, {len(s.methods)} methods{kinds}  "
                 f"{s.description}  ({path})",
                 highlight=False,
             )
         return
     if not specs:
         raise OrlError("give a spec (file or shipped name), or --list to see them")
-    sweeps = [load_spec(name).with_runs(runs) for name in specs]  # all valid before any runs
+    # all valid before any runs
+    sweeps = [s.with_runs(runs) for name in specs for s in load_specs(name)]
     check_options(jobs, backend)
     store = ResultStore(results)
     for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier

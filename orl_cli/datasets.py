@@ -21,7 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import OrlError
-from .observations import sample_observations
+from .observations import GaussianClasses, sample_observations
 from .regions import RegionMap
 from .worlds import N_ACTIONS, World, world_from_dict
 
@@ -83,11 +83,29 @@ def sample_transitions(world: World, n: int, rng: np.random.Generator):
 
 
 def draw_observations(
-    world: World, regions: RegionMap, obs_dim: int, obs_kind: str, rng: np.random.Generator
+    world: World,
+    regions: RegionMap,
+    obs_dim: int,
+    obs_kind: str,
+    rng: np.random.Generator,
+    classes: GaussianClasses | None = None,
 ) -> np.ndarray:
-    """(n_regions, obs_dim) observation vectors phi(u) of the regions of ``world``."""
-    if not world.is_terrain_world:  # the paper's classes, exactly as they always were drawn
-        return sample_observations(regions.region_class(world), obs_dim, obs_kind, rng)
+    """(n_regions, obs_dim) observation vectors phi(u) of the regions of ``world``.
+
+    ``classes``: the paper world's Gaussian classes (default: the paper-like ones); terrain
+    worlds declare their observation distributions in their file.
+    """
+    if not world.is_terrain_world:
+        cls = regions.region_class(world)
+        if classes is None:  # the paper's classes, exactly as they always were drawn
+            return sample_observations(cls, obs_dim, obs_kind, rng)
+        means = np.asarray(classes.means, dtype=float)
+        return sample_observations(cls, obs_dim, obs_kind, rng, means=means, stds=classes.std)
+    if classes is not None:
+        raise OrlError(
+            "a terrain world sets the observation distribution of each terrain in its file: "
+            "drop the observation means/std options"
+        )
     tab = world.tables
     return sample_observations(
         regions.region_class(world),
@@ -107,12 +125,16 @@ def sample_dataset(
     obs_dim: int = 2,
     obs_kind: str = "gaussian",
     regions: RegionMap | None = None,
+    classes: GaussianClasses | None = None,
 ) -> Dataset:
-    """Draw observations and n transitions; independent streams, so N does not move phi."""
+    """Draw observations and n transitions; independent streams, so N does not move phi.
+
+    ``classes``: the Gaussian observation classes of the paper's world (default: its own)."""
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
-    obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
+    rng = np.random.default_rng(obs_seed)
+    obs = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
     s, a, s2 = sample_transitions(world, n, np.random.default_rng(trans_seed))
     return Dataset(world, s, a, s2, obs, regions)
 

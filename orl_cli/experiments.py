@@ -24,7 +24,7 @@ from . import __version__
 from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
-from .observations import OBS_KINDS
+from .observations import OBS_KINDS, GaussianClasses
 from .resources import data_path
 from .worlds import DEFAULT_LAYOUT, World, load_world, random_layout
 
@@ -44,6 +44,10 @@ OPTIONAL = {
     "fail_normal": None,
     "obs_kind": "gaussian",
     "metrics": ["kl", "value"],
+    "obs_means": None,
+    "obs_std": None,
+    "compare_with": "",
+    "variant": "",
 }
 
 
@@ -66,7 +70,22 @@ class Spec:
     fail_normal: float | None = None
     obs_kind: str = "gaussian"
     metrics: tuple[str, ...] = ("kl", "value")
+    obs_means: tuple[tuple[float, ...], ...] | None = None  # the paper world's two classes
+    obs_std: float | None = None
+    compare_with: str = ""  # a paper experiment whose published tables this one is held to
+    variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
     source: str = ""
+
+    @property
+    def classes(self) -> GaussianClasses | None:
+        """The Gaussian observation classes set by the spec (None: the world's default)."""
+        if self.obs_means is None and self.obs_std is None:
+            return None
+        default = GaussianClasses()
+        return GaussianClasses(
+            self.obs_means if self.obs_means is not None else default.means,
+            self.obs_std if self.obs_std is not None else default.std,
+        )
 
     def world(self) -> World:
         if self.dataset:
@@ -92,7 +111,9 @@ class Spec:
             base, truth, _ = user_data(self.dataset)
             return bootstrap(base, n, np.random.default_rng(ss)), truth
         world = self.world()
-        ds = sample_dataset(world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind)
+        ds = sample_dataset(
+            world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind, classes=self.classes
+        )
         return ds, world.true_outcome_probs
 
     def tasks(self, runs: int | None = None) -> list[tuple[int, int, int]]:
@@ -120,6 +141,11 @@ class Spec:
         # the numbers in effect (the world's fingerprint holds them too): stores written before
         # these keys became optional keep their fingerprints
         content.pop("world_file")
+        for key in ("obs_means", "obs_std", "compare_with", "variant"):
+            content.pop(key)
+        classes = self.classes
+        if classes is not None and not classes.is_paper_default:  # earlier stores kept
+            content["obs"] = {"means": classes.means, "std": classes.std}
         if self.dataset:  # what the files hold, not where they are
             content["dataset"] = user_data(self.dataset)[2]
         else:
@@ -206,8 +232,11 @@ def resolve_spec_path(spec: str) -> Path:
 
 
 def is_valid_name(name) -> bool:
-    """An experiment name: letters, digits, '-' or '_' (it names a directory of the store)."""
-    return isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum()
+    """An experiment name: a letter or digit, then letters, digits, '-', '_' or '.' (it names
+    a directory of the store)."""
+    if not isinstance(name, str) or not name or not name[0].isalnum():
+        return False
+    return name.replace("-", "").replace("_", "").replace(".", "").isalnum()
 
 
 def _is_int(v) -> bool:
@@ -225,6 +254,25 @@ def _number(v, key: str, path: Path) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise OrlError(f"{path}: '{key}' must be a number, not {v!r}")
     return float(v)
+
+
+def _means(v, path: Path):
+    if v is None:
+        return None
+    ok = isinstance(v, list) and len(v) == 2 and all(isinstance(x, list) and x for x in v)
+    if not ok or not all(_is_num(y) for x in v for y in x) or len(v[0]) != len(v[1]):
+        raise OrlError(f"{path}: 'obs_means' must be two number lists, e.g. [[1, 1], [4, 4]]")
+    return tuple(tuple(float(y) for y in x) for x in v)
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _compare_with(v, path: Path) -> str:
+    if v not in ("", "paper-2d", "paper-10d"):
+        raise OrlError(f"{path}: 'compare_with' must be paper-2d or paper-10d, not {v!r}")
+    return v
 
 
 def _optional_number(v, key: str, path: Path) -> float | None:
@@ -271,15 +319,52 @@ def _dataset_keys(raw: dict, path: Path) -> dict:
     return {**raw, "dataset": str(directory.resolve()), "obs_dims": dims}
 
 
-def load_spec(spec: str | Path) -> Spec:
-    """Read and validate a spec; every problem is a one-line OrlError naming file and key."""
+def _read_toml(spec: str | Path) -> tuple[Path, dict]:
     path = resolve_spec_path(str(spec))
     try:
-        raw = tomllib.loads(path.read_text())
+        return path, tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise OrlError(f"{path}: not valid TOML ({exc})") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise OrlError(f"{path}: cannot read ({exc.__class__.__name__})") from None
+
+
+VARY_KEYS = {"obs_std": "std", "fail_slippery": "fs", "fail_normal": "fn", "gamma": "gamma"}
+
+
+def load_specs(spec: str | Path) -> list[Spec]:
+    """The specs of a file: one, or one per value of its ``vary`` key (e.g. ``vary =
+    {obs_std = [0.5, 1.0]}`` gives experiments NAME-std0.5 and NAME-std1, each with that value)."""
+    path, raw = _read_toml(spec)
+    if "vary" not in raw:
+        return [_spec(raw, path)]
+    vary = raw.pop("vary")
+    if not isinstance(vary, dict) or len(vary) != 1 or next(iter(vary)) not in VARY_KEYS:
+        raise OrlError(
+            f"{path}: 'vary' must be one of {', '.join(VARY_KEYS)} with a list of values"
+        )
+    ((key, values),) = vary.items()
+    if key in raw:
+        raise OrlError(f"{path}: {key!r} is both set and varied: drop one")
+    if not isinstance(values, list) or not values or len(set(map(repr, values))) != len(values):
+        raise OrlError(f"{path}: 'vary.{key}' must be a non-empty list of distinct numbers")
+    specs = []
+    for v in values:
+        _number(v, f"vary.{key}", path)
+        name = f"{raw.get('name', '')}-{VARY_KEYS[key]}{float(v):g}"
+        specs.append(_spec({**raw, key: v, "name": name, "variant": f"{key}={float(v):g}"}, path))
+    return specs
+
+
+def load_spec(spec: str | Path) -> Spec:
+    """Read and validate a spec; every problem is a one-line OrlError naming file and key."""
+    specs = load_specs(spec)
+    if len(specs) > 1:
+        raise OrlError(f"{specs[0].source}: a spec with variants: use load_specs")
+    return specs[0]
+
+
+def _spec(raw: dict, path: Path) -> Spec:
     unknown = sorted(set(raw) - set(REQUIRED) - set(OPTIONAL))
     if unknown:
         valid = ", ".join((*REQUIRED, *OPTIONAL))
@@ -291,7 +376,7 @@ def load_spec(spec: str | Path) -> Spec:
         raise OrlError(f"{path}: missing key(s) {', '.join(missing)}")
     d = {**OPTIONAL, **raw}
     if not is_valid_name(d["name"]):
-        raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
+        raise OrlError(f"{path}: 'name' must be letters, digits, '-', '_' or '.'")
     if not isinstance(d["methods"], list) or not d["methods"]:
         raise OrlError(f"{path}: 'methods' must be a non-empty list of method names")
     for m in d["methods"]:
@@ -323,6 +408,10 @@ def load_spec(spec: str | Path) -> Spec:
         layout=_str(d["layout"], "layout", path),
         world_file=_str(d["world"], "world", path),
         dataset=d["dataset"],
+        obs_means=_means(d["obs_means"], path),
+        obs_std=_optional_number(d["obs_std"], "obs_std", path),
+        compare_with=_compare_with(d["compare_with"], path),
+        variant=d["variant"],
         random_size=random_size,
         layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
         gamma=_optional_number(d["gamma"], "gamma", path),
@@ -334,6 +423,12 @@ def load_spec(spec: str | Path) -> Spec:
     )
     try:
         spec.world()
+        spec.classes  # noqa: B018  (validates means and std)
     except OrlError as exc:
         raise OrlError(f"{path}: world: {exc}") from None
+    if spec.classes is not None and spec.world().is_terrain_world:
+        raise OrlError(
+            f"{path}: obs_means/obs_std are for the paper's layouts; a terrain world "
+            "sets its observations in its file"
+        )
     return spec

@@ -9,6 +9,8 @@ Discrete: integer-coded features for Naive Bayes gating (eq. 6); the first two a
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .errors import OrlError
@@ -17,6 +19,41 @@ GAUSS_MEANS = np.array([[1.0, 1.0], [4.0, 4.0]])  # row = class (0 normal, 1 sli
 GAUSS_STD = 0.5
 DISCRETE_PROBS = np.array([[0.7, 0.2, 0.1], [0.1, 0.2, 0.7]])
 OBS_KINDS = ("gaussian", "discrete")
+
+
+@dataclass(frozen=True)
+class GaussianClasses:
+    """The paper world's two Gaussian observation classes: their means and a common std
+    (the paper gives neither: "quite separated", its Figure 2)."""
+
+    means: tuple[tuple[float, ...], tuple[float, ...]] = ((1.0, 1.0), (4.0, 4.0))
+    std: float = GAUSS_STD
+
+    def __post_init__(self):
+        m = np.asarray(self.means, dtype=float)
+        if m.ndim != 2 or m.shape[0] != 2 or m.shape[1] < 1 or not np.isfinite(m).all():
+            raise OrlError(
+                "observation means must be two finite vectors of one length (normal, slippery),"
+                " e.g. 1,1:4,4"
+            )
+        if not (np.isfinite(self.std) and self.std > 0):
+            raise OrlError(f"observation std {self.std!r} must be a positive number")
+
+    @property
+    def is_paper_default(self) -> bool:
+        return self == GaussianClasses()
+
+
+def parse_means(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """'1,1:4,4' -> ((1, 1), (4, 4)): the normal class's mean, then the slippery one's."""
+    parts = text.split(":")
+    try:
+        vecs = tuple(tuple(float(x) for x in p.split(",")) for p in parts)
+    except ValueError:
+        raise OrlError(f"observation means {text!r}: give two vectors, e.g. 1,1:4,4") from None
+    if len(vecs) != 2:
+        raise OrlError(f"observation means {text!r}: give two vectors, e.g. 1,1:4,4")
+    return vecs
 
 
 def sample_observations(

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
-from orl_cli.experiments import load_spec, method_seed, shipped_specs
+from orl_cli.experiments import load_spec, load_specs, method_seed, shipped_specs
 from orl_cli.store import ResultStore
 from orl_cli.sweep import SweepInterrupted, run_sweep, stable_columns
 
@@ -46,8 +46,11 @@ def _rows(store_dir) -> pd.DataFrame:
 
 
 def test_shipped_specs_load_and_cover_the_paper():
-    specs = {load_spec(p).name: load_spec(p) for p in shipped_specs()}
+    specs = {s.name: s for p in shipped_specs() for s in load_specs(p)}
     assert {"paper-2d", "paper-10d", "fig3a", "fig3b"} <= set(specs)
+    cal = [s for name, s in specs.items() if name.startswith("calibrate-obs-std")]
+    assert sorted(s.obs_std for s in cal) == [0.5, 0.75, 1.0, 1.25, 1.5]
+    assert all(s.compare_with == "paper-2d" and s.ns == (100, 200) for s in cal)
     p2 = specs["paper-2d"]
     assert p2.ns == (50, 100, 150, 200) and p2.runs == 50 and p2.obs_dims == (2,)
     assert set(p2.methods) == {
