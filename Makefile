@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond bench clean
+.PHONY: install test lint format reproduce beyond calibrate bench clean
 
 install: $(STAMP)
 
@@ -41,6 +41,13 @@ BEYOND ?= results/beyond
 beyond: install
 	$(BIN)/orl run terrains-3 frozenlake-8x8 --results $(BEYOND) --jobs $(JOBS)
 	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
+
+# The observation-noise calibration (issue 14): Table 1 across five stds, 50 runs each.
+CALIBRATE ?= results/calibrate
+calibrate: install
+	$(BIN)/orl run calibrate-obs --results $(CALIBRATE) --jobs $(JOBS)
+	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
+	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
 
 bench: install
 	$(BIN)/python benchmarks/bench.py

@@ -217,6 +217,17 @@ def world_random(
     err.print(f"wrote {out_file}")
 
 
+def _classes(obs_means: str | None, obs_std: float | None):
+    """The Gaussian observation classes the options ask for, or None for the default."""
+    if obs_means is None and obs_std is None:
+        return None
+    from .observations import GaussianClasses, parse_means
+
+    default = GaussianClasses()
+    means = parse_means(obs_means) if obs_means is not None else default.means
+    return GaussianClasses(means, default.std if obs_std is None else obs_std)
+
+
 def _gym_kwargs(map_name: str | None, slippery: bool | None) -> dict:
     kwargs = {}
     if map_name is not None:
@@ -266,6 +277,12 @@ def data(
     gamma: float | None = typer.Option(None, help=GAMMA_HELP),
     fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
     fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
+    obs_std: float | None = typer.Option(
+        None, help="Std of the Gaussian observation classes (paper's world; default 0.5)."
+    ),
+    obs_means: str | None = typer.Option(
+        None, help="Means of the normal and slippery classes, e.g. 1,1:4,4 (the default)."
+    ),
     from_gym: str | None = typer.Option(
         None, "--from-gym", help="Collect from this Gymnasium environment instead (see orl gym)."
     ),
@@ -298,7 +315,8 @@ def data(
         if map_name is not None or slippery is not None:
             raise OrlError("--map-name and --slippery go with --from-gym")
         w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
-        ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind)
+        classes = _classes(obs_means, obs_std)
+        ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind, classes=classes)
     save_dataset(ds, out_dir)
     err.print(
         f"wrote {ds.n} transitions, {len(ds.observations)} regions "
@@ -792,13 +810,14 @@ def report_cmd(
 
     Example: orl report results/paper --out tables.md --out tables.tex
     """
-    from .report import FORMATS, format_of, render, report, terminal_renderables
+    from .claims import claims_text
+    from .report import FORMATS, format_of, render, report_bundle, terminal_renderables
 
     if fmt is not None and fmt not in FORMATS:
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
     if no_paper and paper is not None:
         raise OrlError("give either --paper CSV or --no-paper, not both")
-    tables = report(
+    tables, df, manifest, published = report_bundle(
         results,
         test=test,
         alpha=alpha,
@@ -807,16 +826,25 @@ def report_cmd(
         all_methods=all_methods,
         paper_std=paper_std,
     )
+
+    def extra(f: str) -> str:
+        text = claims_text(df, manifest, published, f, alpha, test)
+        return "\n" + text if text else ""
+
     for out_file in out_files:
-        _write_text_atomic(out_file, render(tables, fmt or format_of(out_file)))
+        f = fmt or format_of(out_file)
+        _write_text_atomic(out_file, render(tables, f) + extra(f))
         err.print(f"wrote {len(tables)} tables to {out_file}", highlight=False)
     if out_files:
         return
     if fmt in (None, "terminal"):
         for r in terminal_renderables(tables, marker=out.color_system is None):
             out.print(r)
+        text = extra("terminal")
+        if text:
+            out.print(Text(text))
     else:
-        sys.stdout.write(render(tables, fmt))
+        sys.stdout.write(render(tables, fmt) + extra(fmt))
 
 
 @app.command("figures")

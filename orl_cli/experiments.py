@@ -143,8 +143,8 @@ class Spec:
         content.pop("world_file")
         for key in ("obs_means", "obs_std", "compare_with", "variant"):
             content.pop(key)
-        classes = self.classes
-        if classes is not None and not classes.is_paper_default:  # earlier stores kept
+        classes = self.classes or GaussianClasses()  # the classes in effect
+        if not (classes.is_pre_calibration or world.is_terrain_world or self.dataset):
             content["obs"] = {"means": classes.means, "std": classes.std}
         if self.dataset:  # what the files hold, not where they are
             content["dataset"] = user_data(self.dataset)[2]

@@ -331,6 +331,54 @@ def sweep_figure(
     return fig
 
 
+CALIBRATION = "calibrate-obs-std"
+CALIBRATED_METHODS = ("Comp(2)", "Comp(CV)", "Sim(fixed)", "Sim(CV)")
+
+
+def _calibration_rows(store_df: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The calibrate-obs experiments' KL rows with their std, or None without them."""
+    if store_df is None or "experiment" not in store_df:
+        return None
+    exp = store_df["experiment"].astype(str)
+    rows = store_df[exp.str.startswith(CALIBRATION) & store_df["kl"].notna()].copy()
+    if rows.empty:
+        return None
+    rows["std"] = rows["experiment"].astype(str).str[len(CALIBRATION) :].astype(float)
+    return rows
+
+
+def calibration_figure(rows: pd.DataFrame):
+    """KL of Comp(2), Comp(CV), Sim(fixed) and Sim(CV) against the observation std, one
+    panel per N (mean ± std over runs), the paper's Table 1 value as a dotted line."""
+    from .report import load_published
+
+    pub = load_published()
+    pub = pub[pub["table"] == 1].set_index(["method", "N"])["mean"]
+    ns = sorted(int(n) for n in rows["n"].unique())
+    fig, axes = plt.subplots(1, len(ns), figsize=(5.2 * len(ns), 4.2), squeeze=False)
+    for ax, n in zip(axes[0], ns, strict=True):
+        g = rows[rows["n"] == n]
+        for i, m in enumerate(CALIBRATED_METHODS):
+            d = g[g["method"] == m].groupby("std")["kl"].agg(["mean", "std"])
+            if d.empty:
+                continue
+            colour = N_COLOURS[i % len(N_COLOURS)]
+            x, mean, sd = d.index.to_numpy(), d["mean"].to_numpy(), d["std"].fillna(0).to_numpy()
+            ax.plot(x, mean, marker="o", color=colour, label=m)
+            ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.12, linewidth=0)
+            if (m, n) in pub.index:
+                ax.axhline(pub[(m, n)], color=colour, linestyle=":", linewidth=1)
+        ax.set_title(f"N = {n} (dotted: the paper's Table 1)", fontsize=10)
+        ax.set_xlabel("std of the observation classes (means (1, 1) and (4, 4))")
+        ax.set_ylabel("mean KL(true || estimated)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    r = int(rows.groupby(["experiment", "n", "method"])["run"].nunique().min())
+    fig.suptitle(f"Calibration of the observation noise, mean ± std over {r} runs", fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
 def _experiment_rows(store_df: pd.DataFrame | None, name: str, notes: list[str]):
     if store_df is None or store_df.empty:
         return None
@@ -400,6 +448,10 @@ def make_figures(
             (2.5, "sigma = 2.5 (Sim(fixed))"),
         ),
     )
+    cal = _calibration_rows(store_df)
+    if cal is not None:
+        path = out / f"calibration_obs_std.{fmt}"
+        rep.written.append(_save(calibration_figure(cal), path))
     for name, key, log_x, title, xlabel, mark in plans:
         rows = _experiment_rows(store_df, name, rep.notes)
         if rows is None:

@@ -1,8 +1,9 @@
 """Observation vectors phi(u) of observed regions (paper sections 3 and 5.1, DESIGN.md).
 
-Gaussian: slippery and non-slippery regions draw their first two dimensions from two well
-separated Gaussians (means (4, 4) and (1, 1), std 0.5; the paper's Figure 2); every further
-dimension is N(0, 1) noise for all regions (the 10-D case of section 5.2).
+Gaussian: slippery and non-slippery regions draw their first two dimensions from two
+Gaussians (means (4, 4) and (1, 1), std 1.0 by default, chosen by calibration: the paper gives
+no parameters, only "quite separated" and its Figure 2); every further dimension is N(0, 1)
+noise for all regions (the 10-D case of section 5.2).
 Discrete: integer-coded features for Naive Bayes gating (eq. 6); the first two are informative
 (levels 0..2, skewed towards 2 on slippery regions), the rest uniform noise.
 """
@@ -16,7 +17,11 @@ import numpy as np
 from .errors import OrlError
 
 GAUSS_MEANS = np.array([[1.0, 1.0], [4.0, 4.0]])  # row = class (0 normal, 1 slippery)
-GAUSS_STD = 0.5
+# The std of the classes, chosen by the calibration experiment (calibrate-obs, README "Which
+# of the paper's claims hold"): at 1.0 Comp(2) is among the best at N >= 100 as the paper says,
+# and Table 1's numbers are as close to the published ones as at 0.5 (0.0161 against 0.0163)
+GAUSS_STD = 1.0
+PRE_CALIBRATION_STD = 0.5  # the default before the calibration (stores written then: 0.5)
 DISCRETE_PROBS = np.array([[0.7, 0.2, 0.1], [0.1, 0.2, 0.7]])
 OBS_KINDS = ("gaussian", "discrete")
 
@@ -40,8 +45,10 @@ class GaussianClasses:
             raise OrlError(f"observation std {self.std!r} must be a positive number")
 
     @property
-    def is_paper_default(self) -> bool:
-        return self == GaussianClasses()
+    def is_pre_calibration(self) -> bool:
+        """The classes every store was written with before the calibration (std 0.5): their
+        specs' fingerprints leave the classes out, and keep doing so for these values."""
+        return self == GaussianClasses(std=PRE_CALIBRATION_STD)
 
 
 def parse_means(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:

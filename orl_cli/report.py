@@ -313,13 +313,17 @@ def build_tables(
     paper: pd.DataFrame | None = None,
     all_methods: bool = False,
     paper_std: bool = False,
+    paper_like: dict[str, str] | None = None,
 ) -> list[Table]:
     """One table per (experiment, run id, obs_dim, metric) with data, paper tables first.
 
     ``paper``: the published numbers (``load_published()``) to compare with, or None.
     ``all_methods``: also show the methods the paper leaves out of Tables 2 and 4.
     ``paper_std``: show the paper's standard deviation beside its mean.
+    ``paper_like``: experiment -> the paper experiment (paper-2d, paper-10d) whose published
+    tables it is held to (a spec's ``compare_with``).
     """
+    like = paper_like or {}
     _check_test(test)
     _check_alpha(alpha)
     _check_frame(df)
@@ -341,6 +345,7 @@ def build_tables(
                 continue
             t = _one_table(
                 g,
+                like.get(str(exp), str(exp)),
                 str(exp),
                 str(run_id),
                 int(obs_dim),
@@ -371,8 +376,8 @@ def build_tables(
     return tables
 
 
-def _one_table(g, exp, run_id, obs_dim, metric, test, alpha, bootstrap, paper, all_methods):
-    spec = PAPER_TABLES.get((exp, metric))
+def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, paper, all_methods):
+    spec = PAPER_TABLES.get((like, metric))
     paper_table = spec[0] if spec and spec[1] == obs_dim else None
     preferred = spec[2] if paper_table else TABLE1_ORDER
     restricted = bool(paper_table and spec[3] and not all_methods)
@@ -771,6 +776,30 @@ def report(
     paper_std: bool = False,
 ) -> list[Table]:
     """Tables of a result store directory. ``paper``: CSV path, None (default CSV) or False."""
+    return report_bundle(
+        store_dir,
+        fmt=fmt,
+        test=test,
+        alpha=alpha,
+        bootstrap=bootstrap,
+        paper=paper,
+        all_methods=all_methods,
+        paper_std=paper_std,
+    )[0]
+
+
+def report_bundle(
+    store_dir: str | Path,
+    *,
+    fmt: str = "terminal",
+    test: str = "paired",
+    alpha: float = 0.001,
+    bootstrap: bool = False,
+    paper: str | Path | None | bool = None,
+    all_methods: bool = False,
+    paper_std: bool = False,
+):
+    """(tables, the store's rows, its manifest, the published numbers or None)."""
     from .store import ResultStore
 
     if fmt not in FORMATS:
@@ -778,9 +807,23 @@ def report(
     _check_test(test)
     _check_alpha(alpha)
     published = None if paper is False else load_published(paper)
-    df = ResultStore(store_dir).read()
+    store = ResultStore(store_dir)
+    df = store.read()
+    manifest = store.manifest()
     options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
-    return build_tables(df, paper=published, paper_std=paper_std, **options)
+    like = paper_like(manifest)
+    tables = build_tables(df, paper=published, paper_std=paper_std, paper_like=like, **options)
+    return tables, df, manifest, published
+
+
+def paper_like(manifest: dict) -> dict[str, str]:
+    """experiment -> the paper experiment its spec is compared with (``compare_with``)."""
+    out = {}
+    for entry in manifest.get("experiments", {}).values():
+        spec = entry.get("spec") if isinstance(entry, dict) else None
+        if isinstance(spec, dict) and spec.get("compare_with") and spec.get("name"):
+            out[str(spec["name"])] = str(spec["compare_with"])
+    return out
 
 
 __all__ = [

@@ -15,7 +15,7 @@ from scipy import stats
 from orl_cli.datasets import load_dataset, sample_dataset, sample_transitions, save_dataset
 from orl_cli.errors import OrlError
 from orl_cli.modelfile import read_model, write_model
-from orl_cli.observations import DISCRETE_PROBS, sample_observations
+from orl_cli.observations import DISCRETE_PROBS, GaussianClasses, sample_observations
 from orl_cli.regions import RegionMap
 from orl_cli.worlds import ACTION_DELTAS, STAY, World, outcome_index
 
@@ -94,16 +94,20 @@ def test_empirical_frequencies_match_true_model(default_world):
 CLASSES = np.repeat([0, 1], 3000)
 
 
-def test_gaussian_2d_classes_are_separated():
-    x = sample_observations(CLASSES, 2, "gaussian", _rng(3))
+@pytest.mark.parametrize(("std", "accuracy"), [(1.0, 0.98), (0.5, 0.999)])
+def test_gaussian_2d_classes_are_separated(std, accuracy):
+    """The default std (1.0, calibrated) and the one before the calibration (0.5)."""
+    x = sample_observations(CLASSES, 2, "gaussian", _rng(3), stds=std)
+    if std == 1.0:
+        np.testing.assert_array_equal(x, sample_observations(CLASSES, 2, "gaussian", _rng(3)))
     assert x.shape == (6000, 2) and x.dtype.kind == "f"
     for cls, mean in ((0, 1.0), (1, 4.0)):
         xc = x[CLASSES == cls]
-        np.testing.assert_allclose(xc.mean(axis=0), mean, atol=4 * 0.5 / np.sqrt(3000))
-        np.testing.assert_allclose(xc.std(axis=0), 0.5, atol=0.03)
-    # nearest-mean classification is (almost) perfect: the means are 6 std apart
+        np.testing.assert_allclose(xc.mean(axis=0), mean, atol=4 * std / np.sqrt(3000))
+        np.testing.assert_allclose(xc.std(axis=0), std, atol=0.06 * std)
+    # nearest-mean classification: the means are 3 sqrt(2) / std apart
     pred = (np.linalg.norm(x - 4, axis=1) < np.linalg.norm(x - 1, axis=1)).astype(int)
-    assert (pred == CLASSES).mean() > 0.999
+    assert (pred == CLASSES).mean() > accuracy
 
 
 def test_gaussian_10d_extra_dims_are_standard_normal_noise():
@@ -153,6 +157,13 @@ def test_dataset_observations_follow_region_class(default_world):
     assert ds.observations.shape == (w.n_learnable, 2)
     slip = w.slippery[w.learnable_states]  # per-state regions: region i = learnable state i
     np.testing.assert_array_equal(ds.regions.region_class(w), slip.astype(int))
+    near_slip = np.linalg.norm(ds.observations - 4, axis=1) < np.linalg.norm(
+        ds.observations - 1, axis=1
+    )
+    # classes 3 sqrt(2) std apart (std 1.0): nearest-mean mistakes are rare, not absent
+    assert (near_slip == slip).mean() > 0.95
+    far = GaussianClasses(std=0.5)  # the separation before the calibration: none at all
+    ds = sample_dataset(w, 0, 8, classes=far)
     near_slip = np.linalg.norm(ds.observations - 4, axis=1) < np.linalg.norm(
         ds.observations - 1, axis=1
     )

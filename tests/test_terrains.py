@@ -14,6 +14,7 @@ from orl_cli.datasets import load_dataset, sample_dataset, save_dataset
 from orl_cli.errors import OrlError
 from orl_cli.estimators import fit_dataset
 from orl_cli.metrics import optimal_value
+from orl_cli.observations import GaussianClasses
 from orl_cli.planning import sparse_model
 from orl_cli.resources import data_path
 from orl_cli.worlds import STAY, load_world, outcome_index, world_from_dict
@@ -35,7 +36,9 @@ def test_the_papers_world_is_bit_identical_to_before_terrains(default_world):
     assert _h(w.true_outcome_probs) == "790d013a1d9c4fcf"
     assert _h(w.outcome_next_state) == "4090694a679c941e"
     assert w.fingerprint == "1185bfdffbbe5f36"
-    ds = sample_dataset(w, 500, 7, obs_dim=10)
+    # the observation std before the calibration changed the default (observations.py)
+    before = GaussianClasses(std=0.5)
+    ds = sample_dataset(w, 500, 7, obs_dim=10, classes=before)
     assert _h(ds.observations, ds.states, ds.actions, ds.next_states, ds.outcomes) == (
         "dd3409be37b150f3"
     )
