@@ -16,8 +16,12 @@ behind it. The claims (section 5, Tables 1-4):
    (Table 2): at the largest N, Comp(CV) and Sim(CV) are within 10 % of the optimal value, and
    at every N >= 100 both are significantly above Comp(1).
 5. "The similarity-based approach has worsened more than the component-based approach" in 10-D
-   (Tables 3 vs 1): at every N, the KL increase from 2-D to 10-D of Sim(CV) exceeds that of
-   Comp(CV), significantly (paired over runs, which share their datasets).
+   (Tables 3 vs 1): at every N >= 100 (the paper's own numbers show it from N = 100 on), the KL
+   increase from 2-D to 10-D of Sim(CV) exceeds that of Comp(CV), significantly (paired over
+   runs, which share their datasets).
+6. "If the regularization is not too big the component-based ORL has good performance"
+   (Figure 3(a)): at each N, Comp(2)'s KL at the largest reg swept is significantly above its
+   smallest KL over the sweep (too big a reg hurts).
 
 Experiments are held to the paper's tables by name (paper-2d, paper-10d) or by their spec's
 ``compare_with``.
@@ -25,6 +29,7 @@ Experiments are held to the paper's tables by name (paper-2d, paper-10d) or by t
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,14 +49,19 @@ class Claim:
     held: bool | None  # None: the store lacks what the claim needs
     evidence: str
 
+    def __post_init__(self):
+        self.held = None if self.held is None else bool(self.held)
+
 
 TEXTS = {
     1: "Comp(2) is the best method with N >= 100 (Table 1)",
     2: "all ORL methods beat Single task at every N (Table 1)",
     3: "Comp(CV) is almost as good as the best fixed-parameter method (Table 1)",
     4: "ORL values are near the optimum while Comp(1) is far below (Table 2)",
-    5: "Sim degrades more than Comp in 10-D (Tables 3 vs 1)",
+    5: "Sim degrades more than Comp in 10-D at N >= 100 (Tables 3 vs 1)",
+    6: "too large a gating regularisation hurts Comp(2) (Figure 3(a))",
 }
+REG = re.compile(r"Comp\(M=2, reg=([0-9.e+-]+)\)|Comp\(2\)")
 
 
 def _samples(df: pd.DataFrame, exp: str, obs_dim: int, metric: str) -> dict:
@@ -159,9 +169,8 @@ def claim_values(s, optimal: dict, alpha, test):
 
 
 def claim_sim_degrades(s2, s10, alpha, test):
-    ns = [
-        n for n in _ns(s2) if all((m, n) in s2 and (m, n) in s10 for m in ("Sim(CV)", "Comp(CV)"))
-    ]
+    both = ("Sim(CV)", "Comp(CV)")
+    ns = [n for n in _ns(s2) if n >= 100 and all((m, n) in s2 and (m, n) in s10 for m in both)]
     if not ns:
         return None, "needs Sim(CV) and Comp(CV) KL in 2-D and 10-D"
     parts, held = [], True
@@ -171,6 +180,32 @@ def claim_sim_degrades(s2, s10, alpha, test):
         ok = d_sim.mean() > d_comp.mean() and _significant(d_sim, d_comp, alpha, test)
         held &= ok
         parts.append(f"N = {n}: +{d_sim.mean():.3f} against +{d_comp.mean():.3f}")
+    return held, "; ".join(parts)
+
+
+def claim_reg_hurts(s, alpha, test):
+    """Claim 6 on a reg sweep of Comp(2) (the fig3a experiment)."""
+    regs = {}
+    for m, n in s:
+        hit = REG.fullmatch(m)
+        if hit:
+            regs.setdefault(n, {})[float(hit.group(1) or 1e-3)] = s[(m, n)]
+    ns = [n for n in sorted(regs) if len(regs[n]) >= 3]
+    if not ns:
+        return None, "needs a sweep of Comp(M=2, reg=...) over 3 or more values"
+    parts, held = [], True
+    for n in ns:
+        curve = regs[n]
+        top = max(curve)
+        low = min(curve, key=lambda r: curve[r].mean())
+        ok = curve[top].mean() > curve[low].mean() and _significant(
+            curve[top], curve[low], alpha, test
+        )
+        held &= ok
+        parts.append(
+            f"N = {n}: KL {curve[low].mean():.3f} at reg = {low:g}, "
+            f"{curve[top].mean():.3f} at reg = {top:g}"
+        )
     return held, "; ".join(parts)
 
 
@@ -193,13 +228,17 @@ def evaluate_claims(df: pd.DataFrame, like: dict[str, str], alpha=0.001, test="p
             if val:
                 opt = _optimal(df, e)
                 out.append(Claim(4, TEXTS[4], e, *claim_values(val, opt, alpha, test)))
+    for e in [e for e in exps if e == "fig3a"]:
+        kl = _samples(df, e, 2, "kl")
+        if kl:
+            out.append(Claim(6, TEXTS[6], e, *claim_reg_hurts(kl, alpha, test)))
     for e2 in two:
         for e10 in ten:
             s2, s10 = _samples(df, e2, 2, "kl"), _samples(df, e10, 10, "kl")
             if s2 and s10:
                 held, ev = claim_sim_degrades(s2, s10, alpha, test)
                 out.append(Claim(5, TEXTS[5], f"{e2} vs {e10}", held, ev))
-    return out
+    return sorted(out, key=lambda c: (c.number, c.experiment))
 
 
 def _optimal(df, exp) -> dict[int, float]:
@@ -273,7 +312,8 @@ def calibration_rows(df: pd.DataFrame, manifest: dict, paper: pd.DataFrame | Non
                     )
                     row[f"tau_{n}"] = float(tau.statistic)
         for num, fn in ((1, claim_comp2_best), (2, claim_orl_beats_single), (3, claim_cv_close)):
-            row[f"claim{num}"] = fn(s, alpha, test)[0]
+            held = fn(s, alpha, test)[0]
+            row[f"claim{num}"] = None if held is None else bool(held)
         rows.append(row)
     return sorted(rows, key=lambda r: r["setting"])
 
