@@ -290,22 +290,33 @@ def data(
     slippery: bool | None = typer.Option(
         None, "--slippery/--no-slippery", help="--from-gym: the environment's is_slippery."
     ),
+    collect: str = typer.Option(
+        "uniform", help="Collection policy: uniform (the paper's), random-walk or epsilon-greedy."
+    ),
+    epsilon: float = typer.Option(
+        0.1, help="epsilon-greedy: probability of a random action instead of the optimal one."
+    ),
 ):
-    """Sample N transitions uniformly over learnable state-action pairs, with observations.
+    """Sample N transitions with observations: uniformly over learnable state-action pairs
+    (the paper's), or in episodes from S (--collect random-walk or epsilon-greedy).
 
     Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
     (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
     the Gymnasium environment itself, put in each drawn pair's state.
 
-    Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1
+    Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
     """
+    from .collect import collector
     from .datasets import sample_dataset, save_dataset
 
     if n < 0:
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
+    gather = collector(collect, epsilon)
     if from_gym is not None:
         if layout is not None or random_size is not None:
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
+        if collect != "uniform":
+            raise OrlError("--collect goes with orl's worlds: leave it out with --from-gym")
         from .gym_import import gym_dataset
 
         kwargs = _gym_kwargs(map_name, slippery)
@@ -316,10 +327,19 @@ def data(
             raise OrlError("--map-name and --slippery go with --from-gym")
         w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
         classes = _classes(obs_means, obs_std)
-        ds = sample_dataset(w, n, seed, obs_dim=obs_dim, obs_kind=obs_kind, classes=classes)
+        ds = sample_dataset(
+            w,
+            n,
+            seed,
+            obs_dim=obs_dim,
+            obs_kind=obs_kind,
+            classes=classes,
+            transitions=gather,
+        )
     save_dataset(ds, out_dir)
+    how = "" if collect == "uniform" else f" by {collect}"
     err.print(
-        f"wrote {ds.n} transitions, {len(ds.observations)} regions "
+        f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
         f"({obs_dim}-D {obs_kind}) to {out_dir}"
     )
 

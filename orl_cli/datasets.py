@@ -2,7 +2,7 @@
 
 A dataset directory holds ``world.json``, ``transitions.parquet``, ``observations.parquet`` and
 (optionally) ``regions.parquet``. Data is collected uniformly over learnable state-action
-pairs, as in the paper's experiments.
+pairs, as in the paper's experiments, unless a collection policy (``collect.py``) is given.
 """
 
 from __future__ import annotations
@@ -126,16 +126,20 @@ def sample_dataset(
     obs_kind: str = "gaussian",
     regions: RegionMap | None = None,
     classes: GaussianClasses | None = None,
+    transitions=sample_transitions,
 ) -> Dataset:
     """Draw observations and n transitions; independent streams, so N does not move phi.
 
-    ``classes``: the Gaussian observation classes of the paper's world (default: its own)."""
+    ``classes``: the Gaussian observation classes of the paper's world (default: its own).
+    ``transitions(world, n, rng)`` gathers the transitions: uniformly over learnable pairs by
+    default (the paper's); ``collect.collector(policy)`` gives the episodic policies.
+    """
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
     rng = np.random.default_rng(obs_seed)
     obs = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
-    s, a, s2 = sample_transitions(world, n, np.random.default_rng(trans_seed))
+    s, a, s2 = transitions(world, n, np.random.default_rng(trans_seed))
     return Dataset(world, s, a, s2, obs, regions)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .collect import check_collect, collector
 from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
@@ -48,6 +49,8 @@ OPTIONAL = {
     "obs_std": None,
     "compare_with": "",
     "variant": "",
+    "collect": "uniform",
+    "collect_epsilon": 0.1,
 }
 
 
@@ -74,6 +77,8 @@ class Spec:
     obs_std: float | None = None
     compare_with: str = ""  # a paper experiment whose published tables this one is held to
     variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
+    collect: str = "uniform"
+    collect_epsilon: float = 0.1
     source: str = ""
 
     @property
@@ -111,9 +116,11 @@ class Spec:
             base, truth, _ = user_data(self.dataset)
             return bootstrap(base, n, np.random.default_rng(ss)), truth
         world = self.world()
+        gather = collector(self.collect, self.collect_epsilon)
         ds = sample_dataset(
-            world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind, classes=self.classes
-        )
+            world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind, classes=self.classes,
+            transitions=gather,
+        )  # fmt: skip
         return ds, world.true_outcome_probs
 
     def tasks(self, runs: int | None = None) -> list[tuple[int, int, int]]:
@@ -153,6 +160,8 @@ class Spec:
         content["gamma"] = world.gamma
         content["fail_slippery"] = world.fail_slippery
         content["fail_normal"] = world.fail_normal
+        if content["collect"] == "uniform":  # the paper's collection: fingerprints as before
+            del content["collect"], content["collect_epsilon"]
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -301,7 +310,7 @@ def _dataset_keys(raw: dict, path: Path) -> dict:
     d = raw["dataset"]
     if not isinstance(d, str) or not d:
         raise OrlError(f"{path}: 'dataset' must be the path of a dataset directory")
-    clash = [k for k in ("world", "layout", "random_size", "obs_kind") if k in raw]
+    clash = [k for k in ("world", "layout", "random_size", "obs_kind", "collect") if k in raw]
     if clash:
         raise OrlError(
             f"{path}: 'dataset' brings its own world and observations: drop {clash[0]!r}"
@@ -419,8 +428,14 @@ def _spec(raw: dict, path: Path) -> Spec:
         fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),
         obs_kind=d["obs_kind"],
         metrics=tuple(metrics),
+        collect=_str(d["collect"], "collect", path),
+        collect_epsilon=_number(d["collect_epsilon"], "collect_epsilon", path),
         source=str(path),
     )
+    try:
+        check_collect(spec.collect, spec.collect_epsilon)
+    except OrlError as exc:
+        raise OrlError(f"{path}: 'collect': {exc}") from None
     try:
         spec.world()
         spec.classes  # noqa: B018  (validates means and std)
