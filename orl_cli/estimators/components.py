@@ -58,6 +58,25 @@ SQUAREM_MAX_STEP = 64.0
 
 
 @dataclass
+class EMInit:
+    """A start point of EM per (fold, grid point), leading axes (F, G): component models and
+    the gating's parameters (its ``theta()``). A fit from one (``em_fit(init=...)``) runs a
+    single EM problem per fold and grid point instead of ``n_init`` random restarts."""
+
+    beta: np.ndarray  # (F, G, M, 36)
+    theta: list  # the gating's theta arrays, each (F, G, ...)
+
+    def select(self, folds, grid) -> EMInit:
+        """The start points of the given fold and grid indices (slices keep the axes)."""
+        return EMInit(self.beta[folds, grid], [t[folds, grid] for t in self.theta])
+
+    def fits(self, F: int, G: int, M: int, theta_shapes) -> bool:
+        """Whether it can start a fit of F folds, G grid points and M components."""
+        shapes = [t.shape[2:] for t in self.theta]
+        return self.beta.shape[:3] == (F, G, M) and shapes == list(theta_shapes)
+
+
+@dataclass
 class EMResult:
     """Best restart per (fold, grid point): arrays with leading axes (F, G)."""
 
@@ -68,6 +87,12 @@ class EMResult:
     converged: np.ndarray  # (F, G)
     n_iter: np.ndarray  # (F, G)
     history: list  # objective per iteration, (F, P) arrays (for monotonicity checks)
+    theta: list  # the gating's parameters, each (F, G, ...)
+
+    @property
+    def solution(self) -> EMInit:
+        """The fitted parameters as the start point of a warm-started refit."""
+        return EMInit(self.beta, self.theta)
 
     def region_tables(self, predictive: str) -> np.ndarray:
         """(F, G, U, 36) eq. 4 mixture per observed region: sum_m beta_m P(m | .)."""
@@ -96,6 +121,7 @@ def em_fit(
     max_iter=MAX_ITER,
     seed=None,
     record=False,
+    init: EMInit | None = None,
 ) -> EMResult:
     """Fit Comp(M) by EM on every fold and grid point at once.
 
@@ -105,6 +131,8 @@ def em_fit(
     obs : (U, K) observations phi(u).
     regs : sequence of G gating regularisation strengths.
     tol : stop a restart when its objective gains less than ``tol`` per transition.
+    init : start every (fold, grid point) from these parameters (a warm start: one problem
+        each, no random restarts) instead of ``n_init`` random responsibilities.
 
     Every (fold, grid point, restart) is one problem on a shared leading axis; a converged
     problem is frozen, and the working arrays shrink as problems finish, so the result of
@@ -112,7 +140,7 @@ def em_fit(
     """
     F, U, _ = counts.shape
     M, regs = int(n_components), np.asarray(regs, dtype=float)
-    if M == 1:  # every restart starts (and ends) at R = 1: one is enough
+    if M == 1 or init is not None:  # M = 1: every restart starts (and ends) at R = 1
         n_init = 1
     G, P = len(regs), len(regs) * n_init
     cls = gating_class(gating, obs)
@@ -120,11 +148,17 @@ def em_fit(
     fold = np.repeat(np.arange(F), P)  # problems are fold-major: one BLAS call per fold
     cT = np.ascontiguousarray(counts[:, rows])  # (F, Uf, 36)
     gate = cls(obs[rows], np.tile(np.repeat(regs, n_init), F), cT.sum(-1) > 0, fold, M)
-    R0 = initial_responsibilities(seed, n_init, U, M)[..., rows]
+    if init is None:
+        R0 = initial_responsibilities(seed, n_init, U, M)[..., rows]
+    else:  # responsibilities come from the first E-step at the start parameters
+        R0 = np.zeros((1, M, int(rows.sum())))
     tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
     st = _EMState(R=np.tile(R0, (F * G, 1, 1)), fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M)
-    st.beta = st.m_step_beta()
-    gate.init(st.R)
+    if init is None:
+        st.beta = st.m_step_beta()
+        gate.init(st.R)
+    else:
+        _warm_start(st, gate, init, F * G)
     full, full_gate, ids = st, gate, np.arange(F * P)
     history, snaps = [], []
     for it in range(1, max_iter + 1):
@@ -152,7 +186,14 @@ def em_fit(
     log_gate = full_gate.predictive_log_gate(obs)  # (B, M, U), every region
     post = np.exp(log_gate)
     post[..., rows] = full.R
-    return _best_restart(full, log_gate, post, (F, G, n_init), history)
+    return _best_restart(full, log_gate, post, (F, G, n_init), history, full_gate.theta())
+
+
+def _warm_start(st, gate, init: EMInit, B: int):
+    """Set the EM state and the gating to the start point ``init`` (one problem per row)."""
+    st.beta = np.array(init.beta, dtype=float).reshape(B, st.M, N_CELLS)
+    theta = [np.asarray(t, dtype=float).reshape(B, *t.shape[2:]) for t in init.theta]
+    gate.set_theta(theta, np.ones(B, dtype=bool))
 
 
 class _EMState:
@@ -282,7 +323,7 @@ def fold_matmul(a: np.ndarray, fold: np.ndarray, mats: np.ndarray) -> np.ndarray
     return out
 
 
-def _best_restart(st, log_gate, post, shape, history) -> EMResult:
+def _best_restart(st, log_gate, post, shape, history, gate_theta) -> EMResult:
     F, G, n_init = shape
     best = st.obj.reshape(F, G, n_init).argmax(axis=-1)  # first best restart on ties
     rows = (np.arange(F * G) * n_init + best.ravel()).reshape(F, G)  # problems are (F, G, n_init)
@@ -294,7 +335,19 @@ def _best_restart(st, log_gate, post, shape, history) -> EMResult:
         converged=st.converged[rows],
         n_iter=st.n_iter[rows],
         history=history,
+        theta=[t[rows] for t in gate_theta],
     )
+
+
+def usable_init(init: EMInit | None, F: int, G: int, est, obs, M=None) -> EMInit | None:
+    """``init`` if it can start a fit of F folds x G grid points of ``est`` (M components,
+    by default ``est.n_components``) on observations ``obs``, else None (a cold start)."""
+    if init is None:
+        return None
+    M = est.n_components if M is None else M
+    cls = gating_class(est.gating, obs)
+    probe = cls(obs, [1.0], np.ones((1, len(obs)), bool), np.zeros(1, int), M)  # its shapes
+    return init if init.fits(F, G, M, [t.shape[1:] for t in probe.theta()]) else None
 
 
 def em_options(est) -> dict:
@@ -358,11 +411,18 @@ class ComponentModel(TransitionEstimator):
         Dirichlet pseudo-count lambda of every multinomial.
     n_tasks : int, optional
         Total number of tasks (regions plus pairs in no region), if more than X shows.
+    warm_start : bool, default False
+        Refits start from the previous fit's parameters (one EM run, no random restarts), as
+        scikit-learn's ``GaussianMixture(warm_start=True)``: for data that grows a little
+        between fits (an agent learning online). The first fit, or one after M or the
+        observations changed, is cold.
 
     Attributes
     ----------
     beta_ : (M, 4, 9) component models.  gate_ : (n_regions, M) prior gating.
+    posterior_ : (n_regions, M) P(m | phi(u), D_u).
     converged_, n_iter_, lower_bound_ : of the best restart.
+    em_solution_ : EMInit, the best restart's parameters (the start of a warm refit).
     """
 
     def __init__(
@@ -378,6 +438,7 @@ class ComponentModel(TransitionEstimator):
         smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
+        warm_start=False,
     ):
         self.observations = observations
         self.n_components = n_components
@@ -390,6 +451,7 @@ class ComponentModel(TransitionEstimator):
         self.smoothing = smoothing
         self.random_state = random_state
         self.n_tasks = n_tasks
+        self.warm_start = warm_start
 
     def _check_params(self):
         super()._check_params()
@@ -397,17 +459,23 @@ class ComponentModel(TransitionEstimator):
         check_positive(self.reg, "reg", strict=False)
         check_em_params(self)
 
-    def _estimate(self, counts, obs):
+    def _estimate(self, counts, obs, init: EMInit | None = None):
+        """``init``: a start point for EM (a warm start); by default the previous fit's if
+        ``warm_start`` is set and it fits this problem, else random restarts."""
         U = len(obs)
         if U == 0:
             raise OrlError("Comp(M) needs observations of at least one region")
+        if init is None and self.warm_start:
+            init = usable_init(getattr(self, "em_solution_", None), 1, 1, self, obs)
         res = em_fit(
             counts[None, :U].reshape(1, U, N_CELLS),
             obs,
             self.n_components,
             [self.reg],
+            init=init,
             **em_options(self),
         )
+        self.em_solution_ = res.solution
         self.beta_ = res.beta[0, 0].reshape(self.n_components, *counts.shape[1:])
         self.gate_ = np.exp(res.log_gate[0, 0]).T
         self.posterior_ = res.posterior[0, 0].T
@@ -423,4 +491,4 @@ class ComponentModel(TransitionEstimator):
         return {"M": int(self.n_components), "reg": float(self.reg)}
 
 
-__all__ = ["ComponentModel", "em_fit", "check_observations"]
+__all__ = ["ComponentModel", "EMInit", "em_fit", "check_observations"]

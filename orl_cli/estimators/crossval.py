@@ -32,6 +32,7 @@ from .components import (
     check_em_params,
     em_fit,
     em_options,
+    usable_init,
 )
 from .similarity import Similarity
 
@@ -137,8 +138,13 @@ class SimilarityCV(_CrossValidated):
 class ComponentCV(_CrossValidated):
     """Comp(CV): M and reg chosen by K-fold CV (simpler = fewer components, then larger reg).
 
-    Parameters as ``ComponentModel``, with the grids ``n_components_grid`` and ``regs``.
-    Attributes ``converged_``, ``n_iter_``, ``lower_bound_`` are those of the chosen fit.
+    Parameters as ``ComponentModel``, with the grids ``n_components_grid`` and ``regs``;
+    with ``warm_start`` every fold and grid point starts from its solution in the previous fit
+    (one EM run each instead of ``n_init`` restarts), and the refit of the chosen candidate
+    from its previous refit (or, when the choice changed, from its fit on the first fold).
+    Attributes ``converged_``, ``n_iter_``, ``lower_bound_``, ``beta_``, ``gate_``,
+    ``posterior_`` are those of the chosen fit; ``cv_solutions_`` maps M to the folds' and
+    grid points' solutions (an ``EMInit``).
     """
 
     def __init__(
@@ -155,6 +161,7 @@ class ComponentCV(_CrossValidated):
         smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
+        warm_start=False,
     ):
         self.observations = observations
         self.n_components_grid = n_components_grid
@@ -168,6 +175,7 @@ class ComponentCV(_CrossValidated):
         self.smoothing = smoothing
         self.random_state = random_state
         self.n_tasks = n_tasks
+        self.warm_start = warm_start
 
     def _check_params(self):
         super()._check_params()
@@ -194,7 +202,8 @@ class ComponentCV(_CrossValidated):
         base = np.empty((F, *shape))
         for f in range(F):
             single_task_rows(base[f], counts[f], U, self.smoothing)
-        tables = []
+        tables, solutions = [], {}
+        previous = getattr(self, "cv_solutions_", {}) if self.warm_start else {}
         for m in sorted({c["M"] for c in candidates}):
             regs = [c["reg"] for c in candidates if c["M"] == m]
             res = em_fit(
@@ -202,21 +211,41 @@ class ComponentCV(_CrossValidated):
                 obs,
                 m,
                 regs,
+                init=usable_init(previous.get(m), F, len(regs), self, obs, M=m),
                 **em_options(self),
             )
+            solutions[m] = res.solution
             region = res.region_tables(self.predictive).reshape(F, len(regs), U, *shape[1:])
             for g in range(len(regs)):
                 t = base.copy()
                 t[:, :U] = region[:, g]
                 tables.append(t)
+        self.cv_solutions_ = solutions
         return np.array(tables)
+
+    def _refit_init(self, obs, best):
+        """The warm start of the chosen candidate's refit: its previous refit if it was
+        chosen last time too, else its fit on the first fold of this cross-validation; None
+        (random restarts) on the first fit."""
+        if not hasattr(self, "em_solution_params_"):
+            return None
+        if self.em_solution_params_ == best:
+            init = usable_init(self.em_solution_, 1, 1, self, obs, M=best["M"])
+            if init is not None:
+                return init
+        regs = [c["reg"] for c in self.candidates_ if c["M"] == best["M"]]
+        g = regs.index(best["reg"])
+        return self.cv_solutions_[best["M"]].select(slice(0, 1), slice(g, g + 1))
 
     def _refit(self, counts, obs, best):
         """ComponentModel with the chosen M and reg; its warning, if any, is the fit's."""
         shared = ("gating", "predictive", "n_init", "tol", "max_iter", "smoothing", "random_state")
         params = {k: getattr(self, k) for k in shared}
         one = ComponentModel(n_components=best["M"], reg=best["reg"], **params)
-        table = one._estimate(counts, obs)
+        init = self._refit_init(obs, best) if self.warm_start else None
+        table = one._estimate(counts, obs, init=init)
         self.converged_, self.n_iter_ = one.converged_, one.n_iter_
         self.lower_bound_ = one.lower_bound_
+        self.beta_, self.gate_, self.posterior_ = one.beta_, one.gate_, one.posterior_
+        self.em_solution_, self.em_solution_params_ = one.em_solution_, dict(best)
         return table
