@@ -61,7 +61,8 @@ class TransitionEstimator(BaseEstimator):
     """Base class: validation, counting, prediction and scoring; subclasses estimate tables.
 
     Subclasses implement ``_estimate(counts, obs)`` returning the (n_tasks, 4, 9) table of
-    probabilities from (n_tasks, 4, 9) counts; tasks below ``len(obs)`` are observed regions.
+    probabilities from (n_tasks, 4, 9) counts; tasks below ``len(obs)`` are observed regions;
+    and ``shared_counts()``, the counts that back each prediction once the data is shared.
     """
 
     def _check_params(self):
@@ -104,8 +105,8 @@ class TransitionEstimator(BaseEstimator):
     def fit(self, X, y):
         """Estimate the transition table from transitions X (task, action) and outcomes y."""
         obs, X, y = self._prepare(X, y)
-        counts = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
-        self.table_ = self._estimate(counts, obs)
+        self.counts_ = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.table_ = self._estimate(self.counts_, obs)
         return self
 
     def _check_fitted(self):
@@ -131,6 +132,14 @@ class TransitionEstimator(BaseEstimator):
         self._check_fitted()
         return self.table_
 
+    def shared_counts(self) -> np.ndarray:
+        """(n_tasks, 4, 9) effective counts behind each task's prediction after sharing: a
+        region's own counts plus what it borrows from the others (by similarity, pooling or
+        the component mixture). Their totals are the effective sample sizes of an optimistic
+        explorer, and they are the Dirichlet posterior of posterior sampling
+        (``orl_cli/online.py``)."""
+        raise NotImplementedError
+
     def chosen_params(self) -> dict:
         """Hyper-parameters in effect after fitting (CV estimators report their choice)."""
         return {}
@@ -140,3 +149,11 @@ def single_task_rows(table: np.ndarray, counts: np.ndarray, n_regions: int, lam:
     """Tasks in no region (ids >= n_regions) get their own smoothed counts (eq. 1)."""
     table[n_regions:] = smooth(counts[n_regions:], lam)
     return table
+
+
+def with_own_rows(region_counts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(n_tasks, 4, 9) shared counts: ``region_counts`` for the observed regions (the first
+    len(region_counts) tasks), their own counts for the tasks in no region."""
+    out = counts.astype(float).copy()
+    out[: len(region_counts)] = region_counts
+    return out

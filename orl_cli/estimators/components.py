@@ -37,6 +37,7 @@ from .base import (
     check_positive,
     single_task_rows,
     smooth,
+    with_own_rows,
 )
 from .gating import (
     gating_class,
@@ -350,6 +351,16 @@ def usable_init(init: EMInit | None, F: int, G: int, est, obs, M=None) -> EMInit
     return init if init.fits(F, G, M, [t.shape[1:] for t in probe.theta()]) else None
 
 
+def mixture_counts(counts, gate, posterior, predictive: str) -> np.ndarray:
+    """(n_tasks, 4, 9) shared counts of Comp(M): region u gets sum_m g_um N_m, where N_m =
+    sum_v P(m | phi(v), D_v) n_v are the counts component m was fitted on (its M-step) and
+    g_u is the gating of the predictive (prior: eq. 4; posterior: Comp-post)."""
+    U = len(gate)
+    g = gate if predictive == "prior" else posterior
+    comp = np.tensordot(posterior.T, counts[:U], axes=1)  # (M, 4, 9)
+    return with_own_rows(np.tensordot(g, comp, axes=1), counts)
+
+
 def em_options(est) -> dict:
     """em_fit's settings from an estimator's parameters (Comp(M) and Comp(CV) share them)."""
     return dict(
@@ -489,6 +500,10 @@ class ComponentModel(TransitionEstimator):
 
     def chosen_params(self):
         return {"M": int(self.n_components), "reg": float(self.reg)}
+
+    def shared_counts(self):
+        self._check_fitted()
+        return mixture_counts(self.counts_, self.gate_, self.posterior_, self.predictive)
 
 
 __all__ = ["ComponentModel", "EMInit", "em_fit", "check_observations"]

@@ -20,9 +20,11 @@ from .base import (
     N_CELLS,
     SMOOTHING,
     TransitionEstimator,
+    check_observations,
     check_positive,
     single_task_rows,
     task_counts,
+    with_own_rows,
 )
 from .components import (
     MAX_ITER,
@@ -32,9 +34,10 @@ from .components import (
     check_em_params,
     em_fit,
     em_options,
+    mixture_counts,
     usable_init,
 )
-from .similarity import Similarity
+from .similarity import Similarity, kernel_counts
 
 TIE_RTOL = 1e-9
 
@@ -87,8 +90,8 @@ class _CrossValidated(TransitionEstimator):
         self.cv_scores_ = scores.mean(axis=1)
         best = select_best(self.cv_scores_)
         self.best_params_ = cands[best]
-        full = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
-        self.table_ = self._refit(full, obs, self.best_params_)
+        self.counts_ = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.table_ = self._refit(self.counts_, obs, self.best_params_)
         return self
 
     def chosen_params(self):
@@ -133,6 +136,12 @@ class SimilarityCV(_CrossValidated):
 
     def _refit(self, counts, obs, best):
         return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
+
+    def shared_counts(self):
+        self._check_fitted()
+        obs = check_observations(self.observations)
+        sigma = self.best_params_["sigma"]
+        return with_own_rows(kernel_counts(self.counts_, obs, sigma), self.counts_)
 
 
 class ComponentCV(_CrossValidated):
@@ -249,3 +258,7 @@ class ComponentCV(_CrossValidated):
         self.beta_, self.gate_, self.posterior_ = one.beta_, one.gate_, one.posterior_
         self.em_solution_, self.em_solution_params_ = one.em_solution_, dict(best)
         return table
+
+    def shared_counts(self):
+        self._check_fitted()
+        return mixture_counts(self.counts_, self.gate_, self.posterior_, self.predictive)

@@ -9,13 +9,26 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .base import SMOOTHING, TransitionEstimator, check_positive, single_task_rows, smooth
+from .base import (
+    SMOOTHING,
+    TransitionEstimator,
+    check_observations,
+    check_positive,
+    single_task_rows,
+    smooth,
+    with_own_rows,
+)
 
 
 def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
     """(U, U) similarities of eq. 3 (sigma = inf gives all ones)."""
     obs = np.asarray(obs, dtype=float)
     return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
+
+
+def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarray:
+    """(U, 4, 9) eq. 2's weighted counts of the U observed regions: sum_v k_u(v) n_v."""
+    return np.tensordot(gaussian_kernel(obs, sigma), counts[: len(obs)], axes=1)
 
 
 class Similarity(TransitionEstimator):
@@ -34,9 +47,13 @@ class Similarity(TransitionEstimator):
     def _estimate(self, counts, obs):
         U = len(obs)
         table = np.empty_like(counts)
-        k = gaussian_kernel(obs, self.sigma)
-        table[:U] = smooth(np.tensordot(k, counts[:U], axes=1), self.smoothing)
+        table[:U] = smooth(kernel_counts(counts, obs, self.sigma), self.smoothing)
         return single_task_rows(table, counts, U, self.smoothing)
+
+    def shared_counts(self):
+        self._check_fitted()
+        obs = check_observations(self.observations)
+        return with_own_rows(kernel_counts(self.counts_, obs, self.sigma), self.counts_)
 
     def chosen_params(self):
         return {"sigma": float(self.sigma)}

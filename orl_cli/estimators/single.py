@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import SMOOTHING, TransitionEstimator, single_task_rows, smooth
+from .base import SMOOTHING, TransitionEstimator, single_task_rows, smooth, with_own_rows
 
 
 class SingleTask(TransitionEstimator):
@@ -17,6 +17,10 @@ class SingleTask(TransitionEstimator):
 
     def _estimate(self, counts, obs):
         return smooth(counts, self.smoothing)
+
+    def shared_counts(self):
+        self._check_fitted()
+        return self.counts_.copy()
 
 
 class Pooled(TransitionEstimator):
@@ -32,3 +36,11 @@ class Pooled(TransitionEstimator):
         table = np.empty_like(counts)
         table[:U] = smooth(counts[:U].sum(axis=0), self.smoothing)
         return single_task_rows(table, counts, U, self.smoothing)
+
+    def shared_counts(self):
+        """Every observed region has the pooled counts of all of them."""
+        self._check_fitted()
+        pooled = self.counts_[: self.n_regions_].sum(axis=0)
+        return with_own_rows(
+            np.broadcast_to(pooled, (self.n_regions_, *pooled.shape)), self.counts_
+        )
