@@ -87,18 +87,23 @@ def value_iteration(model: SparseModel, tol: float = 1e-10, max_iter: int = 100_
     return V, greedy_policy(q_values(model, V))
 
 
-def policy_iteration(model: SparseModel, max_iter: int = 1000):
+def policy_iteration(model: SparseModel, max_iter: int = 1000, start: np.ndarray | None = None):
     """Howard's policy iteration: exact evaluation then greedy improvement until stable.
 
-    Returns (V, policy) with V the exact value of the returned policy.
+    ``start``: the first policy (e.g. the previous plan of a slightly changed model, as an
+    agent replans); by default the greedy policy of a few Bellman sweeps. Returns (V, policy)
+    with V the exact value of the returned policy.
     """
-    # start from the greedy policy of a few cheap Bellman sweeps (one sparse product each):
-    # PI then needs 2-3 exact evaluations instead of about 10 from the all-"up" policy, and
-    # ends at the same policy (the final greedy step below fixes ties whatever the start)
-    V = np.zeros(model.n_states)
-    for _ in range(WARM_SWEEPS):
-        V = q_values(model, V).max(axis=1)
-    policy = greedy_policy(q_values(model, V))
+    if start is None:
+        # the greedy policy of a few cheap Bellman sweeps (one sparse product each): PI then
+        # needs 2-3 exact evaluations instead of about 10 from the all-"up" policy, and ends
+        # at the same policy (the final greedy step below fixes ties whatever the start)
+        V = np.zeros(model.n_states)
+        for _ in range(WARM_SWEEPS):
+            V = q_values(model, V).max(axis=1)
+        policy = greedy_policy(q_values(model, V))
+    else:
+        policy = np.asarray(start)
     for _ in range(max_iter):
         V = evaluate_policy(model, policy)
         Q = q_values(model, V)
