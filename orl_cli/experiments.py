@@ -95,17 +95,7 @@ class Spec:
     def world(self) -> World:
         if self.dataset:
             return user_data(self.dataset)[0].world
-        if self.random_size is not None:
-            rows = random_layout(self.random_size, self.layout_seed)
-            g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
-            return World(
-                rows,
-                0.99 if g is None else g,
-                0.8 if fs is None else fs,
-                0.15 if fn is None else fn,
-            )
-        path = _layout_path(self.world_file or self.layout, self.source)
-        return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
+        return spec_world(self)
 
     def task_data(self, obs_dim: int, n: int, run: int):
         """The task's dataset and the true model it is judged against: a fresh draw from
@@ -200,6 +190,23 @@ def bootstrap(base: Dataset, n: int, rng: np.random.Generator) -> Dataset:
         base.regions,
         rewards,
     )
+
+
+def spec_world(spec) -> World:
+    """The world of a spec's world keys (layout or world_file, or random_size with
+    layout_seed; gamma, fail_slippery, fail_normal, None meaning the world's own; source):
+    offline and online specs share them."""
+    if spec.random_size is not None:
+        rows = random_layout(spec.random_size, spec.layout_seed)
+        g, fs, fn = spec.gamma, spec.fail_slippery, spec.fail_normal
+        return World(
+            rows,
+            0.99 if g is None else g,
+            0.8 if fs is None else fs,
+            0.15 if fn is None else fn,
+        )
+    path = _layout_path(spec.world_file or spec.layout, spec.source)
+    return load_world(path, spec.gamma, spec.fail_slippery, spec.fail_normal)
 
 
 def task_seed(spec: Spec, n: int, run: int) -> np.random.SeedSequence:
@@ -345,6 +352,13 @@ def load_specs(spec: str | Path) -> list[Spec]:
     """The specs of a file: one, or one per value of its ``vary`` key (e.g. ``vary =
     {obs_std = [0.5, 1.0]}`` gives experiments NAME-std0.5 and NAME-std1, each with that value)."""
     path, raw = _read_toml(spec)
+    kind = raw.pop("kind", "offline")
+    if kind == "online":  # an agent learning online (orl_cli/online_spec.py)
+        from .online_spec import load_online_spec
+
+        return [load_online_spec(path, raw)]
+    if kind != "offline":
+        raise OrlError(f"{path}: 'kind' must be offline (the default) or online, not {kind!r}")
     if "vary" not in raw:
         return [_spec(raw, path)]
     vary = raw.pop("vary")

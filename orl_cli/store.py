@@ -10,9 +10,11 @@ file; a task whose file exists is done and is never recomputed.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -50,6 +52,43 @@ SCHEMA = pa.schema(
     ]
 )
 TIMING_COLUMNS = ("fit_seconds", "eval_seconds")
+
+
+@dataclass(frozen=True)
+class TaskFiles:
+    """How one kind of experiment lays out its task files: name pattern, key -> name, schema.
+    A spec names its own with a ``task_files`` attribute (online specs); others are OFFLINE."""
+
+    pattern: re.Pattern
+    template: str  # str.format of the task key's fields, e.g. 'd{0}-n{1}-r{2}.parquet'
+    schema: pa.Schema
+    sort_keys: tuple[str, ...]
+
+    def name(self, key) -> str:
+        return self.template.format(*key)
+
+
+OFFLINE = TaskFiles(
+    TASK_FILE,
+    "d{0}-n{1}-r{2}.parquet",
+    SCHEMA,
+    ("experiment", "run_id", "obs_dim", "n", "run", "method"),
+)
+
+
+def files_of(spec) -> TaskFiles:
+    return getattr(spec, "task_files", OFFLINE)
+
+
+def files_of_entry(spec: dict) -> TaskFiles:
+    """The task files of a manifest entry's spec (by its ``kind``)."""
+    if spec.get("kind") == "online":
+        from .online_store import ONLINE_FILES
+
+        return ONLINE_FILES
+    return OFFLINE
+
+
 # what pyarrow raises on a damaged file (bytes in the footer's names: UnicodeDecodeError)
 READ_ERRORS = (pa.ArrowException, OSError, UnicodeDecodeError)
 # a letter or digit first: '.', '..' and dot-names would put task files outside DIR/<exp>/
@@ -132,8 +171,7 @@ class ResultStore:
         return done
 
     def task_path(self, spec: Spec, run_id: str, key) -> Path:
-        d, n, r = key
-        return self.task_dir(spec.name, run_id) / f"d{d}-n{n}-r{r}.parquet"
+        return self.task_dir(spec.name, run_id) / files_of(spec).name(key)
 
     def done(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
         """Keys of finished tasks; a file that cannot be read whole is a one-line error.
@@ -142,12 +180,13 @@ class ResultStore:
         it computes anything rather than surfacing later in ``orl report``; it is never
         recomputed over, since that would delete the user's file.
         """
-        out = set()
+        out, files = set(), files_of(spec)
         for path in sorted(self.task_dir(spec.name, run_id).glob("*.parquet")):
-            match = TASK_FILE.fullmatch(path.name)
+            match = files.pattern.fullmatch(path.name)
             if not match:
                 continue
-            prints = set(_read_task_file(path).column("spec_fingerprint").to_pylist())
+            table = _read_task_file(path, files.schema)
+            prints = set(table.column("spec_fingerprint").to_pylist())
             if not prints:
                 raise OrlError(_bad_file_message(path, "empty (no result rows)"))
             if prints != {spec.fingerprint}:  # e.g. files kept after a manifest was moved away
@@ -160,27 +199,34 @@ class ResultStore:
         return out
 
     def write_task(self, spec: Spec, run_id: str, key, rows: list[dict]) -> None:
-        table = pa.Table.from_pylist(rows, schema=SCHEMA)
+        table = pa.Table.from_pylist(rows, schema=files_of(spec).schema)
         try:
             write_parquet_atomic(table, self.task_path(spec, run_id, key), "results")
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
 
-    def read(self, experiment: str | None = None) -> pd.DataFrame:
-        """Every stored row (optionally of one experiment), sorted by task and method."""
+    def read(
+        self,
+        experiment: str | None = None,
+        kind: TaskFiles = OFFLINE,
+        empty_ok: bool = False,
+    ) -> pd.DataFrame:
+        """Every stored row of one kind of task file (optionally of one experiment), sorted
+        by task and method; ``empty_ok``: no such file gives an empty frame, not an error."""
         if not self.root.is_dir():
             raise OrlError(f"results directory {self.root} not found: run 'orl run' first")
         pattern = f"{experiment}/*/*.parquet" if experiment else "*/*/*.parquet"
-        files = sorted(p for p in self.root.glob(pattern) if TASK_FILE.fullmatch(p.name))
+        files = sorted(p for p in self.root.glob(pattern) if kind.pattern.fullmatch(p.name))
+        if not files and empty_ok:
+            return kind.schema.empty_table().to_pandas()
         if not files:
             raise OrlError(
                 f"{self.root} holds no results: run 'orl run SPEC --results {self.root}'"
             )
         with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:  # Arrow frees
-            tables = list(pool.map(_read_task_file, files))  # the GIL; errors in file order
-        df = pa.concat_tables(tables).to_pandas()
-        keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
-        return df.sort_values(keys, kind="stable").reset_index(drop=True)
+            tables = list(pool.map(lambda p: _read_task_file(p, kind.schema), files))  # the
+        df = pa.concat_tables(tables).to_pandas()  # GIL; errors in file order
+        return df.sort_values(list(kind.sort_keys), kind="stable").reset_index(drop=True)
 
     def summary(self, verify: bool = False) -> list[dict]:
         """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files.
@@ -193,13 +239,17 @@ class ResultStore:
         for key, entry in sorted(self.manifest()["experiments"].items()):
             name, run_id = key.split("/", 1)
             spec = entry["spec"]
-            total = len(spec["obs_dims"]) * len(spec["ns"]) * spec["runs"]
+            kind = files_of_entry(spec)
+            sizes = [spec[k] for k in ("obs_dims", "ns", "strategies") if k in spec]
+            if kind is not OFFLINE:  # online tasks: obs_dims x methods x strategies x runs
+                sizes.append(spec["methods"])
+            total = spec["runs"] * math.prod(len(x) for x in sizes)
             files = sorted(
                 p
                 for p in self.task_dir(name, run_id).glob("*.parquet")
-                if TASK_FILE.fullmatch(p.name)
+                if kind.pattern.fullmatch(p.name)
             )
-            problems = [q for p in files if (q := _file_problem(p, verify))]
+            problems = [q for p in files if (q := _file_problem(p, verify, kind.schema))]
             rows.append(
                 {
                     "experiment": name,
@@ -214,14 +264,14 @@ class ResultStore:
         return rows
 
 
-def _footer_problem(path: Path) -> str | None:
-    """What is wrong with a task file's footer (unreadable, SCHEMA columns missing or of
-    another type), or None; reads the footer only."""
+def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
+    """What is wrong with a task file's footer (unreadable, ``expected`` columns missing or
+    of another type), or None; reads the footer only."""
     try:
         schema = pq.read_schema(path)
     except READ_ERRORS:
         return "corrupt (not readable Parquet)"
-    for field in SCHEMA:
+    for field in expected:
         i = schema.get_field_index(field.name)  # -1 if missing or duplicated
         if i < 0:
             return f"not an orl result file (no column {field.name!r})"
@@ -238,25 +288,25 @@ def _bad_file_message(path: Path, problem: str) -> str:
     )
 
 
-def _file_problem(path: Path, verify: bool) -> str | None:
+def _file_problem(path: Path, verify: bool, schema: pa.Schema = SCHEMA) -> str | None:
     """The one-line message of what is wrong with a task file (its footer; with ``verify``
     its data too, by reading it as ``read`` does), or None."""
     if not verify:
-        problem = _footer_problem(path)
+        problem = _footer_problem(path, schema)
         return _bad_file_message(path, problem) if problem else None
     try:
-        _read_task_file(path)  # checks the footer first
+        _read_task_file(path, schema)  # checks the footer first
     except OrlError as exc:
         return str(exc)
     return None
 
 
-def _read_task_file(path: Path) -> pa.Table:
+def _read_task_file(path: Path, schema: pa.Schema = SCHEMA) -> pa.Table:
     """A task file's rows; any Arrow or OS error is a one-line OrlError naming file and fix."""
-    problem = _footer_problem(path)
+    problem = _footer_problem(path, schema)
     if problem is None:
         try:
-            table = pq.read_table(path, schema=SCHEMA)
+            table = pq.read_table(path, schema=schema)
             table.validate(full=True)  # bad offsets or UTF-8 would only fail later, in pandas
             return table
         except READ_ERRORS:
@@ -290,7 +340,8 @@ def _entry_problem(key: str, entry) -> str | None:
     spec = entry.get("spec")
     if not isinstance(spec, dict):
         return "no 'spec' object"
-    for field in ("obs_dims", "ns", "methods"):
+    sizes = ("obs_dims", "strategies", "methods") if spec.get("kind") == "online" else None
+    for field in sizes or ("obs_dims", "ns", "methods"):
         if not isinstance(spec.get(field), list):
             return f"'spec.{field}' is not a list"
     if isinstance(spec.get("runs"), bool) or not isinstance(spec.get("runs"), int):

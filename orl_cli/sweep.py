@@ -32,6 +32,10 @@ def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     BLAS runs single-threaded in every task, whatever the backend (``orl_cli/threads.py``).
     """
     with one_thread():
+        if getattr(spec, "kind", "offline") == "online":  # one agent run (online_spec.py)
+            from .online_spec import run_online_task
+
+            return run_online_task(spec, key)
         return _run_task(spec, key)
 
 

@@ -1,0 +1,251 @@
+"""Online experiment specs (``kind = "online"`` in ``data/experiments/*.toml``) and their tasks.
+
+An online spec names the world and observations (the keys of the offline specs), the methods
+(the paper's, or ``true``), the exploration strategies, the step budget and the agent's
+settings. One *task* is one agent run, key ``(obs_dim, method index, strategy index, run)``;
+``orl run`` stores its checkpoints (``online_store.py``) in the same resumable store as the
+offline sweeps. Every agent of run r, whatever its method or strategy, has the seed
+``SeedSequence([base_seed, r])``: the same observations, the same answers of the world to the
+same tries (common random numbers), so methods and strategies are compared paired over runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import OrlError
+from .experiments import OPTIONAL, _int, _int_list, _number, _str, is_valid_name, spec_world
+from .exploration import STRATEGIES, EpsilonSchedule
+from .observations import OBS_KINDS
+from .online import AgentConfig, method_label, run_agent
+from .online_store import ONLINE_FILES, online_rows
+from .worlds import World
+
+WORLD_KEYS = ("layout", "random_size", "layout_seed", "gamma", "fail_slippery", "fail_normal")
+ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
+ONLINE_OPTIONAL = {
+    "description": "",
+    **{k: OPTIONAL[k] for k in WORLD_KEYS},
+    "obs_kind": "gaussian",
+    "refit_every": 100,
+    "checkpoint_every": 100,
+    "max_episode_steps": AgentConfig.max_episode_steps,
+    "known_count": AgentConfig.known_count,
+    "epsilon_start": EpsilonSchedule.start,
+    "epsilon_end": EpsilonSchedule.end,
+    "epsilon_decay_steps": EpsilonSchedule.decay_steps,
+    "warm_start": True,
+    "cold_every": AgentConfig.cold_every,
+    "report_steps": [],
+}
+# presentation and the task list, not a task's numbers: left out of the fingerprint
+NOT_FINGERPRINTED = ("runs", "obs_dims", "description", "source", "name", "report_steps")
+
+
+@dataclass(frozen=True)
+class OnlineSpec:
+    name: str
+    obs_dims: tuple[int, ...]
+    runs: int
+    methods: tuple[str, ...]
+    strategies: tuple[str, ...]
+    steps: int
+    base_seed: int
+    description: str = ""
+    layout: str = "default"
+    random_size: int | None = None
+    layout_seed: int = 0
+    gamma: float = 0.99
+    fail_slippery: float = 0.8
+    fail_normal: float = 0.15
+    obs_kind: str = "gaussian"
+    refit_every: int = 100
+    checkpoint_every: int = 100
+    max_episode_steps: int = AgentConfig.max_episode_steps
+    known_count: float = AgentConfig.known_count
+    epsilon_start: float = EpsilonSchedule.start
+    epsilon_end: float = EpsilonSchedule.end
+    epsilon_decay_steps: int = EpsilonSchedule.decay_steps
+    warm_start: bool = True
+    cold_every: int = AgentConfig.cold_every
+    report_steps: tuple[int, ...] = ()
+    source: str = ""
+
+    kind = "online"
+    task_files = ONLINE_FILES
+
+    def world(self) -> World:
+        return spec_world(self)
+
+    def tasks(self, runs: int | None = None) -> list[tuple[int, int, int, int]]:
+        """Task keys (obs_dim, method index, strategy index, run), in a fixed order."""
+        r = self.runs if runs is None else runs
+        return [
+            (d, i, j, k)
+            for d in self.obs_dims
+            for i in range(len(self.methods))
+            for j in range(len(self.strategies))
+            for k in range(r)
+        ]
+
+    def with_runs(self, runs: int | None) -> OnlineSpec:
+        if runs is None:
+            return self
+        if runs < 1:
+            raise OrlError(f"--runs {runs}: give at least 1 run")
+        return OnlineSpec(**{**asdict(self), "runs": runs})
+
+    def config(self, method: int, strategy: int) -> AgentConfig:
+        return AgentConfig(
+            method=self.methods[method],
+            strategy=self.strategies[strategy],
+            steps=self.steps,
+            refit_every=self.refit_every,
+            checkpoint_every=self.checkpoint_every,
+            max_episode_steps=self.max_episode_steps,
+            known_count=self.known_count,
+            epsilon=EpsilonSchedule(self.epsilon_start, self.epsilon_end, self.epsilon_decay_steps),
+            warm_start=self.warm_start,
+            cold_every=self.cold_every,
+        )
+
+    @property
+    def steps_reported(self) -> tuple[int, ...]:
+        """The step counts of the report's value columns (default: quarters of the budget)."""
+        if self.report_steps:
+            return self.report_steps
+        every, n = self.checkpoint_every, self.steps
+        cols = {min(n, max(every, round(n * q / every) * every)) for q in (0.1, 0.25, 0.5, 1)}
+        return tuple(sorted(cols))
+
+    @property
+    def fingerprint(self) -> str:
+        """Hash of everything that decides a task's numbers (not which tasks there are)."""
+        content = asdict(self)
+        for key in NOT_FINGERPRINTED:
+            content.pop(key)
+        content["kind"] = self.kind
+        content["world"] = self.world().fingerprint
+        content["layout"] = None
+        blob = json.dumps(content, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["kind"] = self.kind
+        d["version"] = __version__
+        return d
+
+
+def online_seed(spec: OnlineSpec, run: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(spec.base_seed), int(run)])
+
+
+def run_online_task(spec: OnlineSpec, key) -> list[dict]:
+    """One agent run of the spec; one row per checkpoint."""
+    obs_dim, i, j, run = key
+    ss = online_seed(spec, run)
+    result = run_agent(spec.world(), spec.config(i, j), ss, obs_dim=obs_dim, obs_kind=spec.obs_kind)
+    return online_rows(
+        result,
+        experiment=spec.name,
+        run_id=None,  # the sweep sets it
+        obs_kind=spec.obs_kind,
+        obs_dim=obs_dim,
+        run_index=run,
+        data_seed=json.dumps(list(ss.entropy)),
+        print_=spec.fingerprint,
+    )
+
+
+def _bool(v, key: str, path: Path) -> bool:
+    if not isinstance(v, bool):
+        raise OrlError(f"{path}: '{key}' must be true or false, not {v!r}")
+    return v
+
+
+def _names(v, key: str, path: Path, check) -> tuple[str, ...]:
+    if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
+        raise OrlError(f"{path}: '{key}' must be a non-empty list of names")
+    try:
+        names = tuple(check(x) for x in v)
+    except OrlError as exc:
+        raise OrlError(f"{path}: '{key}': {exc}") from None
+    if len(set(names)) != len(names):
+        raise OrlError(f"{path}: '{key}' names the same one twice")
+    return names
+
+
+def _strategy(name: str) -> str:
+    if name not in STRATEGIES:
+        raise OrlError(f"unknown strategy {name!r}: use one of {', '.join(STRATEGIES)}")
+    return name
+
+
+def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
+    """An online spec from its parsed TOML (``kind`` already removed); one-line errors."""
+    unknown = sorted(set(raw) - set(ONLINE_REQUIRED) - set(ONLINE_OPTIONAL))
+    if unknown:
+        valid = ", ".join(("kind", *ONLINE_REQUIRED, *ONLINE_OPTIONAL))
+        raise OrlError(f"{path}: unknown key(s) {', '.join(unknown)}; valid keys: {valid}")
+    missing = [k for k in ONLINE_REQUIRED if k not in raw]
+    if missing:
+        raise OrlError(f"{path}: missing key(s) {', '.join(missing)}")
+    d = {**ONLINE_OPTIONAL, **raw}
+    if not is_valid_name(d["name"]):
+        raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
+    if d["obs_kind"] not in OBS_KINDS:
+        raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
+    positive = ("runs", "steps", "refit_every", "checkpoint_every", "max_episode_steps")
+    ints = {k: _int(d[k], k, path, 1, "a positive integer") for k in (*positive, "cold_every")}
+    random_size = d["random_size"]
+    if random_size is not None:
+        random_size = _int(random_size, "random_size", path, None, "an integer")
+    report = d["report_steps"]
+    report = _int_list(report, "report_steps", path, 1) if report != [] else ()
+    spec = OnlineSpec(
+        name=d["name"],
+        obs_dims=_int_list(d["obs_dims"], "obs_dims", path, 1),
+        methods=_names(d["methods"], "methods", path, method_label),
+        strategies=_names(d["strategies"], "strategies", path, _strategy),
+        base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
+        description=_str(d["description"], "description", path),
+        layout=_str(d["layout"], "layout", path),
+        random_size=random_size,
+        layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
+        gamma=_number(d["gamma"], "gamma", path),
+        fail_slippery=_number(d["fail_slippery"], "fail_slippery", path),
+        fail_normal=_number(d["fail_normal"], "fail_normal", path),
+        obs_kind=d["obs_kind"],
+        known_count=_number(d["known_count"], "known_count", path),
+        epsilon_start=_number(d["epsilon_start"], "epsilon_start", path),
+        epsilon_end=_number(d["epsilon_end"], "epsilon_end", path),
+        epsilon_decay_steps=_int(
+            d["epsilon_decay_steps"], "epsilon_decay_steps", path, 0, "an integer >= 0"
+        ),
+        warm_start=_bool(d["warm_start"], "warm_start", path),
+        report_steps=tuple(sorted(report)),
+        source=str(path),
+        **ints,
+    )
+    bad = [s for s in spec.report_steps if s > spec.steps or s % spec.checkpoint_every]
+    if bad:
+        raise OrlError(
+            f"{path}: 'report_steps' {bad[0]} is not a checkpoint: give multiples of "
+            f"checkpoint_every ({spec.checkpoint_every}) up to steps ({spec.steps})"
+        )
+    try:
+        spec.world()
+        spec.config(0, 0)  # the agent's settings, checked once
+    except OrlError as exc:
+        raise OrlError(f"{path}: {exc}") from None
+    return spec
+
+
+__all__ = ["OnlineSpec", "load_online_spec", "online_seed", "run_online_task"]
