@@ -462,6 +462,11 @@ def make_figures(
             continue
         fig = sweep_figure(rows, key, log_x=log_x, title=title, xlabel=xlabel, mark=mark)
         rep.written.append(_save(fig, out / f"{NAMES[name]}.{fmt}"))
+    if store_dir is not None:  # learning and regret curves of online experiments
+        from .online_figures import online_figures
+        from .store import ResultStore
+
+        rep.written += online_figures(ResultStore(store_dir), out, fmt, rep.notes)
     return rep
 
 

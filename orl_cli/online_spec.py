@@ -116,15 +116,6 @@ class OnlineSpec:
         )
 
     @property
-    def steps_reported(self) -> tuple[int, ...]:
-        """The step counts of the report's value columns (default: quarters of the budget)."""
-        if self.report_steps:
-            return self.report_steps
-        every, n = self.checkpoint_every, self.steps
-        cols = {min(n, max(every, round(n * q / every) * every)) for q in (0.1, 0.25, 0.5, 1)}
-        return tuple(sorted(cols))
-
-    @property
     def fingerprint(self) -> str:
         """Hash of everything that decides a task's numbers (not which tasks there are)."""
         content = asdict(self)
@@ -141,6 +132,16 @@ class OnlineSpec:
         d["kind"] = self.kind
         d["version"] = __version__
         return d
+
+
+def report_steps(steps: int, checkpoint_every: int, chosen=None) -> tuple[int, ...]:
+    """The step counts of the report's value columns: ``chosen`` (the spec's
+    ``report_steps``), else 10 %, 25 %, 50 % and 100 % of the budget on the checkpoint grid."""
+    if chosen:
+        return tuple(int(s) for s in chosen)
+    every, n = checkpoint_every, steps
+    cols = {min(n, max(every, round(n * q / every) * every)) for q in (0.1, 0.25, 0.5, 1.0)}
+    return tuple(sorted(cols))
 
 
 def online_seed(spec: OnlineSpec, run: int) -> np.random.SeedSequence:

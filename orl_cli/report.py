@@ -232,6 +232,7 @@ class Cell:
     ci: tuple[float, float] | None = None
     paper_mean: float | None = None
     paper_std: float | None = None
+    decimals: int = 3  # of mean, std and CI (online tables show step counts with 0)
 
 
 @dataclass
@@ -266,6 +267,10 @@ class Table:
     @property
     def label(self) -> str:
         return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{self.metric}"
+
+    def column_label(self, col, latex: bool = False) -> str:
+        """The header of column ``col`` (an N here; online tables have other columns)."""
+        return f"$N = {col}$" if latex else _fmt_n(col)
 
 
 def natural_key(text: str):
@@ -558,17 +563,18 @@ def _paper_summary(t: Table, higher: bool) -> list[str]:
 
 
 # --- rendering -----------------------------------------------------------------------------
-def _num(x: float | None) -> str:
+def _num(x: float | None, decimals: int = 3) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
-    s = f"{x:.3f}"
-    return "0.000" if s == "-0.000" else s
+    s = f"{x:.{decimals}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0 else s  # no '-0.000
 
 
 def _cell_parts(c: Cell, paper_std: bool = False) -> tuple[str, str, str]:
     """(mean ± std, ' [lo, hi]' or '', ' (paper x)', ' (paper x ± s)' or '')."""
-    main = f"{_num(c.mean)} ± {_num(c.std)}"
-    ci = f" [{_num(c.ci[0])}, {_num(c.ci[1])}]" if c.ci else ""
+    d = c.decimals
+    main = f"{_num(c.mean, d)} ± {_num(c.std, d)}"
+    ci = f" [{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]" if c.ci else ""
     pap = f" (paper {_paper_text(c, paper_std)})" if c.paper_mean is not None else ""
     return main, ci, pap
 
@@ -621,7 +627,7 @@ def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
         rt = RichTable(box=box.SIMPLE_HEAD)
         rt.add_column("Method")
         for n in t.ns:
-            rt.add_column(_fmt_n(n), justify="right")
+            rt.add_column(t.column_label(n), justify="right")
         for m in t.methods:
             row = [Text(m)]
             for n in t.ns:
@@ -658,7 +664,7 @@ def _md_escape(text: str) -> str:
 
 
 def render_markdown(t: Table) -> str:
-    header = ["Method"] + [_fmt_n(n) for n in t.ns]
+    header = ["Method"] + [t.column_label(n) for n in t.ns]
     lines = [f"### {_md_escape(t.title)}", ""]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "|".join([":---"] + ["---:"] * len(t.ns)) + "|")
@@ -713,13 +719,14 @@ def latex_escape(text: str) -> str:
 def _latex_cell(c: Cell | None, paper_std: bool = False) -> str:
     if c is None:
         return "--"
-    mean, std = _num(c.mean), _num(c.std)
+    d = c.decimals
+    mean, std = _num(c.mean, d), _num(c.std, d)
     if c.bold:
         s = rf"$\mathbf{{{mean}}} \pm \mathbf{{{std}}}$"
     else:
         s = rf"${mean} \pm {std}$"
     if c.ci:
-        s += rf" {{\scriptsize $[{_num(c.ci[0])}, {_num(c.ci[1])}]$}}"
+        s += rf" {{\scriptsize $[{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]$}}"
     if c.paper_mean is not None:
         paper = _paper_text(c, paper_std, pm=r" \pm ")
         s += rf" {{\scriptsize (paper ${paper}$)}}"
@@ -740,7 +747,7 @@ def render_latex(t: Table) -> str:
         rf"\label{{{t.label}}}",
         r"\begin{tabular}{l" + "c" * len(t.ns) + "}",
         r"\toprule",
-        "Method & " + " & ".join(f"$N = {n}$" for n in t.ns) + r" \\",
+        "Method & " + " & ".join(t.column_label(n, latex=True) for n in t.ns) + r" \\",
         r"\midrule",
     ]
     for m in t.methods:
@@ -806,14 +813,21 @@ def report_bundle(
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
     _check_test(test)
     _check_alpha(alpha)
+    from .online_report import online_tables
+
     published = None if paper is False else load_published(paper)
     store = ResultStore(store_dir)
-    df = store.read()
+    online = online_tables(store, test=test, alpha=alpha, bootstrap=bootstrap)
+    df = store.read(empty_ok=bool(online))  # a store of online experiments only is fine
     manifest = store.manifest()
     options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
     like = paper_like(manifest)
-    tables = build_tables(df, paper=published, paper_std=paper_std, paper_like=like, **options)
-    return tables, df, manifest, published
+    tables = (
+        build_tables(df, paper=published, paper_std=paper_std, paper_like=like, **options)
+        if len(df)
+        else []
+    )
+    return tables + online, df, manifest, published
 
 
 def paper_like(manifest: dict) -> dict[str, str]:
