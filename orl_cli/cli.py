@@ -752,14 +752,12 @@ def _progress(quiet: bool, name: str):
 @app.command("learn")
 @user_errors
 def learn(
-    world_file: Path | None = typer.Option(
-        None, "--world", "--layout", help="Layout file (default: the paper-like map)."
-    ),
+    world_file: Path | None = typer.Option(None, "--world", "--layout", help=WORLD_HELP),
     random_size: int | None = typer.Option(None, help="Use a seeded random KxK layout."),
     layout_seed: int = typer.Option(0, help="Seed of the random layout."),
-    gamma: float = typer.Option(0.99, help="Discount factor."),
-    fail_slippery: float = typer.Option(0.8, help="Failure probability on slippery cells."),
-    fail_normal: float = typer.Option(0.15, help="Failure probability on normal cells."),
+    gamma: float | None = typer.Option(None, help=GAMMA_HELP),
+    fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
+    fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
     obs_dim: int = typer.Option(2, help="Observation dimension."),
     obs_kind: str = typer.Option("gaussian", help="gaussian or discrete observations."),
     method: str = typer.Option(

@@ -20,14 +20,31 @@ import numpy as np
 
 from . import __version__
 from .errors import OrlError
-from .experiments import OPTIONAL, _int, _int_list, _number, _str, is_valid_name, spec_world
+from .experiments import (
+    OPTIONAL,
+    _int,
+    _int_list,
+    _number,
+    _optional_number,
+    _str,
+    is_valid_name,
+    spec_world,
+)
 from .exploration import STRATEGIES, EpsilonSchedule
 from .observations import OBS_KINDS
 from .online import AgentConfig, method_label, run_agent
 from .online_store import ONLINE_FILES, online_rows
 from .worlds import World
 
-WORLD_KEYS = ("layout", "random_size", "layout_seed", "gamma", "fail_slippery", "fail_normal")
+WORLD_KEYS = (
+    "layout",
+    "world",
+    "random_size",
+    "layout_seed",
+    "gamma",
+    "fail_slippery",
+    "fail_normal",
+)
 ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
 ONLINE_OPTIONAL = {
     "description": "",
@@ -59,11 +76,12 @@ class OnlineSpec:
     base_seed: int
     description: str = ""
     layout: str = "default"
+    world_file: str = ""
     random_size: int | None = None
     layout_seed: int = 0
-    gamma: float = 0.99
-    fail_slippery: float = 0.8
-    fail_normal: float = 0.15
+    gamma: float | None = None  # None: the world file's (layouts: 0.99, 0.8, 0.15)
+    fail_slippery: float | None = None
+    fail_normal: float | None = None
     obs_kind: str = "gaussian"
     refit_every: int = 100
     checkpoint_every: int = 100
@@ -121,9 +139,12 @@ class OnlineSpec:
         content = asdict(self)
         for key in NOT_FINGERPRINTED:
             content.pop(key)
+        world = self.world()
         content["kind"] = self.kind
-        content["world"] = self.world().fingerprint
-        content["layout"] = None
+        content["world"] = world.fingerprint
+        content["layout"] = content["world_file"] = None
+        content["gamma"], content["fail_slippery"] = world.gamma, world.fail_slippery
+        content["fail_normal"] = world.fail_normal
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -201,6 +222,8 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
     d = {**ONLINE_OPTIONAL, **raw}
     if not is_valid_name(d["name"]):
         raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
+    if "world" in raw and ("layout" in raw or "random_size" in raw):
+        raise OrlError(f"{path}: give one of 'world', 'layout' or 'random_size'")
     if d["obs_kind"] not in OBS_KINDS:
         raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
     positive = ("runs", "steps", "refit_every", "checkpoint_every", "max_episode_steps")
@@ -218,11 +241,12 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
         base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
         description=_str(d["description"], "description", path),
         layout=_str(d["layout"], "layout", path),
+        world_file=_str(d["world"], "world", path),
         random_size=random_size,
         layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
-        gamma=_number(d["gamma"], "gamma", path),
-        fail_slippery=_number(d["fail_slippery"], "fail_slippery", path),
-        fail_normal=_number(d["fail_normal"], "fail_normal", path),
+        gamma=_optional_number(d["gamma"], "gamma", path),
+        fail_slippery=_optional_number(d["fail_slippery"], "fail_slippery", path),
+        fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),
         obs_kind=d["obs_kind"],
         known_count=_number(d["known_count"], "known_count", path),
         epsilon_start=_number(d["epsilon_start"], "epsilon_start", path),
