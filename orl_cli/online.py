@@ -27,7 +27,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -241,8 +241,12 @@ def steps_to_within(steps, values, optimal: float, frac: float) -> int | None:
     return int(steps[bad[-1] + 1] if len(bad) else steps[0])
 
 
-class _Loop:
-    """The state of one run; ``run_agent`` drives it."""
+class Agent:
+    """One agent's state: its learner, planner, strategy, environment and data so far.
+
+    ``run_agent`` makes one and calls ``run``; ``refit``, ``checkpoint`` and ``step`` are its
+    parts (``benchmarks/bench_online.py`` times a refit from a saved state).
+    """
 
     def __init__(self, world, config, observations, regions, seeds):
         env_ss, agent_ss, method_seed = seeds
@@ -274,9 +278,11 @@ class _Loop:
         self.plan_seconds += time.perf_counter() - t0
         return est
 
-    def refit(self, t: int) -> Estimate | None:
+    def refit(self, t: int, cold: bool | None = None) -> Estimate | None:
+        """Refit on the first t transitions and adopt the fit (None: too few to fit);
+        ``cold`` overrides the schedule (every ``cold_every``-th refit, the first included)."""
         t0 = time.perf_counter()
-        cold = self.refits % self.config.cold_every == 0  # the first refit is cold
+        cold = self.refits % self.config.cold_every == 0 if cold is None else cold
         est = self.learner.fit(self.X[:t], self.y[:t], cold)
         self.fit_seconds += time.perf_counter() - t0
         if est is None:
@@ -316,8 +322,51 @@ class _Loop:
         self.regret += self.optimal - self.estimate.value
         return step.ended
 
+    def result(self, messages: list[str], interrupted: bool) -> AgentRun:
+        n = self.env.steps
+        return AgentRun(
+            self.config.label,
+            self.config.strategy,
+            self.optimal,
+            self.checkpoints,
+            self.states[:n].copy(),
+            self.X[:n, 1].copy(),
+            self.y[:n].copy(),
+            self.ended[:n].copy(),
+            messages,
+            interrupted,
+        )
 
-def run_agent(
+    def run(self, on_checkpoint=None, until: int | None = None) -> bool:
+        """The step loop: refit, checkpoint, act, up to the budget (or ``until``: stop just
+        before that step's refit); True if interrupted (Ctrl-C)."""
+        config, end = self.config, self.config.steps if until is None else until
+        episode_start = True
+        try:
+            for t in range(self.env.steps, end + 1):
+                if t == end and until is not None:
+                    break
+                fresh = self.refit(t) if t and t % config.refit_every == 0 else None
+                if t == 0:
+                    fresh = self.estimate
+                if t % config.checkpoint_every == 0 or t == config.steps:
+                    cp = self.checkpoint(t)
+                    if on_checkpoint:
+                        on_checkpoint(cp)
+                if t == config.steps:
+                    break
+                if fresh is not None or episode_start:
+                    self.strategy.prepare(fresh, episode_start)
+                episode_start = self.step(t)
+        except KeyboardInterrupt:
+            done = self.env.steps
+            if not self.checkpoints or self.checkpoints[-1].step != done:
+                self.checkpoint(done)
+            return True
+        return False
+
+
+def make_agent(
     world: World,
     config: AgentConfig,
     seed=0,
@@ -326,16 +375,8 @@ def run_agent(
     regions: RegionMap | None = None,
     obs_dim: int = 2,
     obs_kind: str = "gaussian",
-    on_checkpoint: Callable[[Checkpoint], None] | None = None,
-) -> AgentRun:
-    """Run one agent for ``config.steps`` steps from S; the checkpoints and summary.
-
-    ``seed`` (int or SeedSequence) decides everything: the observations (unless given), the
-    environment's outcome streams, the strategy's random choices and the estimator's seed, so
-    agents with the same seed and different methods or strategies face the same world.
-    ``on_checkpoint`` is called with each checkpoint as it is recorded (a progress display). A
-    KeyboardInterrupt stops the run and returns the checkpoints so far (``interrupted``).
-    """
+) -> Agent:
+    """A fresh agent (see ``run_agent`` for the seed); ``agent.run()`` runs it."""
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_ss, env_ss, agent_ss, method_ss = ss.spawn(4)
@@ -343,63 +384,41 @@ def run_agent(
         rng = np.random.default_rng(obs_ss)
         observations = draw_observations(world, regions, obs_dim, obs_kind, rng)
     method_seed = int(method_ss.generate_state(1)[0])
+    return Agent(world, config, observations, regions, (env_ss, agent_ss, method_seed))
+
+
+def run_agent(
+    world: World,
+    config: AgentConfig,
+    seed=0,
+    *,
+    on_checkpoint: Callable[[Checkpoint], None] | None = None,
+    **where,
+) -> AgentRun:
+    """Run one agent for ``config.steps`` steps from S; the checkpoints and summary.
+
+    ``seed`` (int or SeedSequence) decides everything: the observations (unless given), the
+    environment's outcome streams, the strategy's random choices and the estimator's seed, so
+    agents with the same seed and different methods or strategies face the same world.
+    ``where``: ``observations``, ``regions``, ``obs_dim``, ``obs_kind`` (``make_agent``).
+    ``on_checkpoint`` is called with each checkpoint as it is recorded (a progress display). A
+    KeyboardInterrupt stops the run and returns the checkpoints so far (``interrupted``).
+    """
     with one_thread(), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        loop = _Loop(world, config, observations, regions, (env_ss, agent_ss, method_seed))
-        interrupted = _drive(loop, config, on_checkpoint)
-    messages = sorted({str(w.message) for w in caught})
-    n = loop.env.steps
-    return AgentRun(
-        config.label,
-        config.strategy,
-        loop.optimal,
-        loop.checkpoints,
-        loop.states[:n].copy(),
-        loop.X[:n, 1].copy(),
-        loop.y[:n].copy(),
-        loop.ended[:n].copy(),
-        messages,
-        interrupted,
-    )
-
-
-def _drive(loop: _Loop, config: AgentConfig, on_checkpoint) -> bool:
-    """The step loop: refit, checkpoint, act; True if interrupted (Ctrl-C)."""
-    episode_start = True
-    try:
-        for t in range(config.steps + 1):
-            fresh = loop.refit(t) if t and t % config.refit_every == 0 else None
-            if t == 0:
-                fresh = loop.estimate
-            if t % config.checkpoint_every == 0 or t == config.steps:
-                cp = loop.checkpoint(t)
-                if on_checkpoint:
-                    on_checkpoint(cp)
-            if t == config.steps:
-                break
-            if fresh is not None or episode_start:
-                loop.strategy.prepare(fresh, episode_start)
-            episode_start = loop.step(t)
-    except KeyboardInterrupt:
-        t_done = loop.env.steps
-        if not loop.checkpoints or loop.checkpoints[-1].step != t_done:
-            loop.checkpoint(t_done)
-        return True
-    return False
-
-
-def checkpoint_rows(run: AgentRun) -> list[dict]:
-    """The checkpoints as plain dicts (``params`` left as a dict)."""
-    return [asdict(c) for c in run.checkpoints]
+        agent = make_agent(world, config, seed, **where)
+        interrupted = agent.run(on_checkpoint)
+    return agent.result(sorted({str(w.message) for w in caught}), interrupted)
 
 
 __all__ = [
+    "Agent",
     "AgentConfig",
     "AgentRun",
     "Checkpoint",
     "EpsilonSchedule",
     "TRUE_MODEL",
-    "checkpoint_rows",
+    "make_agent",
     "method_label",
     "run_agent",
     "steps_to_within",
