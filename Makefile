@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate bench clean
+.PHONY: install test lint format reproduce beyond calibrate online bench bench-online clean
 
 install: $(STAMP)
 
@@ -48,6 +48,16 @@ calibrate: install
 	$(BIN)/orl run calibrate-obs --results $(CALIBRATE) --jobs $(JOBS)
 	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
 	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
+
+# Observational RL in the loop: agents that collect their own data (about 5 min at --jobs 2).
+ONLINE ?= results/online
+online: install
+	$(BIN)/orl run online-2d online-2d-single --results $(ONLINE) --jobs $(JOBS)
+	$(BIN)/orl report $(ONLINE) --out $(ONLINE)/report.md
+	$(BIN)/orl figures $(ONLINE) --out $(ONLINE)
+
+bench-online: install
+	$(BIN)/python benchmarks/bench_online.py
 
 bench: install
 	$(BIN)/python benchmarks/bench.py

@@ -723,7 +723,9 @@ def _tick(progress, bar, t0):
     progress.update(bar, rate=f"{rate:.2f} tasks/s")
 
 
-def _progress(quiet: bool, name: str):
+def _progress(quiet: bool, name: str, status: str = "{task.fields[rate]}", total=None, **fields):
+    """A rich progress bar on stderr: name, bar, done/total, ``status`` (a format of the
+    task's ``fields``), elapsed time and ETA."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -737,7 +739,7 @@ def _progress(quiet: bool, name: str):
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]}"),
+        TextColumn(status),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
@@ -745,7 +747,7 @@ def _progress(quiet: bool, name: str):
         disable=quiet,
         transient=False,
     )
-    bar = progress.add_task(name, total=None, rate="")
+    bar = progress.add_task(name, total=total, **(fields or {"rate": ""}))
     return progress, bar
 
 
@@ -807,7 +809,14 @@ def learn(
         cold_every=cold_every,
     )
     w = _world(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)
-    progress, bar = _learn_progress(quiet or as_json, f"{config.label}, {strategy}", steps)
+    progress, bar = _progress(
+        quiet or as_json,
+        f"{config.label}, {strategy}",
+        "steps, value {task.fields[value]}, {task.fields[episodes]} episodes",
+        total=steps,
+        value="–",
+        episodes=0,
+    )
     with progress:
         run = run_agent(
             w,
@@ -825,30 +834,6 @@ def learn(
     if run.interrupted:
         err.print(f"interrupted after {run.checkpoints[-1].step} steps: the summary is partial")
         raise typer.Exit(130)
-
-
-def _learn_progress(quiet: bool, name: str, steps: int):
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    progress = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("steps, value {task.fields[value]}, {task.fields[episodes]} episodes"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=err,
-        disable=quiet,
-    )
-    bar = progress.add_task(name, total=steps, value="–", episodes=0)
-    return progress, bar
 
 
 def _write_checkpoints(run, path: Path, obs_dim: int, obs_kind: str, seed: int) -> None:

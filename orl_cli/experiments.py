@@ -54,31 +54,21 @@ OPTIONAL = {
 }
 
 
-@dataclass(frozen=True)
-class Spec:
-    name: str
-    obs_dims: tuple[int, ...]
-    ns: tuple[int, ...]
-    runs: int
-    methods: tuple[str, ...]
-    base_seed: int
+@dataclass(frozen=True, kw_only=True)
+class WorldKeys:
+    """The world and observation keys of every spec, offline or online (``online_spec.py``)."""
+
     description: str = ""
     layout: str = "default"
     world_file: str = ""
-    dataset: str = ""  # a user's dataset directory: runs are bootstrap resamples of it
     random_size: int | None = None
     layout_seed: int = 0
     gamma: float | None = None  # None: the world file's (layouts: 0.99, 0.8, 0.15)
     fail_slippery: float | None = None
     fail_normal: float | None = None
     obs_kind: str = "gaussian"
-    metrics: tuple[str, ...] = ("kl", "value")
     obs_means: tuple[tuple[float, ...], ...] | None = None  # the paper world's two classes
     obs_std: float | None = None
-    compare_with: str = ""  # a paper experiment whose published tables this one is held to
-    variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
-    collect: str = "uniform"
-    collect_epsilon: float = 0.1
     source: str = ""
 
     @property
@@ -93,9 +83,40 @@ class Spec:
         )
 
     def world(self) -> World:
+        """The world of these keys: layout or world_file (searched beside ``source``), or
+        random_size with layout_seed; gamma and fail_* None mean the world's own."""
+        if self.random_size is not None:
+            rows = random_layout(self.random_size, self.layout_seed)
+            g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
+            return World(
+                rows,
+                0.99 if g is None else g,
+                0.8 if fs is None else fs,
+                0.15 if fn is None else fn,
+            )
+        path = _layout_path(self.world_file or self.layout, self.source)
+        return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
+
+
+@dataclass(frozen=True)
+class Spec(WorldKeys):
+    name: str
+    obs_dims: tuple[int, ...]
+    ns: tuple[int, ...]
+    runs: int
+    methods: tuple[str, ...]
+    base_seed: int
+    dataset: str = ""  # a user's dataset directory: runs are bootstrap resamples of it
+    metrics: tuple[str, ...] = ("kl", "value")
+    compare_with: str = ""  # a paper experiment whose published tables this one is held to
+    variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
+    collect: str = "uniform"
+    collect_epsilon: float = 0.1
+
+    def world(self) -> World:
         if self.dataset:
             return user_data(self.dataset)[0].world
-        return spec_world(self)
+        return super().world()
 
     def task_data(self, obs_dim: int, n: int, run: int):
         """The task's dataset and the true model it is judged against: a fresh draw from
@@ -190,23 +211,6 @@ def bootstrap(base: Dataset, n: int, rng: np.random.Generator) -> Dataset:
         base.regions,
         rewards,
     )
-
-
-def spec_world(spec) -> World:
-    """The world of a spec's world keys (layout or world_file, or random_size with
-    layout_seed; gamma, fail_slippery, fail_normal, None meaning the world's own; source):
-    offline and online specs share them."""
-    if spec.random_size is not None:
-        rows = random_layout(spec.random_size, spec.layout_seed)
-        g, fs, fn = spec.gamma, spec.fail_slippery, spec.fail_normal
-        return World(
-            rows,
-            0.99 if g is None else g,
-            0.8 if fs is None else fs,
-            0.15 if fn is None else fn,
-        )
-    path = _layout_path(spec.world_file or spec.layout, spec.source)
-    return load_world(path, spec.gamma, spec.fail_slippery, spec.fail_normal)
 
 
 def task_seed(spec: Spec, n: int, run: int) -> np.random.SeedSequence:

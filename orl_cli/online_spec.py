@@ -22,19 +22,18 @@ from . import __version__
 from .errors import OrlError
 from .experiments import (
     OPTIONAL,
+    WorldKeys,
     _int,
     _int_list,
     _number,
     _optional_number,
     _str,
     is_valid_name,
-    spec_world,
 )
 from .exploration import STRATEGIES, EpsilonSchedule
 from .observations import OBS_KINDS
 from .online import AgentConfig, method_label, run_agent
 from .online_store import ONLINE_FILES, online_rows
-from .worlds import World
 
 WORLD_KEYS = (
     "layout",
@@ -66,7 +65,7 @@ NOT_FINGERPRINTED = ("runs", "obs_dims", "description", "source", "name", "repor
 
 
 @dataclass(frozen=True)
-class OnlineSpec:
+class OnlineSpec(WorldKeys):
     name: str
     obs_dims: tuple[int, ...]
     runs: int
@@ -74,15 +73,6 @@ class OnlineSpec:
     strategies: tuple[str, ...]
     steps: int
     base_seed: int
-    description: str = ""
-    layout: str = "default"
-    world_file: str = ""
-    random_size: int | None = None
-    layout_seed: int = 0
-    gamma: float | None = None  # None: the world file's (layouts: 0.99, 0.8, 0.15)
-    fail_slippery: float | None = None
-    fail_normal: float | None = None
-    obs_kind: str = "gaussian"
     refit_every: int = 100
     checkpoint_every: int = 100
     max_episode_steps: int = AgentConfig.max_episode_steps
@@ -93,13 +83,9 @@ class OnlineSpec:
     warm_start: bool = True
     cold_every: int = AgentConfig.cold_every
     report_steps: tuple[int, ...] = ()
-    source: str = ""
 
     kind = "online"
     task_files = ONLINE_FILES
-
-    def world(self) -> World:
-        return spec_world(self)
 
     def tasks(self, runs: int | None = None) -> list[tuple[int, int, int, int]]:
         """Task keys (obs_dim, method index, strategy index, run), in a fixed order."""
