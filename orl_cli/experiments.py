@@ -54,6 +54,21 @@ OPTIONAL = {
 }
 
 
+WORLD_KEYS = (
+    "description",
+    "layout",
+    "world",
+    "random_size",
+    "layout_seed",
+    "gamma",
+    "fail_slippery",
+    "fail_normal",
+    "obs_kind",
+    "obs_means",
+    "obs_std",
+)
+
+
 @dataclass(frozen=True, kw_only=True)
 class WorldKeys:
     """The world and observation keys of every spec, offline or online (``online_spec.py``)."""
@@ -81,6 +96,16 @@ class WorldKeys:
             self.obs_means if self.obs_means is not None else default.means,
             self.obs_std if self.obs_std is not None else default.std,
         )
+
+    def classes_in_effect(self, content: dict, world: World, own_data: bool = False) -> None:
+        """Put the observation classes in effect into fingerprint ``content`` in place of
+        obs_means / obs_std (left out for the classes every store had before the calibration,
+        for terrain worlds and for a user's own data, so their fingerprints stay)."""
+        content.pop("obs_means")
+        content.pop("obs_std")
+        classes = self.classes or GaussianClasses()
+        if not (classes.is_pre_calibration or world.is_terrain_world or own_data):
+            content["obs"] = {"means": classes.means, "std": classes.std}
 
     def world(self) -> World:
         """The world of these keys: layout or world_file (searched beside ``source``), or
@@ -159,11 +184,9 @@ class Spec(WorldKeys):
         # the numbers in effect (the world's fingerprint holds them too): stores written before
         # these keys became optional keep their fingerprints
         content.pop("world_file")
-        for key in ("obs_means", "obs_std", "compare_with", "variant"):
+        for key in ("compare_with", "variant"):
             content.pop(key)
-        classes = self.classes or GaussianClasses()  # the classes in effect
-        if not (classes.is_pre_calibration or world.is_terrain_world or self.dataset):
-            content["obs"] = {"means": classes.means, "std": classes.std}
+        self.classes_in_effect(content, world, bool(self.dataset))
         if self.dataset:  # what the files hold, not where they are
             content["dataset"] = user_data(self.dataset)[2]
         else:
@@ -414,46 +437,59 @@ def _spec(raw: dict, path: Path) -> Spec:
     labels = [parse_method(m).label for m in d["methods"]]
     if len(set(labels)) != len(labels):
         raise OrlError(f"{path}: 'methods' names the same method twice")
-    if d["obs_kind"] not in OBS_KINDS:
-        raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
+    keys = world_keys(d, raw, path)
     metrics = d["metrics"]
     if not isinstance(metrics, list) or not metrics or any(m not in METRICS for m in metrics):
         raise OrlError(f"{path}: 'metrics' must be a non-empty list from {', '.join(METRICS)}")
-    if "world" in raw and ("layout" in raw or "random_size" in raw):
-        raise OrlError(f"{path}: give one of 'world', 'layout' or 'random_size'")
-    random_size = d["random_size"]
-    if random_size is not None:  # TOML has no null: absent means the layout file
-        random_size = _int(random_size, "random_size", path, None, "an integer")
     spec = Spec(
+        **keys,
         name=d["name"],
         obs_dims=_int_list(d["obs_dims"], "obs_dims", path, 1),
         ns=_int_list(d["ns"], "ns", path, 1),
         runs=_int(d["runs"], "runs", path, 1, "a positive integer"),
         methods=tuple(labels),
         base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
+        dataset=d["dataset"],
+        compare_with=_compare_with(d["compare_with"], path),
+        variant=d["variant"],
+        metrics=tuple(metrics),
+        collect=_str(d["collect"], "collect", path),
+        collect_epsilon=_number(d["collect_epsilon"], "collect_epsilon", path),
+    )
+    try:
+        check_collect(spec.collect, spec.collect_epsilon)
+    except OrlError as exc:
+        raise OrlError(f"{path}: 'collect': {exc}") from None
+    return check_world(spec, path)
+
+
+def world_keys(d: dict, raw: dict, path: Path) -> dict:
+    """The ``WorldKeys`` fields of a spec's keys (``d``: with their defaults), checked."""
+    if d["obs_kind"] not in OBS_KINDS:
+        raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
+    if "world" in raw and ("layout" in raw or "random_size" in raw):
+        raise OrlError(f"{path}: give one of 'world', 'layout' or 'random_size'")
+    random_size = d["random_size"]
+    if random_size is not None:  # TOML has no null: absent means the layout file
+        random_size = _int(random_size, "random_size", path, None, "an integer")
+    return dict(
         description=_str(d["description"], "description", path),
         layout=_str(d["layout"], "layout", path),
         world_file=_str(d["world"], "world", path),
-        dataset=d["dataset"],
-        obs_means=_means(d["obs_means"], path),
-        obs_std=_optional_number(d["obs_std"], "obs_std", path),
-        compare_with=_compare_with(d["compare_with"], path),
-        variant=d["variant"],
         random_size=random_size,
         layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
         gamma=_optional_number(d["gamma"], "gamma", path),
         fail_slippery=_optional_number(d["fail_slippery"], "fail_slippery", path),
         fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),
         obs_kind=d["obs_kind"],
-        metrics=tuple(metrics),
-        collect=_str(d["collect"], "collect", path),
-        collect_epsilon=_number(d["collect_epsilon"], "collect_epsilon", path),
+        obs_means=_means(d["obs_means"], path),
+        obs_std=_optional_number(d["obs_std"], "obs_std", path),
         source=str(path),
     )
-    try:
-        check_collect(spec.collect, spec.collect_epsilon)
-    except OrlError as exc:
-        raise OrlError(f"{path}: 'collect': {exc}") from None
+
+
+def check_world(spec, path: Path):
+    """``spec`` once its world and observation classes are known to build; else OrlError."""
     try:
         spec.world()
         spec.classes  # noqa: B018  (validates means and std)

@@ -375,14 +375,16 @@ def make_agent(
     regions: RegionMap | None = None,
     obs_dim: int = 2,
     obs_kind: str = "gaussian",
+    classes=None,
 ) -> Agent:
-    """A fresh agent (see ``run_agent`` for the seed); ``agent.run()`` runs it."""
+    """A fresh agent (see ``run_agent`` for the seed); ``agent.run()`` runs it.
+    ``classes``: the Gaussian observation classes of the paper's world (default: its own)."""
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_ss, env_ss, agent_ss, method_ss = ss.spawn(4)
     if observations is None:
         rng = np.random.default_rng(obs_ss)
-        observations = draw_observations(world, regions, obs_dim, obs_kind, rng)
+        observations = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
     method_seed = int(method_ss.generate_state(1)[0])
     return Agent(world, config, observations, regions, (env_ss, agent_ss, method_seed))
 
@@ -400,7 +402,8 @@ def run_agent(
     ``seed`` (int or SeedSequence) decides everything: the observations (unless given), the
     environment's outcome streams, the strategy's random choices and the estimator's seed, so
     agents with the same seed and different methods or strategies face the same world.
-    ``where``: ``observations``, ``regions``, ``obs_dim``, ``obs_kind`` (``make_agent``).
+    ``where``: ``observations``, ``regions``, ``obs_dim``, ``obs_kind``, ``classes``
+    (``make_agent``).
     ``on_checkpoint`` is called with each checkpoint as it is recorded (a progress display). A
     KeyboardInterrupt stops the run and returns the checkpoints so far (``interrupted``).
     """

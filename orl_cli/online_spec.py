@@ -22,33 +22,22 @@ from . import __version__
 from .errors import OrlError
 from .experiments import (
     OPTIONAL,
+    WORLD_KEYS,
     WorldKeys,
     _int,
     _int_list,
     _number,
-    _optional_number,
-    _str,
+    check_world,
     is_valid_name,
+    world_keys,
 )
 from .exploration import STRATEGIES, EpsilonSchedule
-from .observations import OBS_KINDS
 from .online import AgentConfig, method_label, run_agent
 from .online_store import ONLINE_FILES, online_rows
 
-WORLD_KEYS = (
-    "layout",
-    "world",
-    "random_size",
-    "layout_seed",
-    "gamma",
-    "fail_slippery",
-    "fail_normal",
-)
 ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
 ONLINE_OPTIONAL = {
-    "description": "",
-    **{k: OPTIONAL[k] for k in WORLD_KEYS},
-    "obs_kind": "gaussian",
+    **{k: OPTIONAL[k] for k in WORLD_KEYS},  # the world and observations, as offline
     "refit_every": 100,
     "checkpoint_every": 100,
     "max_episode_steps": AgentConfig.max_episode_steps,
@@ -131,6 +120,7 @@ class OnlineSpec(WorldKeys):
         content["layout"] = content["world_file"] = None
         content["gamma"], content["fail_slippery"] = world.gamma, world.fail_slippery
         content["fail_normal"] = world.fail_normal
+        self.classes_in_effect(content, world)
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -208,32 +198,18 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
     d = {**ONLINE_OPTIONAL, **raw}
     if not is_valid_name(d["name"]):
         raise OrlError(f"{path}: 'name' must be letters, digits, '-' or '_'")
-    if "world" in raw and ("layout" in raw or "random_size" in raw):
-        raise OrlError(f"{path}: give one of 'world', 'layout' or 'random_size'")
-    if d["obs_kind"] not in OBS_KINDS:
-        raise OrlError(f"{path}: 'obs_kind' must be one of {', '.join(OBS_KINDS)}")
+    keys = world_keys(d, raw, path)
     positive = ("runs", "steps", "refit_every", "checkpoint_every", "max_episode_steps")
     ints = {k: _int(d[k], k, path, 1, "a positive integer") for k in (*positive, "cold_every")}
-    random_size = d["random_size"]
-    if random_size is not None:
-        random_size = _int(random_size, "random_size", path, None, "an integer")
     report = d["report_steps"]
     report = _int_list(report, "report_steps", path, 1) if report != [] else ()
     spec = OnlineSpec(
+        **keys,
         name=d["name"],
         obs_dims=_int_list(d["obs_dims"], "obs_dims", path, 1),
         methods=_names(d["methods"], "methods", path, method_label),
         strategies=_names(d["strategies"], "strategies", path, _strategy),
         base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
-        description=_str(d["description"], "description", path),
-        layout=_str(d["layout"], "layout", path),
-        world_file=_str(d["world"], "world", path),
-        random_size=random_size,
-        layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
-        gamma=_optional_number(d["gamma"], "gamma", path),
-        fail_slippery=_optional_number(d["fail_slippery"], "fail_slippery", path),
-        fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),
-        obs_kind=d["obs_kind"],
         known_count=_number(d["known_count"], "known_count", path),
         epsilon_start=_number(d["epsilon_start"], "epsilon_start", path),
         epsilon_end=_number(d["epsilon_end"], "epsilon_end", path),
@@ -242,7 +218,6 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
         ),
         warm_start=_bool(d["warm_start"], "warm_start", path),
         report_steps=tuple(sorted(report)),
-        source=str(path),
         **ints,
     )
     bad = [s for s in spec.report_steps if s > spec.steps or s % spec.checkpoint_every]
@@ -251,8 +226,8 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
             f"{path}: 'report_steps' {bad[0]} is not a checkpoint: give multiples of "
             f"checkpoint_every ({spec.checkpoint_every}) up to steps ({spec.steps})"
         )
+    check_world(spec, path)
     try:
-        spec.world()
         spec.config(0, 0)  # the agent's settings, checked once
     except OrlError as exc:
         raise OrlError(f"{path}: {exc}") from None

@@ -76,7 +76,7 @@ def test_em_fit_from_its_own_solution_converges_at_once(data):
     cold = em_fit(counts, data.observations, 2, [1e-3, 1e-1], seed=0)
     warm = em_fit(counts, data.observations, 2, [1e-3, 1e-1], seed=0, init=cold.solution)
     assert (warm.n_iter <= 2).all() and warm.converged.all()
-    np.testing.assert_allclose(warm.beta, cold.beta, atol=1e-4)
+    np.testing.assert_allclose(warm.beta, cold.beta, atol=1e-3)  # cold stopped at tol
     assert (warm.lower_bound >= cold.lower_bound - 1e-6 * counts.sum()).all()
 
 
