@@ -871,26 +871,23 @@ def _learn_summary(run, as_json: bool) -> None:
         print(json.dumps({k: _finite(v) for k, v in s.items()}, indent=2))
         return
 
-    def when(pct):
+    def when_short(pct):
         v = s[f"steps_to_{pct}pct"]
-        return f"from step {v}" if v is not None else "not by the end"
+        return f"from step {v}" if v is not None else "never"
 
     last = run.checkpoints[-1]
-    out.print(
+    lines = (
         f"{s['method']}, {s['strategy']}: {s['steps']} steps, {s['episodes']} episodes, "
-        f"{s['refits']} refits (fit {s['fit_seconds']:.2f} s, plan {s['plan_seconds']:.2f} s)",
-        highlight=False,
+        f"{s['refits']} refits",
+        f"greedy value {s['final_value'] + 0.0:.4f} (optimal {s['optimal_value']:.4f}), "
+        f"within 5 % {when_short(5)}, 1 % {when_short(1)}",
+        f"regret {s['regret']:.1f} (value x steps), return collected "
+        f"{s['discounted_return']:.2f}, KL {s['final_kl']:.4f}",
+        f"last fit {last.params or '{}'}; fit {s['fit_seconds']:.2f} s, plan "
+        f"{s['plan_seconds']:.2f} s",
     )
-    out.print(
-        f"value of the greedy policy {s['final_value']:.4f} (optimal {s['optimal_value']:.4f}); "
-        f"within 5 % {when(5)}, within 1 % {when(1)}",
-        highlight=False,
-    )
-    out.print(
-        f"regret {s['regret']:.1f} (value x steps), discounted return collected "
-        f"{s['discounted_return']:.2f}, KL {s['final_kl']:.4f}, last fit {last.params}",
-        highlight=False,
-    )
+    for line in lines:
+        out.print(line, highlight=False)
     for w in run.warnings:
         err.print(f"[yellow]warning:[/yellow] {escape(w)}", highlight=False)
 
