@@ -184,3 +184,20 @@ def test_spec_collect_key(tmp_path):
     bad.write_text(SPEC + 'collect = "spiral"\n')
     with pytest.raises(OrlError, match="'collect': unknown collection policy 'spiral'"):
         load_spec(bad)
+
+
+@pytest.mark.parametrize("name", ["terrains-3.toml", "frozenlake-8x8.toml"])
+def test_episodic_collection_on_terrain_worlds(name):
+    from orl_cli.resources import data_path
+    from orl_cli.worlds import load_world
+
+    w = load_world(data_path("worlds", name))
+    s, a, s2 = collect_transitions(w, 500, np.random.default_rng(0), "epsilon-greedy", 0.3)
+    assert s[0] == w.start and (w.learnable_index[s] >= 0).all()
+    li = w.learnable_index[s]
+    # every next state is one of the pair's possible outcomes under the true model
+    possible = w.true_outcome_probs[li, a] > 0
+    hit = w.outcome_next_state[li] == s2[:, None]
+    assert (possible & hit).any(axis=1).all()
+    ended = w.outcome_terminal[li][np.arange(len(s)), np.argmax(possible & hit, axis=1)]
+    assert (s[1:][ended[:-1]] == w.start).all()  # back to S after every terminal outcome

@@ -226,3 +226,34 @@ def test_posterior_sample_has_the_dirichlet_mean():
     np.testing.assert_allclose(draws.mean(axis=0), (counts[0] + 0.25) / 4.75, atol=5e-3)
     big = posterior_sample(np.array([[1e7, 0.0, 1e7]]), 0.25, rng)
     np.testing.assert_allclose(big, [[0.5, 0.0, 0.5]], atol=1e-3)
+
+
+# --- every estimator, every world -----------------------------------------------------------
+@pytest.mark.parametrize(
+    "method",
+    ["Single task", "Comp(1)", "Sim(fixed)", "Sim(CV)", "Comp(2)", "Comp(CV)", "Comp-post(2)",
+     "Comp-post(CV)"],
+)  # fmt: skip
+def test_every_method_plugs_in(default_world, method):
+    run = _run(default_world, method=method, strategy="posterior-sampling", steps=400)
+    cps = run.checkpoints
+    assert [c.refits for c in cps] == [0, 1, 2, 3, 4]
+    assert all(np.isfinite(c.value) and np.isfinite(c.kl) for c in cps)
+    own = cps[-1].step / (default_world.n_learnable * 4)  # samples per pair without sharing
+    assert cps[-1].effective_count >= own - 1e-9
+    if method != "Single task":
+        assert cps[-1].effective_count > 3 * own  # the data is shared
+
+
+@pytest.mark.parametrize("name", ["terrains-3.toml", "frozenlake-8x8.toml"])
+def test_terrain_worlds_run_unchanged(name):
+    from orl_cli.resources import data_path
+    from orl_cli.worlds import load_world
+
+    world = load_world(data_path("worlds", name))
+    opt = optimal_value(world)
+    exact = _run(world, method="true", strategy="optimistic", steps=200)
+    assert all(c.value == pytest.approx(opt, abs=1e-12) for c in exact.checkpoints)
+    learner = _run(world, method="Comp(1)", strategy="optimistic", steps=600, seed=2)
+    assert learner.checkpoints[-1].refits == 6 and learner.checkpoints[-1].episodes > 0
+    assert learner.checkpoints[-1].kl < learner.checkpoints[0].kl
