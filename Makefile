@@ -49,7 +49,8 @@ calibrate: install
 	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
 	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
 
-# Observational RL in the loop: agents that collect their own data (about 5 min at --jobs 2).
+# Observational RL in the loop: agents that collect their own data (about 7 min at --jobs 2
+# on a shared 2-core machine; resumable like the others).
 ONLINE ?= results/online
 online: install
 	$(BIN)/orl run online-2d online-2d-single --results $(ONLINE) --jobs $(JOBS)
