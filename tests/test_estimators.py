@@ -615,7 +615,10 @@ def test_fit_dataset_with_nan_observations_raises():
         (lambda X: X, lambda y: np.where(np.arange(len(y)) == 3, 9, y), "0..8"),
         (lambda X: X, lambda y: np.where(np.arange(len(y)) == 3, -1, y), "0..8"),
         (lambda X: X, lambda y: y + 0.5, "0..8"),
-        (lambda X: X, lambda y: y[:-1], "shape"),
+        (lambda X: X, lambda y: y[:-1], "inconsistent numbers of samples"),
+        (lambda X: X, lambda y: y[:, None] * [1, 1], "1d array"),
+        (lambda X: X.astype(float) * [np.nan, 1], lambda y: y, "Input X contains NaN"),
+        (lambda X: X, lambda y: y * np.inf, "Input y contains"),
     ],
 )
 @pytest.mark.parametrize("cls", [SingleTask, ComponentModel, ComponentCV])

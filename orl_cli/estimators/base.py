@@ -9,12 +9,15 @@ paper section 3.2). Observation vectors of every region reach the estimator thro
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from sklearn.base import BaseEstimator
 
 from ..errors import OrlError
 from ..threads import single_threaded
 from ..worlds import N_ACTIONS, N_OUTCOMES
+from .validation import ArraySummary, check_fitted, check_X, check_y, require_y
 
 N_CELLS = N_ACTIONS * N_OUTCOMES
 SMOOTHING = 0.25  # DESIGN.md: the Dirichlet pseudo-count lambda of every estimator
@@ -68,25 +71,23 @@ class TransitionEstimator(BaseEstimator):
     def _check_params(self):
         check_positive(self.smoothing, "smoothing", strict=True)
 
-    def _validate_data(self, X, y=None):
-        X = np.asarray(X)
-        if X.ndim != 2 or X.shape[1] != 2:
-            raise OrlError(f"X must have shape (n, 2) with columns task, action; got {X.shape}")
-        if X.size and (not np.all(np.isfinite(X.astype(float))) or np.any(X % 1)):
-            raise OrlError("X must hold integer task and action ids")
-        X = X.astype(np.int64)
-        if X.size and (X.min(axis=0) < 0).any():
-            raise OrlError("X has negative task or action ids")
-        if X.size and X[:, 1].max() >= N_ACTIONS:
-            raise OrlError(f"X column 'action' must be in 0..{N_ACTIONS - 1}")
-        if y is None:
-            return X, None
-        y = np.asarray(y)
-        if y.shape != (len(X),):
-            raise OrlError(f"y must have shape ({len(X)},), got {y.shape}")
-        if y.size and (np.any(y % 1) or y.min() < 0 or y.max() >= N_OUTCOMES):
-            raise OrlError(f"y must hold outcome indices 0..{N_OUTCOMES - 1}")
-        return X, y.astype(np.int64)
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.categorical = True  # X holds ids: task and action
+        tags.input_tags.positive_only = True
+        tags.target_tags.required = True
+        return tags
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "table_")
+
+    def __repr__(self, N_CHAR_MAX=700):
+        """scikit-learn's repr, with the observations array as its shape and dtype."""
+        if self.observations is None:
+            return super().__repr__(N_CHAR_MAX)
+        shown = copy.copy(self)
+        shown.observations = ArraySummary(self.observations)
+        return BaseEstimator.__repr__(shown, N_CHAR_MAX)
 
     def _n_tasks(self, X, obs) -> int:
         n = max(len(obs), int(self.n_tasks or 0))
@@ -96,7 +97,10 @@ class TransitionEstimator(BaseEstimator):
         """Validate parameters and data; set n_tasks_ and n_regions_; (obs, X, y)."""
         self._check_params()
         obs = check_observations(self.observations)
-        X, y = self._validate_data(X, y)
+        require_y(self, y)
+        X = check_X(self, X, reset=True)
+        y = check_y(self, y, len(X))
+        self.classes_ = np.arange(N_OUTCOMES)
         self.n_tasks_ = self._n_tasks(X, obs)
         self.n_regions_ = len(obs)
         return obs, X, y
@@ -110,21 +114,25 @@ class TransitionEstimator(BaseEstimator):
         return self
 
     def _check_fitted(self):
-        if not hasattr(self, "table_"):
-            raise OrlError(f"{type(self).__name__} is not fitted yet: call fit(X, y) first")
+        check_fitted(self)
 
     def predict_proba(self, X) -> np.ndarray:
-        """(n, 9) outcome probabilities of each row (task, action)."""
+        """(n, 9) outcome probabilities of each row (task, action); column k is outcome k
+        (``classes_``)."""
         self._check_fitted()
-        X, _ = self._validate_data(X)
+        return self._lookup(check_X(self, X, reset=False))
+
+    def _lookup(self, X: np.ndarray) -> np.ndarray:
         if len(X) and X[:, 0].max() >= self.n_tasks_:
             raise OrlError(f"X names task {X[:, 0].max()}, the model knows 0..{self.n_tasks_ - 1}")
         return self.table_[X[:, 0], X[:, 1]]
 
     def score(self, X, y) -> float:
-        """Mean log-likelihood of the transitions (X, y)."""
-        X, y = self._validate_data(X, y)
-        p = self.predict_proba(X)[np.arange(len(y)), y]
+        """Mean log-likelihood of the transitions (X, y) (scikit-learn's default scoring)."""
+        self._check_fitted()
+        X = check_X(self, X, reset=False)
+        y = check_y(self, y, len(X))
+        p = self._lookup(X)[np.arange(len(y)), y]
         return float(np.mean(np.log(p))) if len(y) else 0.0
 
     def transition_table(self) -> np.ndarray:
