@@ -366,7 +366,7 @@ def fit(
     import warnings
 
     from .datasets import load_dataset
-    from .estimators import fit_dataset, parse_method
+    from .estimators import fit_dataset, fit_summary, parse_method
     from .modelfile import write_model
 
     if len(methods) > 1:
@@ -385,11 +385,31 @@ def fit(
     write_model(out_file, ds.world, probs, m.label, params)
     for w in caught:
         err.print(f"[yellow]warning:[/yellow] {escape(str(w.message))}", highlight=False)
-    info = {"method": m.label, "params": params, "fit_seconds": seconds, "out": str(out_file)}
+    info = {"method": m.label, "params": params, **fit_summary(est)}
+    info.update({"n": ds.n, "fit_seconds": seconds, "out": str(out_file)})
     if as_json:
         print(json.dumps(info, indent=2))
         return
-    out.print(f"{m.label} {params} fitted on {ds.n} transitions in {seconds:.3f} s -> {out_file}")
+    em = "" if info["n_iter"] is None else f", {_em_status(info)}"
+    out.print(
+        f"{m.label} {json.dumps(params)} fitted on {ds.n} transitions in {seconds:.3f} s{em} "
+        f"-> {out_file}",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
+def _em_status(info: dict) -> str:
+    state = "converged" if info["converged"] else "did not converge"
+    return f"EM {state} in {info['n_iter']} iterations (lower bound {info['lower_bound']:.4f})"
+
+
+def _params_text(params: dict) -> str:
+    """``M=2, reg=0.001, gating=softmax``: numbers as %g, other values as they are."""
+    return ", ".join(
+        f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}"
+        for k, v in sorted(params.items())
+    )
 
 
 def _dataset_and_model(directory: Path, model: str, truth: str | None):
@@ -615,7 +635,7 @@ def compare_cmd(
             f"{r['value']:.4f}" if "value" in r else "-",
             f"{r['cv_loglik']:.4f}",
             f"{r['model_value']:.4f}",
-            Text(", ".join(f"{k}={v:g}" for k, v in sorted(r["params"].items()))),
+            Text(_params_text(r["params"])),
             f"{r['fit_seconds']:.3f}",
         )
     out.print(table)

@@ -241,8 +241,9 @@ def save_dataset(ds: Dataset, out: str | Path) -> Path:
     return out
 
 
-def read_parquet(path: Path) -> pa.Table:
+def read_parquet(path: str | Path) -> pa.Table:
     """Read a Parquet file, or raise a one-line OrlError naming it."""
+    path = Path(path)
     if not path.exists():
         raise OrlError(f"{path}: file not found")
     try:

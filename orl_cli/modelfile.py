@@ -20,7 +20,9 @@ from .worlds import N_ACTIONS, N_OUTCOMES, World
 META_MODEL = b"orl.model"
 
 
-def write_model(path: Path, world: World, outcome_probs: np.ndarray, method: str, params: dict):
+def write_model(
+    path: str | Path, world: World, outcome_probs: np.ndarray, method: str, params: dict
+):
     """Write (n_learnable, 4, 9) displacement probabilities as next-state rows."""
     probs = np.asarray(outcome_probs).reshape(world.n_learnable, N_ACTIONS, N_OUTCOMES)
     li, a, o = np.nonzero(probs > 0)
@@ -53,8 +55,9 @@ def json_metadata(table: pa.Table, key: bytes, path: Path) -> dict:
     return meta
 
 
-def read_model(path: Path, world: World):
+def read_model(path: str | Path, world: World):
     """Read a model file for ``world``; returns ((n_learnable, 4, 9) probs, metadata)."""
+    path = Path(path)
     t = read_parquet(path)
     meta = json_metadata(t, META_MODEL, path)
     if meta.get("world") not in (None, world.fingerprint):

@@ -34,11 +34,11 @@ def test_fit_help_has_an_example():
     [
         ("single task", "Single task", {}),
         ("comp(1)", "Comp(1)", {}),
-        ("Comp(M=2, reg=0.1)", "Comp(M=2, reg=0.1)", {"M": 2, "reg": 0.1}),
+        ("Comp(M=2, reg=0.1)", "Comp(M=2, reg=0.1)", {"M": 2, "reg": 0.1, "gating": "softmax"}),
         ("Sim(sigma=3)", "Sim(sigma=3)", {"sigma": 3.0}),
         ("sim(cv)", "Sim(CV)", None),
         ("Comp(CV)", "Comp(CV)", None),
-        ("Comp-post(2)", "Comp-post(2)", {"M": 2, "reg": 1e-3}),
+        ("Comp-post(2)", "Comp-post(2)", {"M": 2, "reg": 1e-3, "gating": "softmax"}),
     ],
 )
 def test_fit_then_eval_matches_the_library(tmp_path, saved_dataset, method, label, params):
@@ -54,11 +54,19 @@ def test_fit_then_eval_matches_the_library(tmp_path, saved_dataset, method, labe
         assert info["params"]["sigma"] in (1.5, 3.0, 4.5, 6.0, 10.0)
     else:
         assert info["params"]["M"] in (1, 2, 3) and info["params"]["reg"] in (1e-3, 0.1, 1.0)
-    probs, meta = read_model(out, ds.world)
+        assert info["params"]["gating"] == "softmax"
+    probs, meta = read_model(str(out), ds.world)  # a str path, as load_dataset takes
     assert meta["method"] == label and meta["params"] == info["params"]
     lib, est = fit_dataset(load_dataset(d), method, seed=3)
     np.testing.assert_allclose(probs, lib, rtol=1e-12, atol=1e-15)
     assert est.chosen_params() == info["params"]
+    assert info["n"] == ds.n
+    if label.startswith("Comp") and label != "Comp(1)":  # EM: its status, as JSON
+        assert info["converged"] is est.converged_ is True
+        assert info["n_iter"] == est.n_iter_ >= 1
+        assert info["lower_bound"] == pytest.approx(est.lower_bound_, rel=1e-12)
+    else:
+        assert info["converged"] is info["n_iter"] is info["lower_bound"] is None
     ev = json.loads(ok("eval", d, "--model", out, "--json").stdout)
     w = ds.world
     assert ev["method"] == label and ev["params"] == info["params"]
@@ -72,8 +80,9 @@ def test_fit_summary_line_and_seed_reproducibility(tmp_path, saved_dataset):
     a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
     res = ok("fit", d, "--method", "Comp(2)", "--seed", "5", "--out", a)
     line = res.stdout.strip()
-    assert line.startswith("Comp(2) ") and f"fitted on {ds.n} transitions" in line
-    assert str(a) in line
+    assert line.startswith('Comp(2) {"M": 2, "reg": 0.001, "gating": "softmax"} fitted on ')
+    assert f"fitted on {ds.n} transitions" in line and "EM converged in " in line
+    assert str(a) in line and "\n" not in line
     ok("fit", d, "--method", "Comp(2)", "--seed", "5", "--out", b)
     np.testing.assert_array_equal(read_model(a, ds.world)[0], read_model(b, ds.world)[0])
 
@@ -82,7 +91,7 @@ def test_fit_discrete_observations(tmp_path):
     d = tmp_path / "disc"
     ok("data", "--out", d, "--obs-kind", "discrete", "-n", "150", "--seed", "2")
     info, _ = fit_json(d, "Comp(2)", tmp_path / "m.parquet", seed=2)
-    assert info["params"] == {"M": 2, "reg": 1e-3}
+    assert info["params"] == {"M": 2, "reg": 1e-3, "gating": "naive-bayes"}
     ds = load_dataset(d)
     probs, _ = read_model(tmp_path / "m.parquet", ds.world)
     pooled, _ = fit_dataset(ds, "Comp(1)")
@@ -230,6 +239,6 @@ def test_zero_reg_is_accepted_and_fits(tmp_path, saved_dataset):
     """'Comp(M=2, reg=0)' parses (reg >= 0), so fitting it must work, not crash in Newton."""
     ds, d = saved_dataset
     info, _ = fit_json(d, "Comp(M=2, reg=0)", tmp_path / "m.parquet")
-    assert info["params"] == {"M": 2, "reg": 0.0}
+    assert info["params"] == {"M": 2, "reg": 0.0, "gating": "softmax"}
     probs, _ = read_model(tmp_path / "m.parquet", ds.world)
     np.testing.assert_allclose(probs.sum(-1), 1.0)

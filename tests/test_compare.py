@@ -76,8 +76,10 @@ def test_compare_rows_and_cli(tmp_path, default_world):
     assert rows[0]["kl"] < rows[1]["kl"] and rows[0]["params"] == {"sigma": 2.5}
     out = json.loads(ok("compare", d, "-m", "Sim(fixed)", "-m", "Single task", "--json").stdout)
     assert [r["kl"] for r in out["methods"]] == pytest.approx([r["kl"] for r in rows])
-    text = ok("compare", d, "-m", "Comp(1)", "-m", "Sim(CV)").stdout
-    assert "Comp(1)" in text and "CV log-lik" in text
+    text = ok("compare", d, "-m", "Comp(1)", "-m", "Sim(CV)", "-m", "Comp(2)").stdout
+    assert "Comp(1)" in text and "CV log-lik" in text and "gating=" in text
+    comp = json.loads(ok("compare", d, "-m", "Comp(2)", "--json").stdout)["methods"][0]
+    assert comp["params"] == {"M": 2, "reg": 0.001, "gating": "softmax"}  # the gating used
     none = json.loads(ok("compare", d, "-m", "Comp(1)", "--truth", "none", "--json").stdout)
     assert "kl" not in none["methods"][0] and "cv_loglik" in none["methods"][0]
     twice = run("compare", d, "-m", "Comp(1)", "-m", "comp(1)")

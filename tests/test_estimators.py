@@ -204,7 +204,8 @@ def test_batched_cv_equals_fold_by_fold_fits(kind, grid, regs):
     ).fit(ds.X, ds.y)
     np.testing.assert_allclose(cv.transition_table(), refit.transition_table(), atol=1e-12)
     assert cv.lower_bound_ == pytest.approx(refit.lower_bound_, rel=1e-12)
-    assert cv.chosen_params() == cv.best_params_
+    gating = "naive-bayes" if obs.dtype.kind in "iu" else "softmax"
+    assert cv.chosen_params() == {**cv.best_params_, "gating": gating} == refit.chosen_params()
 
 
 def test_cv_ties_go_to_the_simpler_candidate():

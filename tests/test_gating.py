@@ -3,6 +3,8 @@ reduced Hessian, and the gate's log-normaliser against plain log-softmax."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -99,3 +101,69 @@ def test_shorter_step_raises_q_where_the_full_step_would_lower_it():
     for b in range(len(R)):
         options = [gate.alpha[b] + t * (far[b] - gate.alpha[b]) for t in (0.5, 0.25, 0.125)]
         assert any(np.allclose(got[0][b], x) for x in [*options, bound[b]])
+
+
+# --- the gating parameter of Comp(M) and Comp(CV) ---------------------------------------------
+def _gating_fit(obs, gating, cls=None, **kw):
+    from orl_cli.datasets import sample_dataset
+    from orl_cli.estimators import ComponentModel
+    from orl_cli.worlds import load_world
+
+    ds = sample_dataset(load_world(), 200, 4, obs_kind="discrete")
+    cls = cls or ComponentModel
+    est = cls(obs(ds.observations), gating=gating, n_init=3, random_state=0, **kw)
+    return est.fit(ds.X, ds.y)
+
+
+def test_auto_gating_is_the_dtype_rule_exactly():
+    """'auto' is Naive Bayes for an integer array, softmax for a float one; the explicit
+    names (and the old spelling naive_bayes) give the very same fit."""
+    as_int, as_float = (lambda o: o), (lambda o: o.astype(float))
+    nb = _gating_fit(as_int, "auto")
+    assert nb.gating_ == "naive-bayes" and nb.chosen_params()["gating"] == "naive-bayes"
+    for name in ("naive-bayes", "naive_bayes"):
+        twin = _gating_fit(as_int, name)
+        np.testing.assert_array_equal(twin.transition_table(), nb.transition_table())
+    soft = _gating_fit(as_float, "auto")
+    assert soft.gating_ == "softmax"
+    np.testing.assert_array_equal(
+        _gating_fit(as_float, "softmax").transition_table(), soft.transition_table()
+    )
+    assert np.abs(soft.transition_table() - nb.transition_table()).max() > 1e-3
+
+
+def test_one_float_column_no_longer_decides_the_gating_silently():
+    """Integer features with one column stored as float: 'auto' goes to softmax (the dtype
+    rule, documented), and gating='naive-bayes' fits exactly the all-integer model."""
+
+    def mixed(o):
+        return np.column_stack([o[:, :1].astype(float), o[:, 1:]])
+
+    nb = _gating_fit(lambda o: o, "naive-bayes")
+    assert _gating_fit(mixed, "auto").gating_ == "softmax"
+    explicit = _gating_fit(mixed, "naive-bayes")
+    assert explicit.gating_ == "naive-bayes"
+    np.testing.assert_array_equal(explicit.transition_table(), nb.transition_table())
+
+
+def test_comp_cv_reports_its_gating():
+    from orl_cli.estimators import ComponentCV
+
+    cv = _gating_fit(lambda o: o, "auto", cls=ComponentCV, n_components_grid=(1, 2))
+    assert cv.gating_ == "naive-bayes"
+    assert cv.chosen_params() == {**cv.best_params_, "gating": "naive-bayes"}
+
+
+@pytest.mark.parametrize(
+    "obs, gating, message",
+    [
+        (lambda o: o, "logistic", "unknown gating 'logistic': use auto, softmax, naive-bayes"),
+        (lambda o: o + 0.5, "naive-bayes", "gating='softmax'"),
+        (lambda o: o - 1, "naive-bayes", "non-negative integer-coded"),
+    ],
+)
+def test_bad_gating_is_a_one_line_error(obs, gating, message):
+    from orl_cli.errors import OrlError
+
+    with pytest.raises(OrlError, match=re.escape(message)):
+        _gating_fit(obs, gating)

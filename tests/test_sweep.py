@@ -85,6 +85,8 @@ def test_sweep_writes_one_row_per_task_and_method(spec_file, tmp_path):
     assert (df.kl > 0).all() and df.value.notna().all()
     assert (df.value <= df.optimal_value + 1e-9).all()
     assert (df.spec_fingerprint == spec.fingerprint).all()
+    comp = df[df.method == "Comp(2)"].params.map(json.loads)
+    assert (comp == {"M": 2, "reg": 0.001, "gating": "softmax"}).all()  # the gating used
     # the 2-D and 3-D runs of a seed share their transitions: the observation-free methods agree
     single = df[df.method == "Single task"].pivot_table(
         index=["n", "run"], columns="obs_dim", values="kl"

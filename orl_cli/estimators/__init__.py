@@ -23,6 +23,7 @@ __all__ = [
     "SingleTask",
     "TransitionEstimator",
     "fit_dataset",
+    "fit_summary",
     "parse_method",
 ]
 
@@ -40,3 +41,14 @@ def fit_dataset(dataset, method: str | Method, seed=None):
     est.fit(dataset.X, dataset.y)
     probs = est.predict_proba(dataset.pair_tasks())
     return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES), est
+
+
+def fit_summary(est) -> dict:
+    """JSON-ready EM status of a fitted estimator: ``converged``, ``n_iter`` and
+    ``lower_bound`` (the penalised log-likelihood EM climbs); None for the closed-form ones."""
+    keys = {"converged": ("converged_", bool), "n_iter": ("n_iter_", int)}
+    keys["lower_bound"] = ("lower_bound_", float)
+    return {
+        k: (None if getattr(est, attr, None) is None else cast(getattr(est, attr)))
+        for k, (attr, cast) in keys.items()
+    }

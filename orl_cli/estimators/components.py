@@ -40,11 +40,13 @@ from .base import (
     with_own_rows,
 )
 from .gating import (
+    check_gating,
     gating_class,
     log_softmax,
     mm,
     params,
     put,
+    resolve_gating,
     set_params,
     sum_log,
     where_active,
@@ -377,6 +379,7 @@ def check_em_params(est):
     check_positive(est.n_init, "n_init", integer=True)
     check_positive(est.max_iter, "max_iter", integer=True)
     check_positive(est.tol, "tol", strict=False)
+    check_gating(est.gating)
     if est.predictive not in PREDICTIVES:
         raise OrlError(f"unknown predictive {est.predictive!r}: use prior or posterior")
 
@@ -407,13 +410,17 @@ class ComponentModel(TransitionEstimator):
     Parameters
     ----------
     observations : (n_regions, dim) array
-        phi(u) of every observed region; integer arrays select Naive Bayes gating under 'auto'.
+        phi(u) of every observed region.
     n_components : int, default 2
         M, the number of components.
     reg : float, default 1e-3
         L2 penalty of the softmax gating (intercepts unpenalised), or the pseudo-count of the
         Naive Bayes tables.
-    gating : {'auto', 'softmax', 'naive_bayes'}
+    gating : {'auto', 'softmax', 'naive-bayes'}, default 'auto'
+        P(m | phi(u)): softmax (multinomial logistic regression, eq. 7) or Naive Bayes over
+        integer-coded observations (eq. 6); 'auto' picks Naive Bayes when the observations
+        array has an integer dtype and softmax otherwise, so one float column among integer
+        features means softmax: set it explicitly when that matters.
     predictive : {'prior', 'posterior'}
         'prior' is eq. 4, sum_m beta_m P(m | phi(u)); 'posterior' also conditions on the
         region's own data, P(m | phi(u), D_u) (an extension, reported as its own method).
@@ -432,6 +439,7 @@ class ComponentModel(TransitionEstimator):
     ----------
     beta_ : (M, 4, 9) component models.  gate_ : (n_regions, M) prior gating.
     posterior_ : (n_regions, M) P(m | phi(u), D_u).
+    gating_ : 'softmax' or 'naive-bayes', the gating used.
     converged_, n_iter_, lower_bound_ : of the best restart.
     em_solution_ : EMInit, the best restart's parameters (the start of a warm refit).
     """
@@ -476,6 +484,7 @@ class ComponentModel(TransitionEstimator):
         U = len(obs)
         if U == 0:
             raise OrlError("Comp(M) needs observations of at least one region")
+        self.gating_ = resolve_gating(self.gating, obs)
         if init is None and self.warm_start:
             init = usable_init(getattr(self, "em_solution_", None), 1, 1, self, obs)
         res = em_fit(
@@ -499,7 +508,7 @@ class ComponentModel(TransitionEstimator):
         return single_task_rows(table, counts, U, self.smoothing)
 
     def chosen_params(self):
-        return {"M": int(self.n_components), "reg": float(self.reg)}
+        return {"M": int(self.n_components), "reg": float(self.reg), "gating": self.gating_}
 
     def shared_counts(self):
         self._check_fitted()

@@ -152,7 +152,8 @@ class ComponentCV(_CrossValidated):
     (one EM run each instead of ``n_init`` restarts), and the refit of the chosen candidate
     from its previous refit (or, when the choice changed, from its fit on the first fold).
     Attributes ``converged_``, ``n_iter_``, ``lower_bound_``, ``beta_``, ``gate_``,
-    ``posterior_`` are those of the chosen fit; ``cv_solutions_`` maps M to the folds' and
+    ``posterior_`` are those of the chosen fit; ``gating_`` is the gating used ('softmax' or
+    'naive-bayes', ``gating='auto'`` resolved); ``cv_solutions_`` maps M to the folds' and
     grid points' solutions (an ``EMInit``).
     """
 
@@ -254,10 +255,13 @@ class ComponentCV(_CrossValidated):
         init = self._refit_init(obs, best) if self.warm_start else None
         table = one._estimate(counts, obs, init=init)
         self.converged_, self.n_iter_ = one.converged_, one.n_iter_
-        self.lower_bound_ = one.lower_bound_
+        self.lower_bound_, self.gating_ = one.lower_bound_, one.gating_
         self.beta_, self.gate_, self.posterior_ = one.beta_, one.gate_, one.posterior_
         self.em_solution_, self.em_solution_params_ = one.em_solution_, dict(best)
         return table
+
+    def chosen_params(self):
+        return {**self.best_params_, "gating": self.gating_}
 
     def shared_counts(self):
         self._check_fitted()

@@ -288,9 +288,7 @@ class NaiveBayesGating:
     batch_fields = ("w", "reg", *param_fields)
 
     def __init__(self, obs, regs, has_data, fold, n_components):
-        obs = np.asarray(obs)
-        if obs.dtype.kind not in "iub" or (obs.size and obs.min() < 0):
-            raise OrlError("Naive Bayes gating needs non-negative integer-coded observations")
+        obs = integer_levels(obs)
         self.reg = np.asarray(regs, dtype=float)
         if (self.reg <= 0).any():
             raise OrlError("Naive Bayes gating needs reg > 0 (its pseudo-count)")
@@ -308,7 +306,7 @@ class NaiveBayesGating:
         return take(self, idx)
 
     def _onehot(self, obs):
-        obs = np.asarray(obs)
+        obs = integer_levels(obs)
         if (obs >= self.levels).any():
             raise OrlError("observations hold a level the Naive Bayes gating never saw")
         out = np.zeros((len(obs), self.K * self.V))
@@ -366,6 +364,20 @@ class NaiveBayesGating:
         self.log_alpha = np.where(m, theta[1], self.log_alpha)
 
 
+def integer_levels(obs) -> np.ndarray:
+    """Observations as integer levels for Naive Bayes: integer arrays, or float arrays of
+    whole numbers (a float column among integer ones in a hand-made file)."""
+    obs = np.asarray(obs)
+    if obs.dtype.kind == "f" and np.array_equal(obs, np.round(obs)):
+        obs = obs.astype(np.int64)
+    if obs.dtype.kind not in "iub" or (obs.size and obs.min() < 0):
+        raise OrlError(
+            "Naive Bayes gating needs non-negative integer-coded observations (whole numbers "
+            "0, 1, 2, ...): code them as integers, or use gating='softmax'"
+        )
+    return obs
+
+
 def take(gate, idx):
     """A shallow copy of a batched gating holding only problems ``idx``."""
     sub = copy.copy(gate)
@@ -396,11 +408,28 @@ def put(gate, idx, sub):
             getattr(gate, name)[idx] = value
 
 
+GATINGS = ("auto", "softmax", "naive-bayes")
+_ALIASES = {"naive_bayes": "naive-bayes"}  # the name used before the parameter was public
+
+
+def check_gating(kind) -> str:
+    """The canonical name of a gating parameter value, or an OrlError listing them."""
+    name = _ALIASES.get(kind, kind) if isinstance(kind, str) else kind
+    if name not in GATINGS:
+        raise OrlError(f"unknown gating {kind!r}: use {', '.join(GATINGS)}")
+    return name
+
+
+def resolve_gating(kind: str, obs: np.ndarray) -> str:
+    """'softmax' or 'naive-bayes': 'auto' is Naive Bayes for integer-typed observations
+    (eq. 6) and softmax otherwise (eq. 7), decided by the array's dtype alone."""
+    name = check_gating(kind)
+    if name == "auto":
+        return "naive-bayes" if np.asarray(obs).dtype.kind in "iub" else "softmax"
+    return name
+
+
 def gating_class(kind: str, obs: np.ndarray):
-    """Resolve 'auto' (Naive Bayes for integer observations, softmax otherwise)."""
-    if kind == "auto":
-        kind = "naive_bayes" if np.asarray(obs).dtype.kind in "iub" else "softmax"
-    classes = {"softmax": SoftmaxGating, "naive_bayes": NaiveBayesGating}
-    if kind not in classes:
-        raise OrlError(f"unknown gating {kind!r}: use auto, softmax or naive_bayes")
-    return classes[kind]
+    """The gating class of a parameter value ('auto' resolved for ``obs``)."""
+    name = resolve_gating(kind, obs)
+    return SoftmaxGating if name == "softmax" else NaiveBayesGating
