@@ -9,6 +9,7 @@ import functools
 import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import typer
@@ -46,13 +47,21 @@ CELL_STYLE = {
 }
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Library warnings as one ``warning: ...`` line on stderr (no source line)."""
+    err.print(f"[yellow]warning:[/yellow] {escape(str(message))}", highlight=False, soft_wrap=True)
+
+
 def user_errors(fn):
-    """Turn library errors into a one-line message and exit status 2 (no traceback)."""
+    """Turn library errors into a one-line message and exit status 2 (no traceback), and
+    library warnings into one-line ``warning:`` messages."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = _show_warning
+                return fn(*args, **kwargs)
         except OrlError as exc:
             err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
@@ -363,7 +372,6 @@ def fit(
     Example: orl fit runs/d1 --method "Comp(CV)" --seed 0 --out runs/d1/comp_cv.parquet
     """
     import time
-    import warnings
 
     from .datasets import load_dataset
     from .estimators import fit_dataset, fit_summary, parse_method

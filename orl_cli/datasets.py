@@ -11,7 +11,9 @@ import contextlib
 import functools
 import json
 import os
+import re
 import tempfile
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -28,6 +30,7 @@ from .worlds import N_ACTIONS, World, world_from_dict
 SCHEMA_VERSION = 1
 META_VERSION = b"orl.schema_version"
 META_KIND = b"orl.kind"
+PANDAS_INDEX = re.compile(r"__index_level_\d+__")
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,6 +269,12 @@ def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -
     if name not in table.column_names:
         raise OrlError(f"{path}: missing column {name!r} (have {', '.join(table.column_names)})")
     col = table.column(name)
+    if pa.types.is_floating(col.type):  # what pandas makes of an integer column with a None
+        raise OrlError(
+            f"{path}: column {name!r} must hold integers, found {col.type} (pandas turns an "
+            f"integer column with None into floats): write df[{name!r}] = "
+            f"df[{name!r}].astype('Int64'), which keeps None as a missing value"
+        )
     if not (pa.types.is_integer(col.type) or pa.types.is_null(col.type)):
         raise OrlError(f"{path}: column {name!r} must hold integers, found {col.type}")
     if col.null_count and not nullable:
@@ -321,10 +330,24 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     return r
 
 
+def _feature_columns(t: pa.Table, path: Path) -> list[str]:
+    """Every column but 'region' and a pandas index that ``to_parquet`` wrote as a column
+    (``__index_level_0__``: row labels, not an observation; dropped with a warning)."""
+    index = [c for c in t.column_names if PANDAS_INDEX.fullmatch(c)]
+    if index:
+        warnings.warn(
+            f"{path}: ignored column {index[0]!r}, a pandas index written as a column (not an "
+            "observation feature): write the file with to_parquet(..., index=False)",
+            UserWarning,
+            stacklevel=3,
+        )
+    return [c for c in t.column_names if c != "region" and c not in index]
+
+
 def _load_observations(path: Path) -> np.ndarray:
     t = read_parquet(path)
     region = int_column(t, "region", path)
-    cols = [c for c in t.column_names if c != "region"]
+    cols = _feature_columns(t, path)
     if not cols:
         raise OrlError(f"{path}: no observation columns besides 'region'")
     if sorted(region.tolist()) != list(range(len(region))):

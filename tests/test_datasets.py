@@ -668,3 +668,45 @@ def test_malformed_model_file(tmp_path, small_world, default_world, case):
     with pytest.raises(OrlError, match=pattern) as info:
         read_model(path, w)
     assert str(info.value).startswith(str(path))
+
+
+# --- datasets written by hand with pandas -------------------------------------------------------
+def test_none_in_a_pandas_region_column_is_refused_with_the_fix(tmp_path, small_world):
+    """pandas stores an int column holding None as float: refused, naming astype('Int64');
+    written that way, the None is a pair in no region."""
+    d = save_dataset(sample_dataset(small_world, 40, 0), tmp_path / "d")
+    regions = pd.read_parquet(d / "regions.parquet")
+    regions["region"] = regions["region"].astype(object)
+    regions.loc[0, "region"] = None
+    regions["region"] = pd.to_numeric(regions["region"])  # float64 with NaN, as pandas makes it
+    regions.to_parquet(d / "regions.parquet", index=False)
+    with pytest.raises(OrlError, match=r"found double .*astype\('Int64'\)"):
+        load_dataset(d)
+    regions["region"] = regions["region"].astype("Int64")
+    regions.to_parquet(d / "regions.parquet", index=False)
+    ds = load_dataset(d)
+    assert ds.regions.region[0, 0] == -1 and (ds.regions.region.ravel()[1:] >= 0).all()
+    assert ds.regions.n_tasks == ds.regions.n_regions + 1
+
+
+def test_a_pandas_index_column_is_not_read_as_a_feature(tmp_path, small_world):
+    ds = sample_dataset(small_world, 40, 0)
+    d = save_dataset(ds, tmp_path / "d")
+    obs = pd.read_parquet(d / "observations.parquet")
+    obs = obs.sample(frac=1.0, random_state=0)  # shuffled: pandas writes its index as a column
+    obs.to_parquet(d / "observations.parquet")
+    assert "__index_level_0__" in pq.read_schema(d / "observations.parquet").names
+    with pytest.warns(UserWarning, match="__index_level_0__.*index=False"):
+        back = load_dataset(d)
+    np.testing.assert_array_equal(back.observations, ds.observations)
+
+
+def test_cli_prints_dataset_warnings_on_one_line(tmp_path, small_world):
+    from conftest import ok
+
+    d = save_dataset(sample_dataset(small_world, 40, 0), tmp_path / "d")
+    obs = pd.read_parquet(d / "observations.parquet")
+    obs.sample(frac=1.0, random_state=0).to_parquet(d / "observations.parquet")
+    res = ok("fit", d, "-m", "Sim(fixed)", "--out", tmp_path / "m.parquet")
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning: ") and "index=False" in lines[0]
