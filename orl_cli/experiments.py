@@ -372,6 +372,7 @@ def _read_toml(spec: str | Path) -> tuple[Path, dict]:
         raise OrlError(f"{path}: cannot read ({exc.__class__.__name__})") from None
 
 
+CV_KEYS = {"n_folds", "folds", "cv_folds", "sigmas", "regs", "n_components_grid", "grid"}
 VARY_KEYS = {"obs_std": "std", "fail_slippery": "fs", "fail_normal": "fn", "gamma": "gamma"}
 
 
@@ -416,6 +417,12 @@ def load_spec(spec: str | Path) -> Spec:
 
 def _spec(raw: dict, path: Path) -> Spec:
     unknown = sorted(set(raw) - set(REQUIRED) - set(OPTIONAL))
+    if unknown and set(unknown) & CV_KEYS:
+        raise OrlError(
+            f"{path}: unknown key(s) {', '.join(unknown)}: CV folds and grids are set in the "
+            'method\'s label, e.g. methods = ["Comp(CV, folds=3, M=1..4, reg=[0.01, 1])", '
+            '"Sim(CV, sigma=[1, 2, 4])"]'
+        )
     if unknown:
         valid = ", ".join((*REQUIRED, *OPTIONAL))
         raise OrlError(f"{path}: unknown key(s) {', '.join(unknown)}; valid keys: {valid}")

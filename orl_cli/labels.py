@@ -6,6 +6,7 @@ Kept apart from the estimators, which import scikit-learn (about 1.5 s), so that
 
 VALID_FORMS = (
     "Single task, Comp(1), Comp(2), Comp(3), Comp(CV), Comp(M=2, reg=0.1), "
-    "Sim(fixed), Sim(CV), Sim(sigma=3), Comp-post(2), Comp-post(CV)"
+    "Comp(M=2, gating=naive-bayes), Comp(CV, folds=3, M=1..4, reg=[0.01, 1]), "
+    "Sim(fixed), Sim(CV), Sim(sigma=3), Sim(CV, sigma=[1, 2, 4]), Comp-post(2), Comp-post(CV)"
 )
 PAPER_ORDER = ("Comp(1)", "Comp(2)", "Comp(3)", "Comp(CV)", "Sim(fixed)", "Sim(CV)", "Single task")

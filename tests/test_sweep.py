@@ -260,6 +260,8 @@ def test_unwritable_results_directory(spec_file, tmp_path):
         (('"Comp(2)"]', '"Comp(0)"]'), "M = 0"),
         (('"Comp(2)"]', '"Bogus"]'), "unknown method"),
         (("base_seed = 7", "base_seed = 7\ncolour = 1"), "unknown key"),
+        (("base_seed = 7", "base_seed = 7\nn_folds = 3"), "set in the method's label, e.g."),
+        (('"Comp(2)"]', '"Comp(CV, folds=1)"]'), "folds = 1 must be"),
         (("base_seed = 7", ""), "missing key"),
         (('metrics = ["kl", "value"]', 'metrics = ["accuracy"]'), "'metrics'"),
         (("runs = 3", "runs = 3\nobs_kind = 'photo'"), "'obs_kind'"),

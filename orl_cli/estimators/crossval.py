@@ -40,6 +40,11 @@ from .components import (
 from .similarity import Similarity, kernel_counts
 
 TIE_RTOL = 1e-9
+# DESIGN.md's CV: 5 folds; Sim(CV) sigma grid; Comp(CV) M and reg grids
+N_FOLDS = 5
+SIGMA_GRID = (1.5, 3.0, 4.5, 6.0, 10.0)
+M_GRID = (1, 2, 3)
+REG_GRID = (1e-3, 1e-1, 1.0)
 
 
 def fold_indices(n: int, n_folds: int, seed):
@@ -104,8 +109,8 @@ class SimilarityCV(_CrossValidated):
     def __init__(
         self,
         observations=None,
-        sigmas=(1.5, 3.0, 4.5, 6.0, 10.0),
-        n_folds=5,
+        sigmas=SIGMA_GRID,
+        n_folds=N_FOLDS,
         smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
@@ -160,9 +165,9 @@ class ComponentCV(_CrossValidated):
     def __init__(
         self,
         observations=None,
-        n_components_grid=(1, 2, 3),
-        regs=(1e-3, 1e-1, 1.0),
-        n_folds=5,
+        n_components_grid=M_GRID,
+        regs=REG_GRID,
+        n_folds=N_FOLDS,
         gating="auto",
         predictive="prior",
         n_init=N_INIT,
