@@ -81,13 +81,13 @@ class TransitionEstimator(BaseEstimator):
     def __sklearn_is_fitted__(self) -> bool:
         return hasattr(self, "table_")
 
-    def __repr__(self, N_CHAR_MAX=700):
-        """scikit-learn's repr, with the observations array as its shape and dtype."""
+    def __repr__(self, **kwargs):
+        """The changed parameters, with the observations array as its shape and dtype."""
         if self.observations is None:
-            return super().__repr__(N_CHAR_MAX)
+            return super().__repr__(**kwargs)
         shown = copy.copy(self)
         shown.observations = ArraySummary(self.observations)
-        return BaseEstimator.__repr__(shown, N_CHAR_MAX)
+        return super(TransitionEstimator, shown).__repr__(**kwargs)
 
     def _n_tasks(self, X, obs) -> int:
         n = max(len(obs), int(self.n_tasks or 0))
