@@ -305,19 +305,29 @@ def data(
     epsilon: float = typer.Option(
         0.1, help="epsilon-greedy: probability of a random action instead of the optimal one."
     ),
+    regions: str | None = typer.Option(
+        None,
+        "--regions",
+        help="Observed regions: state (one per state, the default), pair (one per "
+        "state-action pair), block:K (KxK blocks of cells), with none:F for a fraction F of "
+        "the pairs in no region, e.g. block:3,none:0.2.",
+    ),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
     (the paper's), or in episodes from S (--collect random-walk or epsilon-greedy).
 
     Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
     (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
-    the Gymnasium environment itself, put in each drawn pair's state.
+    the Gymnasium environment itself, put in each drawn pair's state. --regions groups the
+    pairs into observed regions other than one per state (paper section 3.2).
 
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
     """
     from .collect import collector
     from .datasets import sample_dataset, save_dataset
+    from .regions import RegionLayout
 
+    grouping = RegionLayout.parse(regions) if regions is not None else None
     if n < 0:
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
     gather = collector(collect, epsilon)
@@ -330,7 +340,7 @@ def data(
 
         kwargs = _gym_kwargs(map_name, slippery)
         g = 0.99 if gamma is None else gamma
-        ds = gym_dataset(from_gym, n, seed, obs_dim, obs_kind, gamma=g, **kwargs)
+        ds = gym_dataset(from_gym, n, seed, obs_dim, obs_kind, gamma=g, regions=grouping, **kwargs)
     else:
         if map_name is not None or slippery is not None:
             raise OrlError("--map-name and --slippery go with --from-gym")
@@ -342,14 +352,16 @@ def data(
             seed,
             obs_dim=obs_dim,
             obs_kind=obs_kind,
+            regions=grouping,
             classes=classes,
             transitions=gather,
         )
     save_dataset(ds, out_dir)
     how = "" if collect == "uniform" else f" by {collect}"
+    free = int((ds.regions.region < 0).sum())
     err.print(
         f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
-        f"({obs_dim}-D {obs_kind}) to {out_dir}"
+        f"({obs_dim}-D {obs_kind}){f', {free} pairs in no region' if free else ''} to {out_dir}"
     )
 
 
@@ -415,8 +427,7 @@ def _em_status(info: dict) -> str:
 def _params_text(params: dict) -> str:
     """``M=2, reg=0.001, gating=softmax``: numbers as %g, other values as they are."""
     return ", ".join(
-        f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}"
-        for k, v in sorted(params.items())
+        f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}" for k, v in params.items()
     )
 
 

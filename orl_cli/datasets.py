@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from .errors import OrlError
 from .observations import GaussianClasses, sample_observations
-from .regions import RegionMap
+from .regions import RegionLayout, RegionMap
 from .worlds import N_ACTIONS, World, world_from_dict
 
 SCHEMA_VERSION = 1
@@ -121,25 +121,36 @@ def draw_observations(
     )
 
 
+def region_map(world: World, regions, ss: np.random.SeedSequence) -> RegionMap:
+    """A RegionMap as given, a RegionLayout's map (its pairs in no region drawn from the
+    stream spawned after the observations' and transitions', which it leaves as they were),
+    or the default one region per state."""
+    if isinstance(regions, RegionLayout):
+        return regions.region_map(world, ss.spawn(1)[0])
+    return regions if regions is not None else RegionMap.per_state(world)
+
+
 def sample_dataset(
     world: World,
     n: int,
     seed: int | np.random.SeedSequence,
     obs_dim: int = 2,
     obs_kind: str = "gaussian",
-    regions: RegionMap | None = None,
+    regions: RegionMap | RegionLayout | None = None,
     classes: GaussianClasses | None = None,
     transitions=sample_transitions,
 ) -> Dataset:
     """Draw observations and n transitions; independent streams, so N does not move phi.
 
-    ``classes``: the Gaussian observation classes of the paper's world (default: its own).
-    ``transitions(world, n, rng)`` gathers the transitions: uniformly over learnable pairs by
-    default (the paper's); ``collect.collector(policy)`` gives the episodic policies.
+    ``regions``: a region map, or a layout drawn from a third stream of ``seed`` (default:
+    one region per state). ``classes``: the Gaussian observation classes of the paper's world
+    (default: its own). ``transitions(world, n, rng)`` gathers the transitions: uniformly
+    over learnable pairs by default (the paper's); ``collect.collector(policy)`` gives the
+    episodic policies.
     """
-    regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
+    regions = region_map(world, regions, ss)
     rng = np.random.default_rng(obs_seed)
     obs = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
     s, a, s2 = transitions(world, n, np.random.default_rng(trans_seed))

@@ -26,6 +26,7 @@ from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
 from .observations import OBS_KINDS, GaussianClasses
+from .regions import RegionLayout
 from .resources import data_path
 from .worlds import DEFAULT_LAYOUT, World, load_world, random_layout
 
@@ -51,6 +52,7 @@ OPTIONAL = {
     "variant": "",
     "collect": "uniform",
     "collect_epsilon": 0.1,
+    "regions": "",
 }
 
 
@@ -137,6 +139,12 @@ class Spec(WorldKeys):
     variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
     collect: str = "uniform"
     collect_epsilon: float = 0.1
+    regions: str = ""  # a RegionLayout label ("block:3,none:0.2"); "" is one per state
+
+    @property
+    def region_layout(self) -> RegionLayout | None:
+        """The spec's region layout (None: one region per state, as always drawn)."""
+        return RegionLayout.parse(self.regions) if self.regions else None
 
     def world(self) -> World:
         if self.dataset:
@@ -155,7 +163,7 @@ class Spec(WorldKeys):
         gather = collector(self.collect, self.collect_epsilon)
         ds = sample_dataset(
             world, n, ss, obs_dim=obs_dim, obs_kind=self.obs_kind, classes=self.classes,
-            transitions=gather,
+            transitions=gather, regions=self.region_layout,
         )  # fmt: skip
         return ds, world.true_outcome_probs
 
@@ -196,6 +204,8 @@ class Spec(WorldKeys):
         content["fail_normal"] = world.fail_normal
         if content["collect"] == "uniform":  # the paper's collection: fingerprints as before
             del content["collect"], content["collect_epsilon"]
+        if not self.regions:  # one region per state, as before the key: fingerprints stay
+            del content["regions"]
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -318,6 +328,17 @@ def _compare_with(v, path: Path) -> str:
     return v
 
 
+def _regions(v, path: Path) -> str:
+    """The canonical label of a 'regions' value; "" for one region per state."""
+    if v == "":
+        return ""
+    try:
+        layout = RegionLayout.parse(_str(v, "regions", path))
+    except OrlError as exc:
+        raise OrlError(f"{path}: 'regions': {exc}") from None
+    return "" if layout.is_default else layout.label
+
+
 def _optional_number(v, key: str, path: Path) -> float | None:
     return None if v is None else _number(v, key, path)
 
@@ -344,10 +365,11 @@ def _dataset_keys(raw: dict, path: Path) -> dict:
     d = raw["dataset"]
     if not isinstance(d, str) or not d:
         raise OrlError(f"{path}: 'dataset' must be the path of a dataset directory")
-    clash = [k for k in ("world", "layout", "random_size", "obs_kind", "collect") if k in raw]
+    own = ("world", "layout", "random_size", "obs_kind", "collect", "regions")
+    clash = [k for k in own if k in raw]
     if clash:
         raise OrlError(
-            f"{path}: 'dataset' brings its own world and observations: drop {clash[0]!r}"
+            f"{path}: 'dataset' brings its own world, observations and regions: drop {clash[0]!r}"
         )
     beside = path.parent / d
     directory = beside if beside.is_dir() else Path(d)
@@ -462,6 +484,7 @@ def _spec(raw: dict, path: Path) -> Spec:
         metrics=tuple(metrics),
         collect=_str(d["collect"], "collect", path),
         collect_epsilon=_number(d["collect_epsilon"], "collect_epsilon", path),
+        regions=_regions(d["regions"], path),
     )
     try:
         check_collect(spec.collect, spec.collect_epsilon)

@@ -171,17 +171,19 @@ def gym_dataset(
     obs_dim: int = 2,
     obs_kind: str = "gaussian",
     gamma: float = 0.99,
+    regions=None,
     **kwargs,
 ):
     """A dataset collected from a Gymnasium environment: its imported world, n transitions
     with their rewards from the environment itself, and the regions' observations (seeded:
-    observations and transitions from independent streams, as ``sample_dataset``)."""
-    from .datasets import Dataset, draw_observations
-    from .regions import RegionMap
+    observations and transitions from independent streams, as ``sample_dataset``, which
+    ``regions`` takes as well)."""
+    from .datasets import Dataset, draw_observations, region_map
 
     world = world_from_gym(env_id, gamma=gamma, **kwargs)
-    regions = RegionMap.per_state(world)
-    obs_seed, trans_seed = np.random.SeedSequence(seed).spawn(2)
+    ss = np.random.SeedSequence(seed)
+    obs_seed, trans_seed = ss.spawn(2)
+    regions = region_map(world, regions, ss)
     obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
     s, a, s2, r = collect(world, n, trans_seed)
     return Dataset(world, s, a, s2, obs, regions, r)
