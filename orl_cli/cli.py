@@ -19,7 +19,7 @@ from rich.text import Text
 
 from . import __version__
 from .errors import OrlError
-from .labels import VALID_FORMS
+from .labels import VALID_FORMS, params_text
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -306,11 +306,7 @@ def data(
         0.1, help="epsilon-greedy: probability of a random action instead of the optimal one."
     ),
     regions: str | None = typer.Option(
-        None,
-        "--regions",
-        help="Observed regions: state (one per state, the default), pair (one per "
-        "state-action pair), block:K (KxK blocks of cells), with none:F for a fraction F of "
-        "the pairs in no region, e.g. block:3,none:0.2.",
+        None, help="Regions: state (default), pair, block:K, ,none:F (e.g. block:3,none:0.2)."
     ),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
@@ -386,7 +382,7 @@ def fit(
     import time
 
     from .datasets import load_dataset
-    from .estimators import fit_dataset, fit_summary, parse_method
+    from .estimators import fit_dataset, fit_line, fit_summary, parse_method
     from .modelfile import write_model
 
     if len(methods) > 1:
@@ -410,25 +406,7 @@ def fit(
     if as_json:
         print(json.dumps(info, indent=2))
         return
-    em = "" if info["n_iter"] is None else f", {_em_status(info)}"
-    out.print(
-        f"{m.label} {json.dumps(params)} fitted on {ds.n} transitions in {seconds:.3f} s{em} "
-        f"-> {out_file}",
-        highlight=False,
-        soft_wrap=True,
-    )
-
-
-def _em_status(info: dict) -> str:
-    state = "converged" if info["converged"] else "did not converge"
-    return f"EM {state} in {info['n_iter']} iterations (lower bound {info['lower_bound']:.4f})"
-
-
-def _params_text(params: dict) -> str:
-    """``M=2, reg=0.001, gating=softmax``: numbers as %g, other values as they are."""
-    return ", ".join(
-        f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}" for k, v in params.items()
-    )
+    out.print(fit_line(info), highlight=False, soft_wrap=True)
 
 
 def _dataset_and_model(directory: Path, model: str, truth: str | None):
@@ -654,7 +632,7 @@ def compare_cmd(
             f"{r['value']:.4f}" if "value" in r else "-",
             f"{r['cv_loglik']:.4f}",
             f"{r['model_value']:.4f}",
-            Text(_params_text(r["params"])),
+            Text(params_text(r["params"])),
             f"{r['fit_seconds']:.3f}",
         )
     out.print(table)

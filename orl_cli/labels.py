@@ -10,3 +10,10 @@ VALID_FORMS = (
     "Sim(fixed), Sim(CV), Sim(sigma=3), Sim(CV, sigma=[1, 2, 4]), Comp-post(2), Comp-post(CV)"
 )
 PAPER_ORDER = ("Comp(1)", "Comp(2)", "Comp(3)", "Comp(CV)", "Sim(fixed)", "Sim(CV)", "Single task")
+
+
+def params_text(params: dict) -> str:
+    """Chosen parameters as ``M=2, reg=0.001, gating=softmax`` (numbers as %g)."""
+    return ", ".join(
+        f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}" for k, v in params.items()
+    )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from ..errors import OrlError
 from ..labels import PAPER_ORDER
 from ..worlds import N_ACTIONS, N_OUTCOMES
@@ -23,6 +25,7 @@ __all__ = [
     "SingleTask",
     "TransitionEstimator",
     "fit_dataset",
+    "fit_line",
     "fit_summary",
     "parse_method",
 ]
@@ -52,3 +55,16 @@ def fit_summary(est) -> dict:
         k: (None if getattr(est, attr, None) is None else cast(getattr(est, attr)))
         for k, (attr, cast) in keys.items()
     }
+
+
+def fit_line(info: dict) -> str:
+    """``orl fit``'s summary line of its JSON summary ``info``: method, parameters as JSON,
+    data, time, EM status where there is EM, and the model file."""
+    em = ""
+    if info["n_iter"] is not None:
+        state = "converged" if info["converged"] else "did not converge"
+        em = f", EM {state} in {info['n_iter']} iterations (lower bound {info['lower_bound']:.4f})"
+    return (
+        f"{info['method']} {json.dumps(info['params'])} fitted on {info['n']} transitions in "
+        f"{info['fit_seconds']:.3f} s{em} -> {info['out']}"
+    )
