@@ -189,11 +189,12 @@ def save_figure(fig, path: Path) -> Path:
     return _save(fig, path)
 
 
-def observations_figure(world, seed: int = 0):
-    """Figure 2: one seeded draw of the 2-D observations of every region, by class."""
+def observations_figure(world, seed: int = 0, classes=None):
+    """Figure 2: one seeded draw of the 2-D observations of every region, by class
+    (``classes``: the Gaussian classes of a spec, default the world's)."""
     from .datasets import sample_dataset
 
-    ds = sample_dataset(world, 0, seed, obs_dim=2)
+    ds = sample_dataset(world, 0, seed, obs_dim=2, classes=classes)
     cls = ds.regions.region_class(world)
     obs = ds.observations
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -428,8 +429,15 @@ def make_figures(
 
         world = load_world()
     rep = FiguresReport()
-    rep.written.append(_save(world_figure(world), out / f"{NAMES['fig1']}.{fmt}"))
-    rep.written.append(_save(observations_figure(world, seed), out / f"{NAMES['fig2']}.{fmt}"))
+    if store_dir is None or _paper_world_in(store_dir, world):
+        rep.written.append(_save(world_figure(world), out / f"{NAMES['fig1']}.{fmt}"))
+        fig2 = observations_figure(world, seed)
+        rep.written.append(_save(fig2, out / f"{NAMES['fig2']}.{fmt}"))
+    else:
+        rep.notes.append(
+            "Figures 1-2 (the paper's world) skipped: no experiment of the store uses it; "
+            "each experiment's own world is drawn as <experiment>_world"
+        )
     plans = (
         (
             "fig3a",
@@ -465,9 +473,29 @@ def make_figures(
     if store_dir is not None:  # learning and regret curves of online experiments
         from .online_figures import online_figures
         from .store import ResultStore
+        from .store_figures import store_figures
 
+        rep.written += store_figures(ResultStore(store_dir), out, fmt, rep.notes, world)
         rep.written += online_figures(ResultStore(store_dir), out, fmt, rep.notes)
     return rep
+
+
+def _paper_world_in(store_dir, world) -> bool:
+    """Whether an offline experiment of the store uses ``world`` (or it has none)."""
+    from .store import ResultStore
+    from .store_figures import spec_of
+
+    entries = ResultStore(store_dir).manifest().get("experiments", {}).values()
+    specs = [s for s in map(spec_of, entries) if s is not None]
+    if not specs:  # an empty store, or online experiments only: drawn as always
+        return True
+    for spec in specs:
+        try:
+            if spec.world().fingerprint == world.fingerprint:
+                return True
+        except OrlError:
+            continue
+    return False
 
 
 __all__ = [
