@@ -876,7 +876,9 @@ def report_cmd(
         err.print(f"wrote {len(tables)} tables to {out_file}", highlight=False)
     if out_files:
         return
-    if fmt in (None, "terminal"):
+    if fmt in (None, "terminal") and not out.is_terminal:  # piped: full width, no wrapping
+        sys.stdout.write(render(tables, "terminal") + extra("terminal"))
+    elif fmt in (None, "terminal"):
         for r in terminal_renderables(tables, marker=out.color_system is None):
             out.print(r)
         text = extra("terminal")

@@ -280,12 +280,42 @@ def natural_key(text: str):
 
 
 def order_methods(methods, preferred=TABLE1_ORDER) -> list[str]:
-    """Preferred (paper) order first, then the paper's other methods, then the rest sorted."""
+    """Preferred (paper) order first, then the paper's other methods, then the rest sorted;
+    a sweep of one method over one parameter (fig3a's reg, fig3b's sigma) in parameter order."""
     have = set(methods)
+    swept = sweep_order(have)
+    if swept:
+        return swept
     first = [m for m in preferred if m in have]
     second = [m for m in TABLE1_ORDER if m in have and m not in first]
     rest = sorted(have - set(first) - set(second), key=natural_key)
     return first + second + rest
+
+
+def sweep_order(methods) -> list[str] | None:
+    """The methods in the order of the one parameter they differ in, if they are 3 or more
+    settings of one estimator (``Comp(2)`` is reg = 0.001 among ``Comp(M=2, reg=...)``)."""
+    from .estimators import parse_method
+
+    if len(methods) < 3:
+        return None
+    try:
+        parsed = {m: parse_method(m) for m in methods}
+    except OrlError:
+        return None
+    if len({p.cls for p in parsed.values()}) != 1:
+        return None
+    keys = set.union(*(set(p.params) for p in parsed.values()))
+    numeric = [
+        k for k in keys if all(isinstance(p.params.get(k), int | float) for p in parsed.values())
+    ]
+    varying = [k for k in numeric if len({p.params[k] for p in parsed.values()}) > 1]
+    fixed = [k for k in keys if k not in varying]
+    if len(varying) != 1 or any(
+        len({repr(p.params.get(k)) for p in parsed.values()}) > 1 for k in fixed
+    ):
+        return None
+    return sorted(methods, key=lambda m: parsed[m].params[varying[0]])
 
 
 def _check_test(test: str) -> None:
@@ -479,6 +509,9 @@ def _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns) ->
         items = ", ".join(f"{m} at {_fmt_n(n)}" for m, n in untested)
         notes.append(f"Too few runs to test against the best (not bold): {items}.")
     vals = sorted(set(counts.values()))
+    few = _few_runs_note(vals, alpha, test)
+    if few:
+        notes.append(few)
     if len(vals) == 1:
         notes.append(f"Runs per cell: {vals[0]} (the paper: {PAPER_RUNS}).")
     elif vals:
@@ -497,6 +530,27 @@ def _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns) ->
             f"({BOOTSTRAP_RESAMPLES} resamples, seeded; none with one run)."
         )
     return notes
+
+
+FEW_RUNS_T = 5.0  # a critical |t| above this: the test separates only gross differences
+
+
+def _few_runs_note(run_counts: list[int], alpha: float, test: str) -> str | None:
+    """Say when the runs are too few for the bolding test at ``alpha`` to separate much: with
+    n runs a paired difference is significant only when |t| exceeds the critical value of a
+    t distribution with n - 1 degrees of freedom (12.9 for 3 runs, 8.6 for 5 at 0.001)."""
+    n = min((c for c in run_counts if c > 1), default=None)
+    if n is None:
+        return None
+    df = n - 1 if test == "paired" else 2 * n - 2
+    crit = float(stats.t.ppf(1 - alpha / 2, df))
+    if crit <= FEW_RUNS_T:
+        return None
+    return (
+        f"Warning: with {n} runs a difference is significant at alpha = {alpha:g} only when "
+        f"|t| > {crit:.1f}, so bold marks little more than the best: add runs (--runs) or "
+        "raise --alpha."
+    )
 
 
 def _convergence_note(data: pd.DataFrame, methods) -> str | None:
