@@ -354,3 +354,16 @@ def claims_text(df, manifest, published, fmt: str, alpha: float, test: str) -> s
     calib = calibration_rows(df, manifest, published, alpha, test)
     parts = [render_calibration(calib, fmt), render_claims(claims, fmt, alpha, test)]
     return "\n".join(p for p in parts if p)
+
+
+def claims_json(df, manifest, published, alpha: float, test: str) -> dict:
+    """The claims and calibration rows as JSON-ready dicts (``orl report --json``)."""
+    from dataclasses import asdict
+
+    from .report import paper_like
+
+    claims = evaluate_claims(df, paper_like(manifest), alpha, test)
+    return {
+        "claims": [asdict(c) for c in claims],
+        "calibration": calibration_rows(df, manifest, published, alpha, test),
+    }

@@ -25,13 +25,17 @@ app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
     "similar observations, plan with them, and reproduce the paper's experiments.",
     no_args_is_help=True,
-    add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain Click help: flags without types, paragraphs kept whole
 )
-world_app = typer.Typer(help="Show or make grid worlds.", no_args_is_help=True)
+world_app = typer.Typer(
+    help="Show or make grid worlds.", no_args_is_help=True, rich_markup_mode=None
+)
 app.add_typer(world_app, name="world")
 gym_app = typer.Typer(
-    help="Gymnasium grid environments as orl worlds (needs orl[gym]).", no_args_is_help=True
+    help="Gymnasium grid environments as orl worlds (needs orl[gym]).",
+    no_args_is_help=True,
+    rich_markup_mode=None,
 )
 app.add_typer(gym_app, name="gym")
 
@@ -152,7 +156,7 @@ def _legend(world) -> str:
 @world_app.command("show")
 @user_errors
 def world_show(
-    layout: Path | None = typer.Argument(None, help=WORLD_HELP),
+    layout: Path | None = typer.Argument(None, help=WORLD_HELP, metavar="[WORLD]"),
     random_size: int | None = typer.Option(None, help="Show a seeded random KxK layout instead."),
     layout_seed: int = typer.Option(0, help="Seed of the random layout."),
     gamma: float | None = typer.Option(None, help=GAMMA_HELP),
@@ -163,6 +167,7 @@ def world_show(
 ):
     """Print a world's map, its terrains and the optimal value from S.
 
+    \b
     Example: orl world show data/worlds/terrains-3.toml --png runs/terrains-3.png
     """
     from .metrics import optimal_value
@@ -213,6 +218,7 @@ def world_random(
 ):
     """Make a seeded random layout and print it (or write it with --out).
 
+    \b
     Example: orl world random --size 11 --seed 3 --out my_world.txt
     """
     from .worlds import random_layout
@@ -249,7 +255,7 @@ def _gym_kwargs(map_name: str | None, slippery: bool | None) -> dict:
 @gym_app.command("import")
 @user_errors
 def gym_import(
-    env_id: str = typer.Argument(..., help="FrozenLake-v1 or CliffWalking-v1."),
+    env_id: str = typer.Argument(..., help="FrozenLake-v1 or CliffWalking-v1.", metavar="ENV"),
     out_file: Path = typer.Option(..., "--out", help="World TOML file to write."),
     map_name: str | None = typer.Option(None, help="FrozenLake: its map (4x4, 8x8)."),
     slippery: bool | None = typer.Option(
@@ -262,6 +268,7 @@ def gym_import(
     Its true model is the environment's own P (every state, action, next state, probability,
     reward and end), so orl's values are value iteration on P.
 
+    \b
     Example: orl gym import FrozenLake-v1 --map-name 8x8 --out runs/frozenlake8.toml
     """
     from .gym_import import world_from_gym
@@ -308,6 +315,7 @@ def data(
     regions: str | None = typer.Option(
         None, help="Regions: state (default), pair, block:K, ,none:F (e.g. block:3,none:0.2)."
     ),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
     (the paper's), or in episodes from S (--collect random-walk or epsilon-greedy).
@@ -317,6 +325,7 @@ def data(
     the Gymnasium environment itself, put in each drawn pair's state. --regions groups the
     pairs into observed regions other than one per state (paper section 3.2).
 
+    \b
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
     """
     from .collect import collector
@@ -355,6 +364,21 @@ def data(
     save_dataset(ds, out_dir)
     how = "" if collect == "uniform" else f" by {collect}"
     free = int((ds.regions.region < 0).sum())
+    if as_json:
+        info = {
+            "out": str(out_dir),
+            "n": ds.n,
+            "regions": len(ds.observations),
+            "pairs_in_no_region": free,
+            "obs_dim": int(ds.observations.shape[1]),
+            "obs_kind": obs_kind,
+            "collect": collect,
+            "rewards": ds.rewards is not None,
+            "world": ds.world.name,
+            "world_fingerprint": ds.world.fingerprint,
+        }
+        print(json.dumps(info, indent=2))
+        return
     err.print(
         f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
         f"({obs_dim}-D {obs_kind}){f', {free} pairs in no region' if free else ''} to {out_dir}"
@@ -364,7 +388,9 @@ def data(
 @app.command("fit")
 @user_errors
 def fit(
-    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    directory: Path = typer.Argument(
+        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
+    ),
     methods: list[str] = typer.Option(
         ["Comp(CV)"], "--method", "-m", help=f"Method: {VALID_FORMS}."
     ),
@@ -377,6 +403,7 @@ def fit(
     Rows (state, action, next_state, prob) sum to 1 per pair; the method, its chosen
     parameters and the orl version are kept in the file's metadata.
 
+    \b
     Example: orl fit runs/d1 --method "Comp(CV)" --seed 0 --out runs/d1/comp_cv.parquet
     """
     import time
@@ -434,7 +461,9 @@ def _dataset_and_model(directory: Path, model: str, truth: str | None):
 @app.command("eval")
 @user_errors
 def evaluate(
-    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    directory: Path = typer.Argument(
+        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
+    ),
     model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
@@ -448,6 +477,7 @@ def evaluate(
     reports what can be known instead: the policy's value under the model itself, and the
     held-out log-likelihood of the model's method by 5-fold CV on the dataset.
 
+    \b
     Example: orl eval runs/d1 --model runs/d1/comp_cv.parquet --truth none --json
     """
     from .compare import cv_loglik
@@ -486,7 +516,9 @@ def evaluate(
 @app.command("plan")
 @user_errors
 def plan_cmd(
-    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    directory: Path = typer.Argument(
+        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
+    ),
     model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
     out_file: Path = typer.Option(..., "--out", help="Policy file to write (Parquet)."),
     png: Path | None = typer.Option(
@@ -502,6 +534,7 @@ def plan_cmd(
     Rewards are the world's, or estimated from the dataset's reward column (as 'orl eval').
     The summary also gives the policy's value from S on the truth, where one is known.
 
+    \b
     Example: orl plan runs/d1 --model true --out runs/d1/policy.parquet --png runs/d1/policy.png
     """
     from .policy import check_figure_path, draw_policy, plan_policy, policy_value_on, write_policy
@@ -540,7 +573,9 @@ def plan_cmd(
 @app.command("export")
 @user_errors
 def export_cmd(
-    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data')."),
+    directory: Path = typer.Argument(
+        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
+    ),
     model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
     to: str = typer.Option(..., "--to", help="quantecon, mdptoolbox or npz."),
     out_file: Path = typer.Option(..., "--out", help="File to write (.npz)."),
@@ -562,6 +597,7 @@ def export_cmd(
     world's, or estimated from a reward column). The dense float64 array has
     8 * S * 4 * S bytes: an export that needs more than --max-bytes is refused (exit 2).
 
+    \b
     Example: orl export runs/d1 --model true --to quantecon --out runs/d1/mdp.npz
     """
     from .export import write_export
@@ -590,7 +626,9 @@ def export_cmd(
 @app.command("compare")
 @user_errors
 def compare_cmd(
-    directory: Path = typer.Argument(..., help="Dataset directory (from 'orl data' or by hand)."),
+    directory: Path = typer.Argument(
+        ..., help="Dataset directory (from 'orl data' or by hand).", metavar="DIR"
+    ),
     methods: list[str] = typer.Option(
         ..., "--method", "-m", help=f"A method to fit; repeat for several ({VALID_FORMS})."
     ),
@@ -605,6 +643,7 @@ def compare_cmd(
     held-out log-likelihood by 5-fold CV (always), the value under its own model, the chosen
     parameters and the fit time.
 
+    \b
     Example: orl compare runs/d1 -m "Comp(CV)" -m "Sim(CV)" -m "Single task"
     """
     from .compare import compare, resolve_truth
@@ -644,7 +683,9 @@ def compare_cmd(
 @user_errors
 def run(
     specs: list[str] = typer.Argument(
-        None, help="Spec files or shipped names (see --list), run one after another."
+        None,
+        help="Spec files or shipped names (see --list), run one after another.",
+        metavar="[SPEC]...",
     ),
     results: Path = typer.Option(Path("results/paper"), help="Result store directory."),
     runs: int | None = typer.Option(None, help="Override the spec's run count (quick looks)."),
@@ -663,6 +704,7 @@ def run(
     tasks are never recomputed: rerun the same command to resume after Ctrl-C. Several specs
     run one after another in one process (the workers stay warm between them).
 
+    \b
     Example: orl run paper-2d paper-10d fig3a fig3b --results results/paper --jobs 2
     """
     from .experiments import load_specs, shipped_specs
@@ -771,7 +813,7 @@ def _progress(quiet: bool, name: str, status: str = "{task.fields[rate]}", total
 @app.command("results")
 @user_errors
 def results_summary(
-    results: Path = typer.Argument(..., help="Result store directory."),
+    results: Path = typer.Argument(..., help="Result store directory.", metavar="STORE"),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     verify: bool = typer.Option(
         False, "--verify", help="Read every task file whole, not only its footer (slower)."
@@ -782,6 +824,7 @@ def results_summary(
     A task counts as done if its file's footer reads; --verify also reads its data, so a file
     with damaged data pages is listed as unusable.
 
+    \b
     Example: orl results results/paper --verify
     """
     from .store import ResultStore
@@ -819,7 +862,7 @@ def _write_text_atomic(path: Path, text: str) -> None:
 @app.command("report")
 @user_errors
 def report_cmd(
-    results: Path = typer.Argument(..., help="Result store directory."),
+    results: Path = typer.Argument(..., help="Result store directory.", metavar="STORE"),
     fmt: str | None = typer.Option(
         None,
         "--format",
@@ -841,12 +884,14 @@ def report_cmd(
     paper_std: bool = typer.Option(
         False, "--paper-std", help="Show the paper's std beside its mean: (paper 0.375 ± 0.065)."
     ),
+    as_json: bool = typer.Option(False, "--json", help="Print the tables and claims as JSON."),
 ):
     """Tables 1-4 of the paper (and one per other experiment and metric) from a result store.
 
     Cells are mean ± std over runs; bold marks the best method of each column and those not
     significantly different from it; the paper's figures are shown beside ours.
 
+    \b
     Example: orl report results/paper --out tables.md --out tables.tex
     """
     from .claims import claims_text
@@ -865,6 +910,14 @@ def report_cmd(
         all_methods=all_methods,
         paper_std=paper_std,
     )
+
+    if as_json:
+        from .claims import claims_json
+        from .report import tables_json
+
+        blob = {"tables": tables_json(tables), **claims_json(df, manifest, published, alpha, test)}
+        print(json.dumps(blob, indent=2))
+        return
 
     def extra(f: str) -> str:
         text = claims_text(df, manifest, published, f, alpha, test)
@@ -891,13 +944,14 @@ def report_cmd(
 @app.command("figures")
 @user_errors
 def figures_cmd(
-    results: Path = typer.Argument(..., help="Result store directory (for figures 3a, 3b)."),
+    results: Path = typer.Argument(..., help="Result store directory.", metavar="STORE"),
     out_dir: Path = typer.Option(..., "--out", help="Directory to write the figures into."),
     fmt: str = typer.Option("png", "--format", help="png or pdf."),
     seed: int = typer.Option(0, help="Seed of the observations drawn for figure 2."),
 ):
     """Figures 1, 2, 3(a) and 3(b) of the paper; 3(a)/3(b) need the fig3a/fig3b experiments.
 
+    \b
     Example: orl figures results/paper --out figures --format pdf
     """
     from .figures import make_figures

@@ -68,6 +68,7 @@ def learn(
     stays within 1 % / 5 % of the optimum, and the regret. Ctrl-C stops early and keeps
     what was recorded.
 
+    \b
     Example: orl learn --method "Comp(CV)" --strategy optimistic --steps 5000 --seed 0
     """
     from .exploration import EpsilonSchedule

@@ -645,6 +645,49 @@ def _opt_text(t: Table, n: int) -> str:
     return _num(v) + (f" (paper {_num(t.paper_optimal)})" if t.paper_optimal is not None else "")
 
 
+def _finite(x):
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def tables_json(tables: list[Table]) -> list[dict]:
+    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell."""
+    out = []
+    for t in tables:
+        cells = [
+            {
+                "method": m,
+                "n": n,
+                "mean": _finite(c.mean),
+                "std": _finite(c.std),
+                "runs": c.count,
+                "bold": c.bold,
+                "best": c.best,
+                "p_value": _finite(c.p_value),
+                "ci": list(c.ci) if c.ci else None,
+                "paper_mean": c.paper_mean,
+                "paper_std": c.paper_std,
+            }
+            for (m, n), c in sorted(t.cells.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+        ]
+        out.append(
+            {
+                "title": t.title,
+                "experiment": t.experiment,
+                "run_id": t.run_id,
+                "obs_dim": t.obs_dim,
+                "metric": t.metric,
+                "paper_table": t.paper_table,
+                "methods": list(t.methods),
+                "ns": list(t.ns),
+                "cells": cells,
+                "optimal": {str(k): v for k, v in (t.optimal or {}).items()},
+                "notes": list(t.notes),
+                "summary": list(t.summary),
+            }
+        )
+    return out
+
+
 def format_of(path: str | Path) -> str:
     """The report format a file name asks for: md for .md, latex for .tex, else terminal."""
     return SUFFIX_FORMATS.get(Path(path).suffix.lower(), "terminal")
