@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import hashlib
 import json
 import os
 import re
+import shutil
 import tempfile
 import warnings
 from dataclasses import dataclass
@@ -23,6 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import OrlError
+from .limits import check_dataset, check_seed
 from .observations import GaussianClasses, sample_observations
 from .regions import RegionLayout, RegionMap
 from .worlds import N_ACTIONS, World, world_from_dict
@@ -30,6 +33,9 @@ from .worlds import N_ACTIONS, World, world_from_dict
 SCHEMA_VERSION = 1
 META_VERSION = b"orl.schema_version"
 META_KIND = b"orl.kind"
+META_DATASET = b"orl.dataset_id"
+# the files of a dataset directory; world.json holds the id as "dataset_id"
+DATASET_FILES = ("world.json", "transitions.parquet", "observations.parquet", "regions.parquet")
 PANDAS_INDEX = re.compile(r"__index_level_\d+__")
 
 
@@ -148,9 +154,12 @@ def sample_dataset(
     over learnable pairs by default (the paper's); ``collect.collector(policy)`` gives the
     episodic policies.
     """
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    if not isinstance(seed, np.random.SeedSequence):
+        seed = np.random.SeedSequence(check_seed(seed, "seed", maximum=None))
+    ss = seed
     obs_seed, trans_seed = ss.spawn(2)
     regions = region_map(world, regions, ss)
+    check_dataset(n, regions.n_regions, obs_dim)
     rng = np.random.default_rng(obs_seed)
     obs = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
     s, a, s2 = transitions(world, n, np.random.default_rng(trans_seed))
@@ -191,6 +200,30 @@ def mkstemp_beside(path: Path) -> tuple[int, str]:
     return fd, tmp
 
 
+def fsync_dir(directory: Path) -> None:
+    """Make a rename or an unlink in ``directory`` durable (as SQLite and git do)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return  # a filesystem without directory handles: nothing more to do
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some filesystems refuse fsync on directories; the file's own fsync stands
+    finally:
+        os.close(fd)
+
+
+def _replace_durably(fd: int, tmp: str, path: Path, sync_dir: bool = True) -> None:
+    """fsync the temporary file, rename it over ``path``, fsync the directory: an OS crash
+    then leaves the old file or the new one under the real name, never an empty one (and,
+    with ``sync_dir``, the rename itself survives it)."""
+    os.fsync(fd)
+    os.replace(tmp, path)
+    if sync_dir:
+        fsync_dir(path.parent)
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write a text file through a temporary file beside it and os.replace (OSError on
     failure, with no temporary file left behind)."""
@@ -199,31 +232,47 @@ def write_text_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
-        os.replace(tmp, path)
+            fh.flush()
+            _replace_durably(fh.fileno(), tmp, path)
     finally:  # gone after a successful replace; after a failure it must not be left behind
         Path(tmp).unlink(missing_ok=True)
 
 
-def write_parquet_atomic(table: pa.Table, path: Path, kind: str) -> None:
-    """Write a Parquet file through a temporary file in the same directory and os.replace."""
+def write_parquet_atomic(
+    table: pa.Table, path: Path, kind: str, meta: dict | None = None, sync_dir: bool = True
+):
+    """Write a Parquet file through a temporary file in the same directory and os.replace;
+    ``meta`` adds schema metadata (bytes keys and values); ``sync_dir`` off skips the fsync
+    of the directory after the rename (for files whose lost rename costs only a redo)."""
     path = Path(path)
     fd, tmp = mkstemp_beside(path)
-    os.close(fd)
     try:
-        pq.write_table(_table_with_meta(table, kind), tmp)
-        os.replace(tmp, path)
+        table = _table_with_meta(table, kind)
+        if meta:
+            table = table.replace_schema_metadata({**table.schema.metadata, **meta})
+        pq.write_table(table, tmp)
+        _replace_durably(fd, tmp, path, sync_dir)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    finally:
+        os.close(fd)
 
 
-def save_dataset(ds: Dataset, out: str | Path) -> Path:
-    """Write the dataset's four files into directory ``out`` (created if needed)."""
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
+def dataset_id(ds: Dataset) -> str:
+    """Fingerprint of a dataset's content, stored in each of its files (``orl.dataset_id``),
+    so that files of two datasets are never loaded as one."""
+    h = hashlib.sha256(ds.world.fingerprint.encode())
+    arrays = [ds.states, ds.actions, ds.next_states, ds.observations, ds.regions.region]
+    for a in arrays + ([] if ds.rewards is None else [np.asarray(ds.rewards, dtype=float)]):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
+    """The Parquet files of a dataset: file name -> (orl.kind, table)."""
     w = ds.world
     columns = {
         "state": pa.array(ds.states, pa.int64()),
@@ -245,14 +294,63 @@ def save_dataset(ds: Dataset, out: str | Path) -> Path:
             "region": pa.array(reg, pa.int64(), mask=reg < 0),
         }
     )
+    return {
+        "transitions.parquet": ("transitions", trans),
+        "observations.parquet": ("observations", pa.table(obs)),
+        "regions.parquet": ("regions", regions),
+    }
+
+
+def save_dataset(ds: Dataset, out: str | Path) -> Path:
+    """Write the dataset's files into directory ``out``, all or nothing.
+
+    The files are written (and fsynced) into a temporary sibling directory first. A new or
+    empty ``out`` is that directory renamed into place; an existing dataset has each of its
+    files replaced in turn, and files of the old dataset that the new one lacks removed. A
+    crash between those replacements leaves files of two datasets, which ``load_dataset``
+    refuses by their ``orl.dataset_id``; it never accepts a mix.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OrlError(f"cannot write dataset into {out}: it exists and is not a directory")
     try:
-        write_parquet_atomic(trans, out / "transitions.parquet", "transitions")
-        write_parquet_atomic(pa.table(obs), out / "observations.parquet", "observations")
-        write_parquet_atomic(regions, out / "regions.parquet", "regions")
-        write_text_atomic(out / "world.json", json.dumps(w.to_dict(), indent=2) + "\n")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    except OSError as exc:
+        raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
+    try:
+        _write_dataset_files(ds, stage)
+        _move_dataset(stage, out)
     except OSError as exc:
         raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
     return out
+
+
+def _write_dataset_files(ds: Dataset, stage: Path) -> None:
+    """Every file of the dataset into ``stage``, each tagged with the dataset's id."""
+    with contextlib.suppress(OSError):
+        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 -> what mkdir would give
+    ident = dataset_id(ds)
+    for name, (kind, table) in _dataset_tables(ds).items():
+        write_parquet_atomic(table, stage / name, kind, {META_DATASET: ident.encode()})
+    world = {**ds.world.to_dict(), "dataset_id": ident}
+    write_text_atomic(stage / "world.json", json.dumps(world, indent=2) + "\n")
+
+
+def _move_dataset(stage: Path, out: Path) -> None:
+    """Move the staged files into ``out``: one rename when out is new (or empty)."""
+    if not out.exists() or not any(out.iterdir()):
+        os.replace(stage, out)  # an empty directory is replaced whole
+        fsync_dir(out.parent)
+        return
+    new = {p.name for p in stage.iterdir()}
+    for name in sorted(new - {"world.json"}) + ["world.json"]:  # world.json, the id read
+        os.replace(stage / name, out / name)  # first on load, goes last
+    for name in set(DATASET_FILES) - new:  # an old dataset's file the new one has not
+        (out / name).unlink(missing_ok=True)
+    fsync_dir(out)
 
 
 def read_parquet(path: str | Path) -> pa.Table:
@@ -260,6 +358,8 @@ def read_parquet(path: str | Path) -> pa.Table:
     path = Path(path)
     if not path.exists():
         raise OrlError(f"{path}: file not found")
+    if path.is_dir():  # pyarrow would read it as a (here empty) partitioned dataset
+        raise OrlError(f"{path}: is a directory, not a Parquet file")
     try:
         table = pq.read_table(path)
     except (pa.ArrowException, OSError) as exc:
@@ -297,7 +397,8 @@ def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -
     return np.asarray(col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
 
 
-def _load_world(path: Path) -> World:
+def _load_world(path: Path) -> tuple[World, str | None]:
+    """The dataset's world and its ``dataset_id`` (None in a hand-made world.json)."""
     if not path.exists():
         raise OrlError(f"{path}: file not found")
     try:
@@ -306,9 +407,33 @@ def _load_world(path: Path) -> World:
         raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
     except UnicodeDecodeError:
         raise OrlError(f"{path}: not valid JSON (not UTF-8 text)") from None
+    except RecursionError:
+        raise OrlError(f"{path}: not valid JSON (nested too deeply)") from None
     except OSError as exc:
         raise OrlError(f"{path}: cannot read ({exc.strerror})") from None
-    return world_from_dict(d, source=str(path))
+    ident = d.get("dataset_id") if isinstance(d, dict) else None
+    return world_from_dict(d, source=str(path)), ident
+
+
+def _check_dataset_ids(d: Path, world_id) -> None:
+    """A file that carries an ``orl.dataset_id`` must carry world.json's: a mix of two
+    ``orl data`` runs (or an interrupted overwrite, whose world.json is replaced last) is
+    refused. Files without one (written by hand) are taken as they are."""
+    world_id = world_id if isinstance(world_id, str) else None
+    for name in DATASET_FILES[1:]:
+        path = d / name
+        if not path.is_file():
+            continue  # missing or odd files get their own message from their loader
+        try:
+            raw = (pq.read_schema(path).metadata or {}).get(META_DATASET)
+        except (pa.ArrowException, OSError):
+            continue
+        if raw is not None and raw.decode("utf-8", "replace") != world_id:
+            raise OrlError(
+                f"{d}: {name} belongs to another dataset than world.json (their "
+                "orl.dataset_id differ: an interrupted 'orl data --out', or files copied "
+                f"together): write the dataset again with 'orl data --out {d}'"
+            )
 
 
 def _load_transitions(path: Path, world: World):
@@ -408,7 +533,8 @@ def load_dataset(directory: str | Path) -> Dataset:
     d = Path(directory)
     if not d.is_dir():
         raise OrlError(f"dataset directory {d} not found: make one with 'orl data --out {d}'")
-    world = _load_world(d / "world.json")
+    world, ident = _load_world(d / "world.json")
+    _check_dataset_ids(d, ident)
     s, a, s2, rewards = _load_transitions(d / "transitions.parquet", world)
     obs = _load_observations(d / "observations.parquet")
     regions = _load_regions(d / "regions.parquet", world, len(obs))

@@ -12,7 +12,13 @@ import pytest
 from conftest import SMALL
 from scipy import stats
 
-from orl_cli.datasets import load_dataset, sample_dataset, sample_transitions, save_dataset
+from orl_cli.datasets import (
+    dataset_id,
+    load_dataset,
+    sample_dataset,
+    sample_transitions,
+    save_dataset,
+)
 from orl_cli.errors import OrlError
 from orl_cli.modelfile import read_model, write_model
 from orl_cli.observations import DISCRETE_PROBS, GaussianClasses, sample_observations
@@ -251,11 +257,13 @@ def test_saved_files_schema(saved_dataset):
     assert [f.type for f in o.schema] == [pa.int64(), pa.float64(), pa.float64()]
     r = pq.read_table(d / "regions.parquet")
     assert r.schema.names == ["state", "action", "region"] and r.num_rows == 168 * 4
+    w = json.loads((d / "world.json").read_text())
+    keys = {"schema_version", "layout", "gamma", "fail_slippery", "fail_normal", "dataset_id"}
+    assert set(w) == keys and w["dataset_id"] == dataset_id(ds)
     for name, kind in (("transitions", t), ("observations", o), ("regions", r)):
         assert kind.schema.metadata[b"orl.schema_version"] == b"1"
         assert kind.schema.metadata[b"orl.kind"] == name.encode()
-    w = json.loads((d / "world.json").read_text())
-    assert set(w) == {"schema_version", "layout", "gamma", "fail_slippery", "fail_normal"}
+        assert kind.schema.metadata[b"orl.dataset_id"] == w["dataset_id"].encode()
 
 
 def test_pairs_in_no_region_round_trip_as_nulls(tmp_path, small_world):
@@ -332,6 +340,11 @@ def test_hand_made_dataset_without_regions_file(tmp_path, small_world):
 def _rewrite(d, name, fn):
     path = d / name
     pq.write_table(fn(pq.read_table(path)), path)
+
+
+def _with_meta(t, meta):
+    """t with some metadata keys changed (its orl.dataset_id kept)."""
+    return t.replace_schema_metadata({**t.schema.metadata, **meta})
 
 
 def _set(col, values, type_=None):
@@ -463,7 +476,7 @@ MALFORMED = {
         lambda d: _rewrite(
             d,
             "transitions.parquet",
-            lambda t: t.replace_schema_metadata({b"orl.schema_version": b"99"}),
+            lambda t: _with_meta(t, {b"orl.schema_version": b"99"}),
         ),
         "transitions.parquet",
         "schema version 99 is newer",
@@ -472,7 +485,7 @@ MALFORMED = {
         lambda d: _rewrite(
             d,
             "regions.parquet",
-            lambda t: t.replace_schema_metadata({b"orl.schema_version": b"one"}),
+            lambda t: _with_meta(t, {b"orl.schema_version": b"one"}),
         ),
         "regions.parquet",
         "orl.schema_version",
