@@ -50,6 +50,7 @@ ONLINE_FILES = TaskFiles(
     "d{0}-m{1}-s{2}-r{3}.parquet",
     ONLINE_SCHEMA,
     ("experiment", "run_id", "obs_dim", "method", "strategy", "run", "step"),
+    ("obs_dim", None, None, "run"),  # the method and strategy indices: no column holds them
 )
 
 

@@ -2,9 +2,14 @@
 
 Layout: ``DIR/manifest.json`` (schema version; per experiment and run id, the spec and its
 fingerprint) and ``DIR/<experiment>/<run_id>/d<obs_dim>-n<N>-r<run>.parquet``, each holding one
-row per method. Files are written to a dot-named temporary file in the same directory and moved
-into place with ``os.replace``, so readers (who only look at ``*.parquet``) never see a partial
-file; a task whose file exists is done and is never recomputed.
+row per method. Files are written to a dot-named temporary file in the same directory, fsynced
+and moved into place with ``os.replace``, so readers (who only look at ``*.parquet``, and take
+no lock) never see a partial file; a task whose file exists is done and is never recomputed.
+
+Several ``orl run`` processes may share a store (``locking.py``): the manifest is changed under
+its lock, a task is computed only by the process that claimed it, and a temporary file is
+deleted only by the holder of the lock its writer held, so no live writer loses one. Nothing is
+written or deleted through a symbolic link that leads out of the store.
 """
 
 from __future__ import annotations
@@ -24,9 +29,12 @@ import pyarrow.parquet as pq
 from .datasets import write_parquet_atomic, write_text_atomic
 from .errors import OrlError
 from .experiments import Spec, is_valid_name
+from .locking import acquire, manifest_lock, release, task_offset
 
 STORE_VERSION = 1
 TASK_FILE = re.compile(r"d(\d+)-n(\d+)-r(\d+)\.parquet")
+TASK_TEMP = re.compile(r"\.(.+\.parquet)\.[^.]+\.tmp")  # mkstemp_beside's temporary names
+MANIFEST_TEMP = ".manifest.json.*.tmp"
 SCHEMA = pa.schema(
     [
         ("experiment", pa.string()),
@@ -63,9 +71,17 @@ class TaskFiles:
     template: str  # str.format of the task key's fields, e.g. 'd{0}-n{1}-r{2}.parquet'
     schema: pa.Schema
     sort_keys: tuple[str, ...]
+    # the column that must hold each key field in every row of the task's file (None: a
+    # field no column holds as such); experiment and run_id are always checked
+    key_columns: tuple[str | None, ...] = ()
 
     def name(self, key) -> str:
         return self.template.format(*key)
+
+    def key(self, name: str) -> tuple[int, ...] | None:
+        """The task key of a file name, or None if it is not one of these task files."""
+        match = self.pattern.fullmatch(name)
+        return tuple(int(x) for x in match.groups()) if match else None
 
 
 OFFLINE = TaskFiles(
@@ -73,6 +89,7 @@ OFFLINE = TaskFiles(
     "d{0}-n{1}-r{2}.parquet",
     SCHEMA,
     ("experiment", "run_id", "obs_dim", "n", "run", "method"),
+    ("obs_dim", "n", "run"),
 )
 
 
@@ -152,23 +169,69 @@ class ResultStore:
 
     def open(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
         """Register the spec under (experiment, run_id) once ``check`` found nothing against
-        it (so a refused run leaves the manifest as it was); returns the finished task keys."""
+        it (so a refused run leaves the manifest as it was); returns the finished task keys.
+
+        The manifest is re-read, checked and written under its lock, so concurrent runs of
+        other specs lose no entry and a run of another fingerprint is refused; leftover
+        temporary files of dead writers are removed (those of live writers are kept).
+        """
         done = self.check(spec, run_id)
-        m = self.manifest()
-        key = f"{spec.name}/{run_id}"
-        have = m["experiments"].get(key)
         try:
-            self.task_dir(spec.name, run_id).mkdir(parents=True, exist_ok=True)
-            for stale in self.task_dir(spec.name, run_id).glob(".*.tmp"):
-                stale.unlink()
-            entry = {"fingerprint": spec.fingerprint, "spec": spec.to_dict()}
-            if have:  # keep the largest run count asked for, so summaries show it
-                entry["spec"]["runs"] = max(have["spec"]["runs"], spec.runs)
-            m["experiments"][key] = entry
-            _write_json_atomic(self.manifest_path, m)  # also proves the store is writable
+            self.root.mkdir(parents=True, exist_ok=True)
+            with manifest_lock(self.root):
+                have = self._check_fingerprint(spec, run_id)  # another run may have come
+                m = self.manifest()
+                for stale in self.root.glob(MANIFEST_TEMP):  # only a manifest writer makes
+                    stale.unlink(missing_ok=True)  # them, and it holds this lock
+                self.task_dir(spec.name, run_id).mkdir(parents=True, exist_ok=True)
+                self._check_links(spec.name, run_id)  # a link made since check()
+                entry = {"fingerprint": spec.fingerprint, "spec": spec.to_dict()}
+                if have:  # keep the largest run count asked for, so summaries show it
+                    entry["spec"]["runs"] = max(have["spec"]["runs"], spec.runs)
+                m["experiments"][f"{spec.name}/{run_id}"] = entry
+                _write_json_atomic(self.manifest_path, m)  # also proves the store is writable
+            self._remove_dead_temps(spec, run_id)
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
         return done
+
+    def _check_links(self, experiment: str, run_id: str) -> None:
+        """Refuse an experiment or run directory that is a symbolic link out of the store."""
+        for path in (self.root / experiment, self.task_dir(experiment, run_id)):
+            if path.is_symlink() and not _inside(path.resolve(), self.root):
+                raise OrlError(
+                    f"{path} is a symbolic link that leads out of the result store {self.root}: "
+                    "orl writes nothing outside it; remove the link, or give --results the "
+                    "directory it points to"
+                )
+
+    # --- claims: one process computes each task ------------------------------------------
+    def claim(self, spec: Spec, run_id: str, key, block: bool = False) -> bool:
+        """Claim a task for this process (False if another holds it and not ``block``)."""
+        return acquire(self.root, task_offset(spec.name, run_id, key), block)
+
+    def release(self, spec: Spec, run_id: str, key) -> None:
+        release(self.root, task_offset(spec.name, run_id, key))
+
+    def remove_temps(self, spec: Spec, run_id: str, key) -> None:
+        """Delete a task's temporary files; only its claim's holder may (no one writes them)."""
+        name = self.task_path(spec, run_id, key).name
+        for tmp in self.task_dir(spec.name, run_id).glob(f".{name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+
+    def _remove_dead_temps(self, spec: Spec, run_id: str) -> None:
+        """Temporary files of writers that died: their task's claim is free."""
+        files = files_of(spec)
+        for tmp in self.task_dir(spec.name, run_id).glob(".*.tmp"):
+            match = TASK_TEMP.fullmatch(tmp.name)
+            key = files.key(match.group(1)) if match else None
+            if key is None:
+                continue  # not a task file's of this spec: not ours to judge
+            if self.claim(spec, run_id, key):
+                try:
+                    self.remove_temps(spec, run_id, key)
+                finally:
+                    self.release(spec, run_id, key)
 
     def task_path(self, spec: Spec, run_id: str, key) -> Path:
         return self.task_dir(spec.name, run_id) / files_of(spec).name(key)
@@ -181,11 +244,12 @@ class ResultStore:
         recomputed over, since that would delete the user's file.
         """
         out, files = set(), files_of(spec)
+        self._check_links(spec.name, run_id)
         for path in sorted(self.task_dir(spec.name, run_id).glob("*.parquet")):
             match = files.pattern.fullmatch(path.name)
             if not match:
                 continue
-            table = _read_task_file(path, files.schema)
+            table = self._read_task(path, files)
             prints = set(table.column("spec_fingerprint").to_pylist())
             if not prints:
                 raise OrlError(_bad_file_message(path, "empty (no result rows)"))
@@ -199,9 +263,18 @@ class ResultStore:
         return out
 
     def write_task(self, spec: Spec, run_id: str, key, rows: list[dict]) -> None:
+        """Write a task's file under its claim (taken here too, if the caller did not)."""
         table = pa.Table.from_pylist(rows, schema=files_of(spec).schema)
         try:
-            write_parquet_atomic(table, self.task_path(spec, run_id, key), "results")
+            self.claim(spec, run_id, key, block=True)
+            try:
+                # fsynced before the rename, so an OS crash never leaves an empty task file
+                # under its name; the directory is not synced: a lost rename is only a task
+                # computed again on resume (it halves the cost, benchmarks/fsync_cost.py)
+                path = self.task_path(spec, run_id, key)
+                write_parquet_atomic(table, path, "results", sync_dir=False)
+            finally:
+                self.release(spec, run_id, key)
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
 
@@ -224,9 +297,41 @@ class ResultStore:
                 f"{self.root} holds no results: run 'orl run SPEC --results {self.root}'"
             )
         with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:  # Arrow frees
-            tables = list(pool.map(lambda p: _read_task_file(p, kind.schema), files))  # the
+            tables = list(pool.map(lambda p: self._read_task(p, kind), files))  # the
         df = pa.concat_tables(tables).to_pandas()  # GIL; errors in file order
         return df.sort_values(list(kind.sort_keys), kind="stable").reset_index(drop=True)
+
+    def _read_task(self, path: Path, files: TaskFiles = OFFLINE) -> pa.Table:
+        """A task file's rows: readable, inside the store, and the task its name says."""
+        if not _inside(path.resolve(), self.root):
+            raise OrlError(
+                _bad_file_message(path, "a symbolic link that leads out of the result store")
+            )
+        table = _read_task_file(path, files.schema)
+        expect = {"experiment": path.parent.parent.name, "run_id": path.parent.name}
+        expect.update((c, v) for c, v in zip(files.key_columns, files.key(path.name)) if c)
+        for col, want in expect.items():
+            if set(table.column(col).to_pylist()) - {want}:
+                raise OrlError(
+                    _bad_file_message(
+                        path,
+                        f"not the file of its task (its rows have another {col} than its "
+                        "name and directory say: a copied or renamed file)",
+                    )
+                )
+        return table
+
+    def _file_problem(self, path: Path, verify: bool, files: TaskFiles = OFFLINE) -> str | None:
+        """The one-line message of what is wrong with a task file (its footer; with ``verify``
+        its data too, by reading it as ``read`` does), or None."""
+        if not verify:
+            problem = _footer_problem(path, files.schema)
+            return _bad_file_message(path, problem) if problem else None
+        try:
+            self._read_task(path, files)  # checks the footer first
+        except OrlError as exc:
+            return str(exc)
+        return None
 
     def summary(self, verify: bool = False) -> list[dict]:
         """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files.
@@ -249,7 +354,7 @@ class ResultStore:
                 for p in self.task_dir(name, run_id).glob("*.parquet")
                 if kind.pattern.fullmatch(p.name)
             )
-            problems = [q for p in files if (q := _file_problem(p, verify, kind.schema))]
+            problems = [q for p in files if (q := self._file_problem(p, verify, kind))]
             rows.append(
                 {
                     "experiment": name,
@@ -286,19 +391,6 @@ def _bad_file_message(path: Path, problem: str) -> str:
         f"{path} is {problem}: move it away or delete it, then rerun 'orl run' to recompute "
         "that task; nothing else is lost"
     )
-
-
-def _file_problem(path: Path, verify: bool, schema: pa.Schema = SCHEMA) -> str | None:
-    """The one-line message of what is wrong with a task file (its footer; with ``verify``
-    its data too, by reading it as ``read`` does), or None."""
-    if not verify:
-        problem = _footer_problem(path, schema)
-        return _bad_file_message(path, problem) if problem else None
-    try:
-        _read_task_file(path, schema)  # checks the footer first
-    except OrlError as exc:
-        return str(exc)
-    return None
 
 
 def _read_task_file(path: Path, schema: pa.Schema = SCHEMA) -> pa.Table:
@@ -347,6 +439,11 @@ def _entry_problem(key: str, entry) -> str | None:
     if isinstance(spec.get("runs"), bool) or not isinstance(spec.get("runs"), int):
         return "'spec.runs' is not an integer"
     return None
+
+
+def _inside(path: Path, root: Path) -> bool:
+    """Whether a resolved path lies in the store (whose root may itself be a link)."""
+    return path.is_relative_to(root.resolve())
 
 
 def _write_json_atomic(path: Path, obj) -> None:

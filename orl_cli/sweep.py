@@ -4,26 +4,41 @@ Tasks run on joblib (loky) locally or on a dask.distributed cluster; results com
 calling process, which writes each finished task atomically into the store as it arrives, so
 an interrupted sweep keeps everything finished and a rerun skips it. A task's numbers depend
 only on its seeds, never on the backend, the number of workers or the order of completion.
+
+Several sweeps of one spec may run at once on one store (other processes, other machines on a
+shared filesystem): each claims a task before it dispatches it (``ResultStore.claim``), skips
+the tasks others hold, then waits for those and computes any whose holder died; every task is
+computed once. SIGTERM is handled like Ctrl-C: finished tasks stay stored, the workers are
+stopped, and the report says which signal ended the sweep.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
+import os
+import re
+import signal
+import threading
 import time
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 from . import __version__
 from .errors import OrlError
 from .estimators import fit_dataset, parse_method
 from .experiments import Spec, method_seed, task_seed
+from .limits import check_jobs, check_spec, workers_for
 from .metrics import kl_divergence, optimal_value, policy_value
 from .rewards import estimate_rewards
 from .store import ResultStore
 from .threads import one_thread
 
 BACKENDS = ("loky", "dask")
+# dask's address forms: PROTOCOL://HOST:PORT (tcp, tls, ws, wss, ucx) or a bare HOST:PORT
+SCHEDULER = re.compile(r"((tcp|tls|wss?|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}")
 
 
 def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
@@ -62,6 +77,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
             else None
         )
         t2 = time.perf_counter()
+        _check_not_nan(spec, key, method.label, kl=kl, value=value)
         rows.append(
             {
                 "experiment": spec.name,
@@ -88,19 +104,78 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     return rows
 
 
+def _check_not_nan(spec: Spec, key, label: str, **metrics) -> None:
+    """A NaN is never stored as a result: it is an error naming the task and the method."""
+    bad = [name for name, v in metrics.items() if v is not None and math.isnan(v)]
+    if bad:
+        d, n, r = key
+        raise OrlError(
+            f"{spec.name} task d{d}-n{n}-r{r}: {label} gave {bad[0]} = nan (nothing stored "
+            "for this task): report it as a bug, or leave the method out of the spec"
+        )
+
+
 @dataclass
 class SweepReport:
     total: int
     skipped: int
     computed: int
     interrupted: bool = False
+    by_others: int = 0  # tasks another orl run on the store computed meanwhile
+    signal: int | None = None  # what ended an interrupted sweep: SIGINT or SIGTERM
 
 
 def _loky(spec, keys, jobs) -> Iterable:
     from joblib import Parallel, delayed
 
-    par = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
+    par = Parallel(
+        n_jobs=jobs,
+        backend="loky",
+        return_as="generator_unordered",
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )
     return par(delayed(_keyed)(spec, k) for k in keys)
+
+
+PARENT_POLL_SECONDS = 0.5
+
+
+def die_with_parent(parent: int) -> None:
+    """A worker initializer: exit as soon as ``parent``, the orl process that started the
+    worker, is gone (also if it died while the worker was still starting).
+
+    A SIGKILLed orl runs no clean-up; its loky workers would otherwise wait for work for
+    minutes, holding the pool's semaphores and memory-mapping folders (which loky's resource
+    tracker removes once the last worker is gone). A daemon thread polls the parent id.
+    """
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="orl-parent-watch", daemon=True).start()
+
+
+def _stop_loky_workers() -> None:
+    """Kill the reusable loky pool, so no worker outlives an interrupted sweep (SIGTERM
+    reaches only this process; Ctrl-C reaches the workers too, through the terminal)."""
+    from joblib.externals.loky import get_reusable_executor
+
+    with contextlib.suppress(Exception):  # already broken or never started
+        get_reusable_executor().shutdown(wait=True, kill_workers=True)
+
+
+def stop_workers() -> None:
+    """Stop the warm loky workers once no sweep is left to run (if any were started)."""
+    import sys
+
+    module = sys.modules.get("joblib.externals.loky.reusable_executor")
+    executor = getattr(module, "_executor", None)
+    if executor is not None:
+        with contextlib.suppress(Exception):
+            executor.shutdown(wait=True)
 
 
 def _dask(spec, keys, jobs, scheduler) -> Iterable:
@@ -111,16 +186,17 @@ def _dask(spec, keys, jobs, scheduler) -> Iterable:
             "--backend dask needs the dask extra: pip install 'orl[dask]' "
             "(or pip install 'dask[distributed]')"
         ) from None
+    keys = list(keys)  # every task claimed before any is submitted
+    if not keys:
+        return
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise OrlError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
         cluster = None
     else:
-        cluster = LocalCluster(
-            n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None
-        )
+        cluster = _local_cluster(LocalCluster, workers_for(jobs, len(keys)))
         client = Client(cluster)
     try:
         futures = client.map(_keyed, [spec] * len(keys), keys, pure=False)
@@ -132,16 +208,76 @@ def _dask(spec, keys, jobs, scheduler) -> Iterable:
             cluster.close()
 
 
+def _local_cluster(LocalCluster, workers: int):
+    """A local dask cluster on 127.0.0.1 with no dashboard (no HTTP port opened), quiet:
+    its workers ignore SIGINT, so Ctrl-C reaches this process alone and prints one line."""
+    import logging
+
+    import dask
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)  # no shutdown chatter
+    # the scheduler always listens for HTTP (default port 8787): serve nothing there, and
+    # only on 127.0.0.1, like the scheduler itself and the workers
+    no_http = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    with dask.config.set(no_http):
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            scheduler_kwargs={"dashboard": False},
+            silence_logs=logging.ERROR,
+            preload=["orl_cli.daskquiet"],
+        )
+
+
 def _keyed(spec, key):
     return key, run_task(spec, key)
 
 
-def check_options(jobs: int, backend: str) -> None:
+def check_options(jobs: int, backend: str, scheduler: str | None = None) -> None:
     """The sweep options' one-line errors, for the CLI to raise before it draws anything."""
     if backend not in BACKENDS:
         raise OrlError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
-    if jobs < 1:
-        raise OrlError(f"--jobs {jobs}: give at least 1")
+    check_jobs(jobs)
+    if scheduler is not None and backend != "dask":
+        raise OrlError(f"--scheduler needs --backend dask (the {backend} backend runs locally)")
+    if scheduler is not None and not SCHEDULER.fullmatch(scheduler):
+        raise OrlError(
+            f"--scheduler {scheduler!r} is not a dask scheduler address: give "
+            "tcp://HOST:PORT (or tls://HOST:PORT for a scheduler with TLS)"
+        )
+
+
+def check_sweeps(specs, jobs: int, backend: str, scheduler: str | None = None) -> None:
+    """Everything of ``orl run`` that can be refused before a store is touched: the options,
+    then each spec's task count and memory (``limits.check_spec``)."""
+    check_options(jobs, backend, scheduler)
+    for spec in specs:
+        check_spec(spec, jobs)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would raise KeyboardInterrupt."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within the block, SIGTERM stops the sweep as Ctrl-C does (in the main thread only,
+    the one Python delivers signals to); the previous handler comes back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def run_sweep(
@@ -157,39 +293,101 @@ def run_sweep(
 ) -> SweepReport:
     """Run every task of ``spec`` not yet in ``store``; write each as it finishes.
 
-    ``on_start(total, skipped)`` and ``on_task(key)`` feed a progress display. A
-    KeyboardInterrupt stops dispatching and is re-raised after the finished tasks are stored.
+    ``on_start(total, skipped)`` and ``on_task(key)`` feed a progress display (``on_task``
+    also for a task another process stored meanwhile). A KeyboardInterrupt or SIGTERM stops
+    dispatching, stops the workers and raises ``SweepInterrupted`` once the finished tasks
+    are stored.
     """
-    check_options(jobs, backend)
-    done = store.open(spec, run_id)  # each task file is read once, here
-    keys = spec.tasks()
-    todo = [k for k in keys if k not in done]
-    report = SweepReport(total=len(keys), skipped=len(keys) - len(todo), computed=0)
-    if on_start:
-        on_start(report.total, report.skipped)
-    if not todo:
-        return report
+    check_options(jobs, backend, scheduler)
+    check_spec(spec, jobs)
+    with sigterm_as_interrupt():
+        done = store.open(spec, run_id)  # each task file is read once, here
+        keys = spec.tasks()
+        todo = [k for k in keys if k not in done]
+        report = SweepReport(total=len(keys), skipped=len(keys) - len(todo), computed=0)
+        if on_start:
+            on_start(report.total, report.skipped)
+        claims: set = set()  # claimed, not yet written: released whatever happens
+        results = iter(())
+        try:
+            while todo:
+                others: list = []
+                mine = _claimed(store, spec, run_id, todo, claims, others, report, on_task)
+                results = _results(spec, mine, len(todo), jobs, backend, scheduler)
+                for key, rows in results:
+                    for row in rows:
+                        row["run_id"] = run_id
+                    store.write_task(spec, run_id, key, rows)
+                    _unclaim(store, spec, run_id, claims, key)
+                    report.computed += 1
+                    if on_task:
+                        on_task(key)
+                todo = _wait_for_others(store, spec, run_id, others, report, on_task)
+        except KeyboardInterrupt as exc:
+            report.interrupted = True
+            report.signal = signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
+            with contextlib.suppress(Exception):  # joblib's generator removes its temp folder
+                results.close()
+            if backend == "loky" and jobs > 1:
+                _stop_loky_workers()
+            raise SweepInterrupted(report) from None
+        finally:
+            for key in list(claims):
+                _unclaim(store, spec, run_id, claims, key)
+    return report
+
+
+def _unclaim(store, spec, run_id, claims: set, key) -> None:
+    claims.discard(key)
+    store.release(spec, run_id, key)
+
+
+def _results(spec, keys: Iterator, n: int, jobs: int, backend: str, scheduler) -> Iterable:
+    """(key, rows) of each task of ``keys`` (a lazy iterator: loky and the single-process
+    path claim a task only when they dispatch it), in the order they finish."""
+    jobs = workers_for(jobs, n)
     if jobs == 1 and backend == "loky":
-        results = (_keyed(spec, k) for k in todo)
-    elif backend == "loky":
-        results = _loky(spec, todo, jobs)
-    else:
-        results = _dask(spec, todo, jobs, scheduler)
-    try:
-        for key, rows in results:
-            for row in rows:
-                row["run_id"] = run_id
-            store.write_task(spec, run_id, key, rows)
-            report.computed += 1
+        return (_keyed(spec, k) for k in keys)
+    if backend == "loky":
+        return _loky(spec, keys, jobs)
+    return _dask(spec, keys, jobs, scheduler)
+
+
+def _claimed(store, spec, run_id, keys, claims: set, others: list, report, on_task) -> Iterator:
+    """The keys this process claims (added to ``claims``), each with its dead writers'
+    temporary files removed; keys another process holds go to ``others``; a key stored
+    meanwhile counts as theirs. Consumed lazily, maybe by a dispatching thread."""
+    for key in keys:
+        if not store.claim(spec, run_id, key):
+            others.append(key)
+            continue
+        claims.add(key)
+        if store.task_path(spec, run_id, key).exists():  # stored since open() looked
+            _unclaim(store, spec, run_id, claims, key)
+            report.by_others += 1
             if on_task:
                 on_task(key)
-    except KeyboardInterrupt:
-        report.interrupted = True
-        close = getattr(results, "close", None)
-        if close:
-            close()
-        raise SweepInterrupted(report) from None
-    return report
+            continue
+        store.remove_temps(spec, run_id, key)
+        yield key
+
+
+def _wait_for_others(store, spec, run_id, keys, report, on_task) -> list:
+    """Wait for each task another process held; the ones it left undone (it died or was
+    stopped) come back, to be claimed and computed here."""
+    left = []
+    for key in keys:
+        store.claim(spec, run_id, key, block=True)
+        try:
+            if store.task_path(spec, run_id, key).exists():
+                report.by_others += 1
+                if on_task:
+                    on_task(key)
+            else:
+                left.append(key)
+        finally:
+            store.release(spec, run_id, key)
+    return left
 
 
 class SweepInterrupted(Exception):
@@ -207,4 +405,4 @@ def stable_columns(df):
     return df.drop(columns=list(TIMING_COLUMNS))
 
 
-__all__ = ["run_sweep", "run_task", "SweepInterrupted", "stable_columns"]
+__all__ = ["check_sweeps", "run_sweep", "run_task", "SweepInterrupted", "stable_columns"]
