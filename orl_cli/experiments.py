@@ -25,6 +25,7 @@ from .collect import check_collect, collector
 from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
+from .limits import check_seed
 from .observations import OBS_KINDS, GaussianClasses
 from .regions import RegionLayout
 from .resources import data_path
@@ -281,6 +282,10 @@ def resolve_spec_path(spec: str) -> Path:
     if shipped.is_file():
         return shipped
     names = ", ".join(s.stem for s in shipped_specs())
+    if p.is_dir():
+        raise OrlError(
+            f"experiment spec {spec!r} is a directory: give a TOML file or one of {names}"
+        )
     raise OrlError(f"experiment spec {spec!r} not found: give a TOML file or one of {names}")
 
 
@@ -301,6 +306,10 @@ def _int(v, key: str, path: Path, minimum: int | None, what: str) -> int:
     if not _is_int(v) or (minimum is not None and v < minimum):
         raise OrlError(f"{path}: '{key}' must be {what}, not {v!r}")
     return v
+
+
+def _seed(v, key: str, path: Path) -> int:
+    return check_seed(v, f"{path}: '{key}'")
 
 
 def _number(v, key: str, path: Path) -> float:
@@ -477,7 +486,7 @@ def _spec(raw: dict, path: Path) -> Spec:
         ns=_int_list(d["ns"], "ns", path, 1),
         runs=_int(d["runs"], "runs", path, 1, "a positive integer"),
         methods=tuple(labels),
-        base_seed=_int(d["base_seed"], "base_seed", path, 0, "a non-negative integer"),
+        base_seed=_seed(d["base_seed"], "base_seed", path),
         dataset=d["dataset"],
         compare_with=_compare_with(d["compare_with"], path),
         variant=d["variant"],
@@ -507,7 +516,7 @@ def world_keys(d: dict, raw: dict, path: Path) -> dict:
         layout=_str(d["layout"], "layout", path),
         world_file=_str(d["world"], "world", path),
         random_size=random_size,
-        layout_seed=_int(d["layout_seed"], "layout_seed", path, 0, "a non-negative integer"),
+        layout_seed=_seed(d["layout_seed"], "layout_seed", path),
         gamma=_optional_number(d["gamma"], "gamma", path),
         fail_slippery=_optional_number(d["fail_slippery"], "fail_slippery", path),
         fail_normal=_optional_number(d["fail_normal"], "fail_normal", path),

@@ -150,21 +150,29 @@ def fit_bytes(method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels
     """Peak bytes of fitting ``method`` (a parsed ``Method``) on n transitions.
 
     n_regions observed regions of obs_dim features (integer levels 0..levels-1 when the
-    observations are discrete), n_tasks tasks in all (regions plus pairs in no region).
+    observations are discrete), n_tasks tasks in all (regions plus pairs in no region). CV
+    methods count their folds and grids (the label's, else DESIGN.md's).
     """
     from .estimators import ComponentCV, ComponentModel, Similarity, SimilarityCV
+    from .estimators.crossval import M_GRID, N_FOLDS, REG_GRID, SIGMA_GRID
 
     cls, p = method.cls, method.params
-    folds = 6 if cls in (ComponentCV, SimilarityCV) else 1  # 5 folds and the refit
+    k = int(p.get("n_folds", N_FOLDS))
+    folds = k + 1 if cls in (ComponentCV, SimilarityCV) else 1  # the folds and the refit
     table = 36 * FLOAT * n_tasks  # one (n_tasks, 4, 9) table
     total = FIT_BYTES_PER_TRANSITION * n + 4 * folds * table
+    kernel = 3 * FLOAT * n_regions**2  # the (U, U) kernel of Sim and its cdist temporaries
     if cls is SimilarityCV:
-        total += 2 * 5 * 5 * table + 3 * FLOAT * n_regions**2  # the 5 x 5 fold tables
+        total += 2 * len(p.get("sigmas", SIGMA_GRID)) * k * table + kernel
     elif cls is Similarity:
-        total += 3 * FLOAT * n_regions**2  # the (U, U) kernel and its cdist temporaries
+        total += kernel
     elif cls is ComponentCV:
-        total += 2 * 3 * 3 * 5 * table  # 9 candidates x 5 fold tables
-        total += em_bytes(3, n_regions, obs_dim, 5 * 3 * 10, levels)
+        ms, regs = p.get("n_components_grid", M_GRID), p.get("regs", REG_GRID)
+        total += 2 * len(ms) * len(regs) * k * table  # every candidate's fold tables
+        n_init = 10
+        total += max(
+            em_bytes(int(m), n_regions, obs_dim, k * len(regs) * n_init, levels) for m in ms
+        )
     elif cls is ComponentModel:
         total += em_bytes(int(p["n_components"]), n_regions, obs_dim, 10, levels)
     return total

@@ -41,6 +41,7 @@ from scipy import stats
 
 from .errors import OrlError
 from .labels import PAPER_ORDER
+from .plaintext import printable
 from .resources import data_path
 
 DEFAULT_PAPER_CSV = data_path("paper", "published_tables.csv")
@@ -169,6 +170,8 @@ def bootstrap_ci(
 def load_published(path: str | Path | None = None) -> pd.DataFrame:
     """Read the published tables CSV (columns table,obs_dim,metric,method,N,mean,std)."""
     p = Path(path) if path is not None else DEFAULT_PAPER_CSV
+    if p.is_dir():
+        raise OrlError(f"published tables {p} is a directory: give --paper CSV (a file)")
     if not p.is_file():
         raise OrlError(
             f"published tables {p} not found: give --paper CSV (columns "
@@ -188,7 +191,7 @@ def load_published(path: str | Path | None = None) -> pd.DataFrame:
     for col, kind in (("table", int), ("obs_dim", int), ("N", int), ("mean", float)):
         df[col] = _numeric_column(df[col], col, kind, p)
     df["std"] = _numeric_column(df["std"], "std", float, p, allow_empty=True)
-    df["method"] = df["method"].str.strip()
+    df["method"] = df["method"].str.strip().map(printable)
     df["metric"] = df["metric"].str.strip()
     bad = sorted(set(df["metric"]) - set(METRICS))
     if bad:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OrlError
+from .limits import check_layout_file, check_seed, check_world
 from .resources import data_path
 from .terrains import (  # noqa: F401  (the names callers import from worlds)
     ACTION_DELTAS,
@@ -72,6 +73,8 @@ class World:
 
     def __post_init__(self):
         object.__setattr__(self, "layout", tuple(self.layout))
+        if self.layout:  # its arrays and planning must fit before anything is built
+            check_world(len(self.layout), max(len(r) for r in self.layout))
         if self.terrains is None:
             validate_layout(self.layout)
         else:
@@ -352,8 +355,14 @@ def validate_terrain_layout(layout, terrains, source: str = "layout") -> None:
                 )
 
 
-def validate_layout(layout: tuple[str, ...] | list[str], source: str = "layout") -> None:
-    """Raise OrlError naming the first problem of a layout (and how to fix it)."""
+def validate_layout(
+    layout: tuple[str, ...] | list[str], source: str = "layout", echo: bool = True
+) -> None:
+    """Raise OrlError naming the first problem of a layout (and how to fix it).
+
+    With ``echo`` off (a file that may not be a layout at all, e.g. ``layout = "/etc/passwd"``
+    in a spec), a bad character is named by its place, never quoted.
+    """
     if len(layout) < 3:
         raise OrlError(f"{source}: needs at least 3 rows (an edge ring around the interior)")
     width = len(layout[0])
@@ -364,6 +373,12 @@ def validate_layout(layout: tuple[str, ...] | list[str], source: str = "layout")
                 "all rows must have the same length"
             )
         bad = sorted(set(row) - set(CELL_CHARS))
+        if bad and not echo:
+            col = next(j for j, ch in enumerate(row) if ch not in CELL_CHARS)
+            raise OrlError(
+                f"{source}: not a layout: row {i + 1}, column {col + 1} is not a cell "
+                "character (use # edge, . normal, ~ slippery, S start, G goal)"
+            )
         if bad:
             raise OrlError(
                 f"{source}: row {i + 1} has unknown character(s) {''.join(bad)!r}: "
@@ -404,6 +419,7 @@ def read_layout(path: str | Path) -> tuple[str, ...]:
     """Read a layout text file (blank lines and lines starting with ';' are ignored)."""
     path = Path(path)
     try:
+        check_layout_file(path.stat().st_size, f"layout file {path}")  # before reading it
         text = path.read_text()
     except OSError as exc:
         raise OrlError(f"cannot read layout file {path}: {exc.strerror}") from None
@@ -411,7 +427,7 @@ def read_layout(path: str | Path) -> tuple[str, ...]:
         raise OrlError(f"cannot read layout file {path}: not a UTF-8 text file") from None
     rows = [ln.rstrip("\n").rstrip() for ln in text.splitlines()]
     rows = tuple(r for r in rows if r and not r.startswith(";"))
-    validate_layout(rows, source=str(path))
+    validate_layout(rows, source=str(path), echo=False)
     return rows
 
 
@@ -467,7 +483,8 @@ def random_layout(size: int, seed: int, slippery_fraction: float = 0.3) -> tuple
         raise OrlError(f"random layout size {size} is too small: use a size of at least 5")
     if not 0.0 <= slippery_fraction < 1.0:
         raise OrlError(f"slippery fraction {slippery_fraction} must be in [0, 1)")
-    rng = np.random.default_rng(seed)
+    check_world(size, size, "the random world")  # before the grid is allocated
+    rng = np.random.default_rng(check_seed(seed, "layout seed", maximum=None))
     n = size - 2
     grid = np.full((size, size), "#")
     grid[1:-1, 1:-1] = "."
@@ -491,8 +508,12 @@ def random_layout(size: int, seed: int, slippery_fraction: float = 0.3) -> tuple
     return tuple("".join(row) for row in grid)
 
 
-WORLD_KEYS = {"schema_version", "name", "layout", "gamma", "terrains", "source", "description"}
-LEGACY_KEYS = {"schema_version", "layout", "gamma", "fail_slippery", "fail_normal"}
+# "dataset_id": a dataset's world.json names its dataset (datasets.py); not the world's
+WORLD_KEYS = {
+    *("schema_version", "name", "layout", "gamma", "terrains", "source", "description"),
+    "dataset_id",
+}
+LEGACY_KEYS = {"schema_version", "layout", "gamma", "fail_slippery", "fail_normal", "dataset_id"}
 
 
 def world_from_dict(d: dict, source: str = "world.json", text_layout: bool = False) -> World:
@@ -570,6 +591,7 @@ def read_world_file(path: str | Path) -> World:
     if path.is_dir():
         raise OrlError(f"{path} is a directory: give a world file (.toml, .json or a layout)")
     try:
+        check_layout_file(path.stat().st_size, f"world file {path}")  # before reading it
         text = path.read_text()
     except OSError as exc:
         raise OrlError(f"cannot read world file {path}: {exc.strerror}") from None

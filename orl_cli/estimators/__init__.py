@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from ..errors import OrlError
 from ..labels import PAPER_ORDER
+from ..limits import check_fit
 from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import TransitionEstimator
 from .components import ComponentModel
@@ -40,9 +43,15 @@ def fit_dataset(dataset, method: str | Method, seed=None):
             f"the dataset has {n_regions} regions but {n_obs} observation rows: "
             "give exactly one observation vector per region"
         )
+    check_fit(dataset, m)  # before anything is allocated
     est = m.make(dataset.observations, n_tasks=dataset.regions.n_tasks, seed=seed)
     est.fit(dataset.X, dataset.y)
     probs = est.predict_proba(dataset.pair_tasks())
+    if not np.isfinite(probs).all():  # never written to a model file or a result
+        raise OrlError(
+            f"{m.label} gave NaN or infinite probabilities on this dataset: report it as a "
+            "bug, or use another method"
+        )
     return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES), est
 
 

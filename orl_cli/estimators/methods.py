@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from ..errors import OrlError
 from ..labels import VALID_FORMS
+from ..limits import check_seed
 from .components import ComponentModel
 from .crossval import M_GRID, N_FOLDS, REG_GRID, SIGMA_GRID, ComponentCV, SimilarityCV
 from .gating import check_gating
@@ -29,6 +30,12 @@ SIM_FIXED_SIGMA = 2.5
 COMP_FIXED_REG = 1e-3
 RANGE = re.compile(r"([0-9]+)\s*\.\.\s*([0-9]+)")
 MAX_GRID = 100  # values in one CV grid: every one is fitted on every fold
+MAX_COMPONENTS = 1000  # more components than that are never worth their memory
+# sigma**2 and reg stay normal floats: the kernel exp(-d / sigma**2) is never 0/0 (NaN)
+SIGMA_RANGE = (1e-150, 1e150)
+REG_MAX = 1e150
+# a plain ASCII decimal: no '1_0', no full-width digits (what float() takes beyond that)
+NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?", re.ASCII)
 
 
 @dataclass(frozen=True)
@@ -41,6 +48,8 @@ class Method:
 
     def make(self, observations, n_tasks=None, seed=None, **overrides):
         """A fresh estimator for these observations (seeded where the method is random)."""
+        if seed is not None:
+            check_seed(seed, "seed")
         params = dict(self.params, observations=observations, n_tasks=n_tasks, **overrides)
         if "random_state" in self.cls().get_params():
             params["random_state"] = seed
@@ -58,6 +67,10 @@ def _number(text: str, name: str) -> float:
         raise _unknown(name) from None
     if not math.isfinite(x):
         raise OrlError(f"{name!r}: {text} is not a finite number; give e.g. {VALID_FORMS}")
+    if not NUMBER.fullmatch(text):
+        raise OrlError(
+            f"{name!r}: {text!r} is not a plain decimal number (digits 0-9, e.g. 0.5 or 1e-3)"
+        )
     return x
 
 
@@ -134,18 +147,27 @@ def _check_m(m: float, name: str) -> int:
         raise OrlError(f"{name!r}: M = {_fmt(m)} must be a whole number of components")
     if m < 1:
         raise OrlError(f"{name!r}: M = {int(m)} must be at least 1")
+    if m > MAX_COMPONENTS:
+        raise OrlError(
+            f"{name!r}: M = {_fmt(m)} is too many components: use at most {MAX_COMPONENTS}"
+        )
     return int(m)
 
 
 def _check_reg(reg: float, name: str) -> float:
     if reg < 0:
         raise OrlError(f"{name!r}: reg = {_fmt(reg)} must be non-negative")
+    if reg > REG_MAX:
+        raise OrlError(f"{name!r}: reg = {_fmt(reg)} is too large: use at most {_fmt(REG_MAX)}")
     return reg
 
 
 def _check_sigma(sigma: float, name: str) -> float:
     if not sigma > 0:
         raise OrlError(f"{name!r}: sigma = {_fmt(sigma)} must be positive")
+    lo, hi = SIGMA_RANGE
+    if not lo <= sigma <= hi:
+        raise OrlError(f"{name!r}: sigma = {_fmt(sigma)} must be between {_fmt(lo)} and {_fmt(hi)}")
     return sigma
 
 
