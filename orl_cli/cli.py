@@ -20,6 +20,8 @@ from rich.text import Text
 from . import __version__
 from .errors import OrlError
 from .labels import VALID_FORMS, params_text
+from .limits import check_seed
+from .plaintext import is_utf8, printable
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -35,7 +37,17 @@ gym_app = typer.Typer(
 )
 app.add_typer(gym_app, name="gym")
 
-out = Console()
+
+class _Console(Console):
+    """rich's Console, but a reader that closes the pipe early is not a failure: rich's
+    default exits 1 (``orl run --list | head -1``), this exits 0."""
+
+    def on_broken_pipe(self) -> None:
+        self.quiet = True
+        _quiet_stdout()
+
+
+out = _Console()
 err = Console(stderr=True)
 
 CELL_STYLE = {
@@ -49,24 +61,48 @@ CELL_STYLE = {
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     """Library warnings as one ``warning: ...`` line on stderr (no source line)."""
-    err.print(f"[yellow]warning:[/yellow] {escape(str(message))}", highlight=False, soft_wrap=True)
+    err.print(
+        f"[yellow]warning:[/yellow] {escape(printable(message))}", highlight=False, soft_wrap=True
+    )
 
 
 def user_errors(fn):
     """Turn library errors into a one-line message and exit status 2 (no traceback), and
-    library warnings into one-line ``warning:`` messages."""
+    library warnings into one-line ``warning:`` messages.
+
+    The message is printed as plain text (no markup, no control characters: it may quote
+    a file's data or path), and every path argument must be valid UTF-8 before the command
+    runs (pyarrow cannot open other names).
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
+            _check_paths(kwargs)
             with warnings.catch_warnings():
                 warnings.showwarning = _show_warning
                 return fn(*args, **kwargs)
         except OrlError as exc:
-            err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            err.print(
+                f"[red]error:[/red] {escape(printable(exc))}", highlight=False, soft_wrap=True
+            )
             raise typer.Exit(2) from None
+        except BrokenPipeError:  # the reader has all it wanted (orl run --list | head -1)
+            _quiet_stdout()
 
     return wrapper
+
+
+def _check_paths(kwargs: dict) -> None:
+    """Refuse a path option whose name is not valid UTF-8 (e.g. a byte 0xff in --out)."""
+    for name, value in kwargs.items():
+        for path in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(path, Path) and not is_utf8(str(path)):
+                option = "--" + name.removesuffix("_file").removesuffix("_dir").replace("_", "-")
+                raise OrlError(
+                    f"{option} {printable(path)}: the path is not valid UTF-8; rename it or "
+                    "choose another"
+                )
 
 
 def _version(value: bool):
@@ -96,6 +132,7 @@ def _world(
 
     if layout is not None and random_size is not None:
         raise OrlError("give either a world file or --random-size, not both")
+    check_seed(layout_seed, "--layout-seed")
     if random_size is not None:
         return World(
             random_layout(random_size, layout_seed),
@@ -168,6 +205,8 @@ def world_show(
     from .metrics import optimal_value
 
     w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    with _busy(w, "planning the optimal policy"):
+        best = optimal_value(w)
     info = {
         "name": w.name,
         "height": w.height,
@@ -175,7 +214,7 @@ def world_show(
         "slippery_fraction": w.slippery_fraction,
         "terrains": w.terrain_counts(),
         "n_learnable_states": w.n_learnable,
-        "optimal_value": optimal_value(w),
+        "optimal_value": best,
         "gamma": w.gamma,
         "fingerprint": w.fingerprint,
         "layout": list(w.layout),
@@ -217,6 +256,7 @@ def world_random(
     """
     from .worlds import random_layout
 
+    check_seed(seed, "--seed")
     rows = random_layout(size, seed, slippery_fraction)
     text = "\n".join(rows) + "\n"
     if out_file is None:
@@ -327,6 +367,7 @@ def data(
     if n < 0:
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
     gather = collector(collect, epsilon)
+    check_seed(seed, "--seed")
     if from_gym is not None:
         if layout is not None or random_size is not None:
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
@@ -385,6 +426,7 @@ def fit(
     from .estimators import fit_dataset, fit_line, fit_summary, parse_method
     from .modelfile import write_model
 
+    check_seed(seed, "--seed")
     if len(methods) > 1:
         raise OrlError(
             "orl fit fits one method (-m given more than once): use 'orl compare DIR -m A -m B' "
@@ -393,7 +435,7 @@ def fit(
     m = parse_method(methods[0])
     ds = load_dataset(directory)
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, _busy(ds.world, f"fitting {m.label}"):
         warnings.simplefilter("always")
         probs, est = fit_dataset(ds, m, seed=seed)
     seconds = time.perf_counter() - t0
@@ -426,7 +468,7 @@ def _dataset_and_model(directory: Path, model: str, truth: str | None):
             raise OrlError("--model true needs a truth: leave out --truth none")
         probs = p_true
     else:
-        probs, meta = read_model(Path(model), ds.world)
+        probs, meta = read_model(_path_option(model, "--model"), ds.world)
         origin.update({k: meta[k] for k in ("method", "params") if k in meta})
     return ds, probs, p_true, estimate_rewards(ds), origin
 
@@ -457,11 +499,13 @@ def evaluate(
 
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
+    check_seed(seed, "--seed")
     ds, probs, p_true, rewards, info = _dataset_and_model(directory, model, truth)
     info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    if p_true is not None:
-        info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
-    info["model_value"] = model_value(ds.world, probs, planner, rewards)
+    with _busy(ds.world, "planning on the model and on the truth"):
+        if p_true is not None:
+            info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
+        info["model_value"] = model_value(ds.world, probs, planner, rewards)
     if p_true is None and "method" in info:
         info["cv_loglik"] = cv_loglik(ds, info["method"], seed)
     if as_json:
@@ -613,6 +657,7 @@ def compare_cmd(
 
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
+    check_seed(seed, "--seed")
     ds = load_dataset(directory)
     p_true, where = resolve_truth(directory, ds.world, truth)
     rows = compare(ds, methods, seed=seed, truth=p_true, planner=planner)
@@ -651,7 +696,9 @@ def run(
     jobs: int = typer.Option(1, "--jobs", "-j", help="Parallel workers."),
     backend: str = typer.Option("loky", help="loky (local joblib) or dask."),
     scheduler: str | None = typer.Option(
-        None, help="Dask scheduler tcp://HOST:PORT (default: a local cluster)."
+        None,
+        help="Dask scheduler tcp://HOST:PORT, or tls://HOST:PORT with TLS set in dask's config "
+        "(needs --backend dask; default: a local cluster on 127.0.0.1).",
     ),
     run_id: str = typer.Option("main", help="Keep results of a changed spec apart."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
@@ -666,8 +713,7 @@ def run(
     Example: orl run paper-2d paper-10d fig3a fig3b --results results/paper --jobs 2
     """
     from .experiments import load_specs, shipped_specs
-    from .store import ResultStore
-    from .sweep import check_options
+    from .sweep import Terminated, sigterm_as_interrupt, stop_workers
 
     if list_specs:
         for path in shipped_specs():
@@ -678,27 +724,39 @@ def run(
                 f"{path.stem:10s} {tasks:4d} tasks, {len(s.methods)} methods{kinds}  "
                 f"{s.description}  ({path})",
                 highlight=False,
+                markup=False,
             )
         return
     if not specs:
         raise OrlError("give a spec (file or shipped name), or --list to see them")
-    # all valid before any runs
-    sweeps = [s.with_runs(runs) for name in specs for s in load_specs(name)]
-    check_options(jobs, backend)
+    options = dict(run_id=run_id, jobs=jobs, backend=backend, scheduler=scheduler)
+    try:
+        with sigterm_as_interrupt():  # SIGTERM as Ctrl-C, from here on
+            # all valid before any runs
+            sweeps = [s.with_runs(runs) for name in specs for s in load_specs(name)]
+            _run_specs(sweeps, results, quiet, options)
+            stop_workers()  # now, not at exit: an exit with no worker left is over at once
+    except KeyboardInterrupt as exc:  # outside a sweep (which reports its own)
+        err.print(
+            f"interrupted: the finished tasks are stored in {results}; run the same command "
+            "again to resume",
+            markup=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None
+
+
+def _run_specs(sweeps, results, quiet, options):
+    """Every spec checked (options, sizes, store) before the first one runs, then each."""
+    from .store import ResultStore
+    from .sweep import check_sweeps
+
+    check_sweeps(sweeps, options["jobs"], options["backend"], options["scheduler"])
     store = ResultStore(results)
     for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
-        store.check(sp, run_id)  # sweeps (the first one is checked as its sweep opens)
+        store.check(sp, options["run_id"])  # sweeps (the first one is checked as it opens)
     for sp in sweeps:
-        _run_one(
-            sp,
-            store,
-            results,
-            quiet,
-            run_id=run_id,
-            jobs=jobs,
-            backend=backend,
-            scheduler=scheduler,
-        )
+        _run_one(sp, store, results, quiet, **options)
 
 
 def _run_one(sp, store, results, quiet, **options):
@@ -721,13 +779,20 @@ def _run_one(sp, store, results, quiet, **options):
     except SweepInterrupted as exc:
         r = exc.report
         err.print(
-            f"interrupted: {r.skipped + r.computed}/{r.total} tasks of {sp.name} are stored in "
-            f"{results}; run the same command again to resume"
+            f"interrupted: {r.skipped + r.computed + r.by_others}/{r.total} tasks of {sp.name} "
+            f"are stored in {results}; run the same command again to resume",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
         )
-        raise typer.Exit(130) from None
+        raise typer.Exit(128 + int(r.signal)) from None  # 130 after Ctrl-C, 143 after SIGTERM
+    others = f", {rep.by_others} by another orl run" if rep.by_others else ""
     err.print(
-        f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored "
-        f"(of {rep.total}) in {time.perf_counter() - t0:.1f} s -> {results}"
+        f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored{others} "
+        f"(of {rep.total}) in {time.perf_counter() - t0:.1f} s -> {results}",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
     )
 
 
@@ -800,10 +865,9 @@ def results_summary(
     table = Table(title=f"result store {results}")
     for col in ("experiment", "run id", "tasks", "methods"):
         table.add_column(col)
-    for r in rows:
-        table.add_row(
-            r["experiment"], r["run_id"], f"{r['done']}/{r['total']}", ", ".join(r["methods"])
-        )
+    for r in rows:  # data from the manifest: plain text, never markup
+        cells = (r["experiment"], r["run_id"], f"{r['done']}/{r['total']}", ", ".join(r["methods"]))
+        table.add_row(*(Text(printable(c)) for c in cells))
     out.print(table)
 
 
@@ -900,6 +964,7 @@ def figures_cmd(
     """
     from .figures import make_figures
 
+    check_seed(seed, "--seed")
     rep = make_figures(results, out_dir, fmt=fmt, seed=seed)
     for note in rep.notes:
         err.print(f"note: {escape(note)}", highlight=False, soft_wrap=True)
@@ -907,8 +972,70 @@ def figures_cmd(
         out.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 
+def _path_option(text: str, option: str) -> Path:
+    """A path given as a string option, with the checks ``user_errors`` gives Path options."""
+    _check_paths({option.lstrip("-"): Path(text)})
+    return Path(text)
+
+
+BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
+
+
+def _busy(world, what: str):
+    """A spinner with the elapsed time on stderr while a long step runs on a big world (on a
+    terminal only; nothing otherwise)."""
+    import contextlib
+
+    if world.n_states < BUSY_STATES or not err.is_terminal:
+        return contextlib.nullcontext()
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    progress = Progress(
+        SpinnerColumn(),
+        TextColumn("{task.description}"),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+    )
+    progress.add_task(f"{what} ({world.n_states:,} states)", total=None)
+    return progress
+
+
 from . import cli_learn  # noqa: E402, F401  (registers 'orl learn' on app)
 
 
 def main():
-    app()
+    """The console script: the app, and a reader that closes the pipe early (``orl run
+    --list | head -1``) ends the command quietly, with status 0."""
+    try:
+        app()
+    except BrokenPipeError:
+        _quiet_stdout()
+    except SystemExit as exc:
+        _exit_on_sigterm()
+        if exc.code not in (None, 0):
+            raise
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _quiet_stdout()
+        raise
+
+
+def _exit_on_sigterm() -> None:
+    """The command is over (results stored): a SIGTERM now ends the process at once, 143,
+    rather than killing it in the middle of the interpreter's clean-up."""
+    import os
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda signum, frame: os._exit(128 + signum))
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's own flush at exit cannot fail again."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    sys.exit(0)
