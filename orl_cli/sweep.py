@@ -227,7 +227,7 @@ def _local_cluster(LocalCluster, workers: int):
             host="127.0.0.1",
             dashboard_address="127.0.0.1:0",
             scheduler_kwargs={"dashboard": False},
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,  # a task's error still reaches us as an exception
             preload=["orl_cli.daskquiet"],
         )
 

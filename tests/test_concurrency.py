@@ -159,3 +159,22 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
     assert files == sorted(f"d2-n{n}-r{r}.parquet" for n in (20, 30) for r in range(4))
     pd.testing.assert_frame_equal(_rows(store), _rows(_single_run(tmp_path, a)))
     assert os.path.exists(store / "manifest.json")
+
+
+def test_ctrl_c_on_the_dask_backend_prints_one_message(tmp_path):
+    """Ctrl-C reaches the whole process group (orl, the nannies' workers): one line, 130."""
+    pytest.importorskip("dask.distributed")
+    a = _spec(tmp_path, "a", runs=4)
+    store = tmp_path / "s"
+    cmd = _orl(a, "--results", store, "--backend", "dask", "--jobs", "2")
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(store.glob("a/main/*.parquet"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:  # finished first: nothing to check
+        return
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err.strip().startswith("interrupted:") and "resume" in err, err
