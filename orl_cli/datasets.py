@@ -34,8 +34,15 @@ SCHEMA_VERSION = 1
 META_VERSION = b"orl.schema_version"
 META_KIND = b"orl.kind"
 META_DATASET = b"orl.dataset_id"
-# the files of a dataset directory; world.json holds the id as "dataset_id"
-DATASET_FILES = ("world.json", "transitions.parquet", "observations.parquet", "regions.parquet")
+# the files of a dataset directory (world.json holds the id as "dataset_id"); truth.parquet
+# is the user's own true model (compare.py): one the new dataset lacks goes with the old one
+DATASET_FILES = (
+    "world.json",
+    "transitions.parquet",
+    "observations.parquet",
+    "regions.parquet",
+    "truth.parquet",
+)
 PANDAS_INDEX = re.compile(r"__index_level_\d+__")
 
 

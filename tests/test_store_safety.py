@@ -307,12 +307,22 @@ def test_a_hand_made_file_without_id_is_still_taken(tmp_path):
     assert load_dataset(a).n == 10
 
 
-def test_stale_files_of_the_old_dataset_are_removed(tmp_path, monkeypatch):
+def test_stale_files_of_the_old_dataset_are_removed(tmp_path):
+    """A truth.parquet of the old dataset would judge the new one against a wrong truth."""
     out = save_dataset(sample_dataset(World(SMALL), 10, 0), tmp_path / "d")
-    monkeypatch.setattr(datasets, "DATASET_FILES", (*datasets.DATASET_FILES, "truth.parquet"))
     (out / "truth.parquet").write_bytes((out / "regions.parquet").read_bytes())
+    (out / "notes.txt").write_text("kept")
     save_dataset(sample_dataset(World(SMALL), 12, 1), out)
     assert not (out / "truth.parquet").exists() and load_dataset(out).n == 12
+    assert (out / "notes.txt").exists()
+
+
+def test_a_truth_file_of_another_dataset_is_refused(tmp_path):
+    a = save_dataset(sample_dataset(World(SMALL), 10, 0), tmp_path / "a")
+    b = save_dataset(sample_dataset(World(SMALL), 10, 1), tmp_path / "b")
+    (a / "truth.parquet").write_bytes((b / "regions.parquet").read_bytes())  # b's id
+    with pytest.raises(OrlError, match="truth.parquet belongs to another dataset"):
+        load_dataset(a)
 
 
 # --- 15: the dask local cluster ---------------------------------------------------------------
