@@ -18,10 +18,18 @@ from rich.markup import escape
 from rich.text import Text
 
 from . import __version__
+from .cli_io import (
+    PipeSafeConsole,
+    busy,
+    check_paths,
+    path_option,
+    quiet_stdout,
+    run_console_script,
+)
 from .errors import OrlError
 from .labels import VALID_FORMS, params_text
 from .limits import check_seed
-from .plaintext import is_utf8, printable
+from .plaintext import printable
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -38,16 +46,7 @@ gym_app = typer.Typer(
 app.add_typer(gym_app, name="gym")
 
 
-class _Console(Console):
-    """rich's Console, but a reader that closes the pipe early is not a failure: rich's
-    default exits 1 (``orl run --list | head -1``), this exits 0."""
-
-    def on_broken_pipe(self) -> None:
-        self.quiet = True
-        _quiet_stdout()
-
-
-out = _Console()
+out = PipeSafeConsole()
 err = Console(stderr=True)
 
 CELL_STYLE = {
@@ -78,7 +77,7 @@ def user_errors(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            _check_paths(kwargs)
+            check_paths(kwargs)
             with warnings.catch_warnings():
                 warnings.showwarning = _show_warning
                 return fn(*args, **kwargs)
@@ -88,21 +87,9 @@ def user_errors(fn):
             )
             raise typer.Exit(2) from None
         except BrokenPipeError:  # the reader has all it wanted (orl run --list | head -1)
-            _quiet_stdout()
+            quiet_stdout()
 
     return wrapper
-
-
-def _check_paths(kwargs: dict) -> None:
-    """Refuse a path option whose name is not valid UTF-8 (e.g. a byte 0xff in --out)."""
-    for name, value in kwargs.items():
-        for path in value if isinstance(value, list | tuple) else [value]:
-            if isinstance(path, Path) and not is_utf8(str(path)):
-                option = "--" + name.removesuffix("_file").removesuffix("_dir").replace("_", "-")
-                raise OrlError(
-                    f"{option} {printable(path)}: the path is not valid UTF-8; rename it or "
-                    "choose another"
-                )
 
 
 def _version(value: bool):
@@ -205,7 +192,7 @@ def world_show(
     from .metrics import optimal_value
 
     w = _world(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
-    with _busy(w, "planning the optimal policy"):
+    with busy(err, w, "planning the optimal policy"):
         best = optimal_value(w)
     info = {
         "name": w.name,
@@ -435,7 +422,7 @@ def fit(
     m = parse_method(methods[0])
     ds = load_dataset(directory)
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught, _busy(ds.world, f"fitting {m.label}"):
+    with warnings.catch_warnings(record=True) as caught, busy(err, ds.world, f"fitting {m.label}"):
         warnings.simplefilter("always")
         probs, est = fit_dataset(ds, m, seed=seed)
     seconds = time.perf_counter() - t0
@@ -468,7 +455,7 @@ def _dataset_and_model(directory: Path, model: str, truth: str | None):
             raise OrlError("--model true needs a truth: leave out --truth none")
         probs = p_true
     else:
-        probs, meta = read_model(_path_option(model, "--model"), ds.world)
+        probs, meta = read_model(path_option(model, "--model"), ds.world)
         origin.update({k: meta[k] for k in ("method", "params") if k in meta})
     return ds, probs, p_true, estimate_rewards(ds), origin
 
@@ -502,7 +489,7 @@ def evaluate(
     check_seed(seed, "--seed")
     ds, probs, p_true, rewards, info = _dataset_and_model(directory, model, truth)
     info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    with _busy(ds.world, "planning on the model and on the truth"):
+    with busy(err, ds.world, "planning on the model and on the truth"):
         if p_true is not None:
             info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
         info["model_value"] = model_value(ds.world, probs, planner, rewards)
@@ -972,70 +959,9 @@ def figures_cmd(
         out.print(f"wrote {path}", highlight=False, soft_wrap=True)
 
 
-def _path_option(text: str, option: str) -> Path:
-    """A path given as a string option, with the checks ``user_errors`` gives Path options."""
-    _check_paths({option.lstrip("-"): Path(text)})
-    return Path(text)
-
-
-BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
-
-
-def _busy(world, what: str):
-    """A spinner with the elapsed time on stderr while a long step runs on a big world (on a
-    terminal only; nothing otherwise)."""
-    import contextlib
-
-    if world.n_states < BUSY_STATES or not err.is_terminal:
-        return contextlib.nullcontext()
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-    progress = Progress(
-        SpinnerColumn(),
-        TextColumn("{task.description}"),
-        TimeElapsedColumn(),
-        console=err,
-        transient=True,
-    )
-    progress.add_task(f"{what} ({world.n_states:,} states)", total=None)
-    return progress
-
-
 from . import cli_learn  # noqa: E402, F401  (registers 'orl learn' on app)
 
 
 def main():
-    """The console script: the app, and a reader that closes the pipe early (``orl run
-    --list | head -1``) ends the command quietly, with status 0."""
-    try:
-        app()
-    except BrokenPipeError:
-        _quiet_stdout()
-    except SystemExit as exc:
-        _exit_on_sigterm()
-        if exc.code not in (None, 0):
-            raise
-        try:
-            sys.stdout.flush()
-        except BrokenPipeError:
-            _quiet_stdout()
-        raise
-
-
-def _exit_on_sigterm() -> None:
-    """The command is over (results stored): a SIGTERM now ends the process at once, 143,
-    rather than killing it in the middle of the interpreter's clean-up."""
-    import os
-    import signal
-
-    signal.signal(signal.SIGTERM, lambda signum, frame: os._exit(128 + signum))
-
-
-def _quiet_stdout() -> None:
-    """Point stdout at /dev/null so the interpreter's own flush at exit cannot fail again."""
-    import os
-
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, sys.stdout.fileno())
-    os.close(devnull)
-    sys.exit(0)
+    """The ``orl`` console script (see ``cli_io.run_console_script``)."""
+    run_console_script(app)

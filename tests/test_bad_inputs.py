@@ -123,6 +123,9 @@ SEED_CASES = {
         t / "m.parquet",
     ],
     "figures seed": lambda t: ["figures", t / "none", "--out", t / "figs", "--seed", "-1"],
+    "eval seed": lambda t: ["eval", _dataset(t), "--seed", "-1"],
+    "compare seed": lambda t: ["compare", _dataset(t), "-m", "Single task", "--seed", str(2**33)],
+    "learn seed": lambda t: ["learn", "--seed", "-1", "--steps", "10"],
     "spec base_seed": lambda t: ["run", _spec_with(t, base_seed=-1), "--results", t / "s"],
     "spec base_seed huge": lambda t: ["run", _spec_with(t, base_seed=2**32), "--results", t / "s"],
     "spec base_seed float": lambda t: ["run", _spec_with(t, base_seed=7.0), "--results", t / "s"],
@@ -278,18 +281,17 @@ def test_class3_requests_that_would_hang_are_refused(tmp_path, monkeypatch, case
     check_clean_error(tmp_path, HANG_CASES[case](tmp_path))
 
 
-def test_class3_long_steps_on_big_worlds_show_a_spinner(monkeypatch):
+def test_class3_long_steps_on_big_worlds_show_a_spinner():
     from rich.console import Console
     from rich.progress import Progress
 
-    from orl_cli import cli
+    from orl_cli.cli_io import busy
 
     big, small = World(_rows(150)), World(SMALL)
-    monkeypatch.setattr(cli, "err", Console(force_terminal=True, stderr=True))
-    assert isinstance(cli._busy(big, "planning"), Progress)
-    assert not isinstance(cli._busy(small, "planning"), Progress)
-    monkeypatch.setattr(cli, "err", Console(force_terminal=False, stderr=True))
-    assert not isinstance(cli._busy(big, "planning"), Progress)  # no spinner into a file
+    tty, file = Console(force_terminal=True, stderr=True), Console(force_terminal=False)
+    assert isinstance(busy(tty, big, "planning"), Progress)
+    assert not isinstance(busy(tty, small, "planning"), Progress)
+    assert not isinstance(busy(file, big, "planning"), Progress)  # no spinner into a file
 
 
 def _rows(k):
