@@ -26,6 +26,7 @@ from .cli import (
 )
 from .errors import OrlError
 from .labels import VALID_FORMS
+from .limits import check_seed
 
 
 @app.command("learn")
@@ -85,6 +86,7 @@ def learn(
         warm_start=warm_start,
         cold_every=cold_every,
     )
+    check_seed(seed, "--seed")
     w = _world(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)
     progress, bar = _progress(
         quiet or as_json,

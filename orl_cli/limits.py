@@ -10,6 +10,7 @@ the limit is 80% of the memory available now (``MemAvailable``, capped by ``ulim
 
 from __future__ import annotations
 
+import math
 import operator
 import os
 import re
@@ -200,28 +201,38 @@ def check_fit(dataset, method) -> None:
     check_memory(need, f"fitting {method.label} on {dataset.n} transitions")
 
 
+def spec_sizes(spec) -> tuple[int, int, str]:
+    """(number of tasks, transitions of the largest task, what they are) of a spec, without
+    listing its tasks: an offline task draws N transitions, an online one (one agent run of
+    ``steps`` steps, ``online_spec.py``) gathers up to ``steps``."""
+    if getattr(spec, "kind", "offline") == "online":
+        sizes = (len(spec.obs_dims), len(spec.methods), len(spec.strategies), spec.runs)
+        return math.prod(sizes), spec.steps, "obs_dims x methods x strategies x runs"
+    sizes = (len(spec.obs_dims), len(spec.ns), spec.runs)
+    return math.prod(sizes), max(spec.ns), "obs_dims x ns x runs"
+
+
 def check_spec(spec, jobs: int = 1) -> None:
     """Everything of a sweep that could not fit: its task list, and one task (the world, the
     largest dataset, every method's fit) times the workers that run tasks at once."""
     from .estimators import parse_method
 
-    n_tasks = len(spec.obs_dims) * len(spec.ns) * spec.runs
+    n_tasks, n, how = spec_sizes(spec)
     if n_tasks > MAX_TASKS:
         raise OrlError(
-            f"{spec.name}: {n_tasks} tasks ({len(spec.obs_dims)} obs_dims x {len(spec.ns)} ns x "
-            f"{spec.runs} runs) is more than orl runs in one sweep ({MAX_TASKS}): lower 'runs'"
+            f"{spec.name}: {n_tasks} tasks ({how}) is more than orl runs in one sweep "
+            f"({MAX_TASKS}): lower 'runs'"
         )
     check_memory(BYTES_PER_TASK_KEY * n_tasks, f"{spec.name}: the list of {n_tasks} tasks")
-    size = spec.random_size if spec.random_size is not None else None
-    if size is not None:
-        check_world(size, size, f"{spec.name}: the random world")
+    if spec.random_size is not None:
+        check_world(spec.random_size, spec.random_size, f"{spec.name}: the random world")
     world = spec.world()
-    u, n, d = world.n_learnable, max(spec.ns), max(spec.obs_dims)
+    u, d = world.n_learnable, max(spec.obs_dims)
     levels = 3 if spec.obs_kind == "discrete" else 0
     fits = max(fit_bytes(parse_method(m), u, u, d, n, levels) for m in spec.methods)
     one = world_bytes(world.n_states) + dataset_bytes(n, u, d) + fits
     workers = max(1, min(jobs, n_tasks))
-    what = f"{spec.name}: one task (N = {n}, {d}-D observations, its methods)"
+    what = f"{spec.name}: one task ({n} transitions, {d}-D observations, its methods)"
     if workers > 1:
         what += f" on each of {workers} workers"
     check_memory(one * workers, what)

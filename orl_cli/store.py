@@ -30,11 +30,13 @@ from .datasets import write_parquet_atomic, write_text_atomic
 from .errors import OrlError
 from .experiments import Spec, is_valid_name
 from .locking import acquire, manifest_lock, release, task_offset
+from .plaintext import printable
 
 STORE_VERSION = 1
 TASK_FILE = re.compile(r"d(\d+)-n(\d+)-r(\d+)\.parquet")
 TASK_TEMP = re.compile(r"\.(.+\.parquet)\.[^.]+\.tmp")  # mkstemp_beside's temporary names
 MANIFEST_TEMP = ".manifest.json.*.tmp"
+PRINTED_COLUMNS = {"experiment", "run_id", "method", "strategy"}
 SCHEMA = pa.schema(
     [
         ("experiment", pa.string()),
@@ -299,6 +301,8 @@ class ResultStore:
         with ThreadPoolExecutor(max(1, min(4, os.cpu_count() or 1))) as pool:  # Arrow frees
             tables = list(pool.map(lambda p: self._read_task(p, kind), files))  # the
         df = pa.concat_tables(tables).to_pandas()  # GIL; errors in file order
+        for col in PRINTED_COLUMNS.intersection(df.columns):  # printed by report and figures:
+            df[col] = df[col].map(printable, na_action="ignore")  # no control characters
         return df.sort_values(list(kind.sort_keys), kind="stable").reset_index(drop=True)
 
     def _read_task(self, path: Path, files: TaskFiles = OFFLINE) -> pa.Table:
@@ -309,7 +313,8 @@ class ResultStore:
             )
         table = _read_task_file(path, files.schema)
         expect = {"experiment": path.parent.parent.name, "run_id": path.parent.name}
-        expect.update((c, v) for c, v in zip(files.key_columns, files.key(path.name)) if c)
+        key = files.key(path.name)
+        expect.update((c, v) for c, v in zip(files.key_columns, key, strict=False) if c)
         for col, want in expect.items():
             if set(table.column(col).to_pylist()) - {want}:
                 raise OrlError(
