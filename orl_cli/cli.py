@@ -731,6 +731,9 @@ def run(
     run_id: str = typer.Option("main", help="Keep results of a changed spec apart."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     list_specs: bool = typer.Option(False, "--list", help="List the shipped specs and exit."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print what each sweep did (or, with --list, the specs) as JSON."
+    ),
 ):
     """Run experiment sweeps into a resumable Parquet result store.
 
@@ -744,6 +747,14 @@ def run(
     from .experiments import load_specs, shipped_specs
     from .sweep import Terminated, sigterm_as_interrupt, stop_workers
 
+    if list_specs and as_json:
+        rows = [
+            {"file": str(p), "experiments": [v.name for v in load_specs(p)]}
+            | {"tasks": sum(len(v.tasks()) for v in load_specs(p))}
+            for p in shipped_specs()
+        ]
+        print(json.dumps(rows, indent=2))
+        return
     if list_specs:
         for path in shipped_specs():
             variants = load_specs(path)
@@ -763,8 +774,10 @@ def run(
         with sigterm_as_interrupt():  # SIGTERM as Ctrl-C, from here on
             # all valid before any runs
             sweeps = [s.with_runs(runs) for name in specs for s in load_specs(name)]
-            _run_specs(sweeps, results, quiet, options)
+            done = _run_specs(sweeps, results, quiet or as_json, options)
             stop_workers()  # now, not at exit: an exit with no worker left is over at once
+        if as_json:
+            print(json.dumps({"results": str(results), "sweeps": done}, indent=2))
     except KeyboardInterrupt as exc:  # outside a sweep (which reports its own)
         err.print(
             f"interrupted: the finished tasks are stored in {results}; run the same command "
@@ -784,8 +797,7 @@ def _run_specs(sweeps, results, quiet, options):
     store = ResultStore(results)
     for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
         store.check(sp, options["run_id"])  # sweeps (the first one is checked as it opens)
-    for sp in sweeps:
-        _run_one(sp, store, results, quiet, **options)
+    return [_run_one(sp, store, results, quiet, **options) for sp in sweeps]
 
 
 def _run_one(sp, store, results, quiet, **options):
@@ -815,14 +827,23 @@ def _run_one(sp, store, results, quiet, **options):
             soft_wrap=True,
         )
         raise typer.Exit(128 + int(r.signal)) from None  # 130 after Ctrl-C, 143 after SIGTERM
+    seconds = time.perf_counter() - t0
     others = f", {rep.by_others} by another orl run" if rep.by_others else ""
     err.print(
         f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored{others} "
-        f"(of {rep.total}) in {time.perf_counter() - t0:.1f} s -> {results}",
+        f"(of {rep.total}) in {seconds:.1f} s -> {results}",
         markup=False,
         highlight=False,
         soft_wrap=True,
     )
+    return {
+        "experiment": sp.name,
+        "total": rep.total,
+        "computed": rep.computed,
+        "skipped": rep.skipped,
+        "by_others": rep.by_others,
+        "seconds": seconds,
+    }
 
 
 def _tick(progress, bar, t0):

@@ -36,3 +36,19 @@ def test_data_and_report_print_json(tmp_path):
     assert cell["runs"] == 2 and isinstance(cell["mean"], float)
     assert {c["number"] for c in rep["claims"]} >= {2, 3}
     assert run("report", tmp_path / "st", "--json", "--test", "nope").exit_code == 2
+
+
+def test_run_prints_json(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        'name = "s"\nobs_dims = [2]\nns = [20]\nruns = 2\nmethods = ["Comp(1)"]\nbase_seed = 5\n'
+    )
+    first = json.loads(ok("run", spec, "--results", tmp_path / "st", "--json").stdout)
+    assert first["sweeps"] == [
+        {**first["sweeps"][0], "experiment": "s", "total": 2, "computed": 2, "skipped": 0}
+    ]
+    again = json.loads(ok("run", spec, "--results", tmp_path / "st", "--json").stdout)
+    assert again["sweeps"][0]["skipped"] == 2 and again["sweeps"][0]["computed"] == 0
+    listed = json.loads(ok("run", "--list", "--json").stdout)
+    cal = next(r for r in listed if r["file"].endswith("calibrate-obs.toml"))
+    assert len(cal["experiments"]) == 5 and cal["tasks"] == 500
