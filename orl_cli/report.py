@@ -871,28 +871,9 @@ def render_latex(t: Table) -> str:
 
 
 # --- the whole report ----------------------------------------------------------------------
-def report(
-    store_dir: str | Path,
-    *,
-    fmt: str = "terminal",
-    test: str = "paired",
-    alpha: float = 0.001,
-    bootstrap: bool = False,
-    paper: str | Path | None | bool = None,
-    all_methods: bool = False,
-    paper_std: bool = False,
-) -> list[Table]:
-    """Tables of a result store directory. ``paper``: CSV path, None (default CSV) or False."""
-    return report_bundle(
-        store_dir,
-        fmt=fmt,
-        test=test,
-        alpha=alpha,
-        bootstrap=bootstrap,
-        paper=paper,
-        all_methods=all_methods,
-        paper_std=paper_std,
-    )[0]
+def report(store_dir: str | Path, **options) -> list[Table]:
+    """Tables of a result store directory; ``options`` as ``report_bundle``'s."""
+    return report_bundle(store_dir, **options)[0]
 
 
 def report_bundle(
@@ -906,7 +887,10 @@ def report_bundle(
     all_methods: bool = False,
     paper_std: bool = False,
 ):
-    """(tables, the store's rows, its manifest, the published numbers or None)."""
+    """(tables, the store's rows, its manifest, the published numbers or None).
+
+    ``paper``: the published tables' CSV path, None (the shipped one) or False (none).
+    """
     from .store import ResultStore
 
     if fmt not in FORMATS:

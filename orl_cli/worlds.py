@@ -320,18 +320,21 @@ def _geometric_outcome(state: np.ndarray, dest: np.ndarray, width: int) -> np.nd
     return np.where(ok, (dr + 1) * 3 + (dc + 1), -1)
 
 
+def _check_row_length(row: str, i: int, layout, source: str) -> None:
+    if len(row) != len(layout[0]):
+        raise OrlError(
+            f"{source}: row {i + 1} has {len(row)} cells, row 1 has {len(layout[0])}: "
+            "all rows must have the same length"
+        )
+
+
 def validate_terrain_layout(layout, terrains, source: str = "layout") -> None:
     """Raise OrlError naming the first problem of a terrain world's layout."""
     if not layout or not layout[0]:
         raise OrlError(f"{source}: the layout has no cells")
-    width = len(layout[0])
     chars = {t.char: t for t in terrains}
     for i, row in enumerate(layout):
-        if len(row) != width:
-            raise OrlError(
-                f"{source}: row {i + 1} has {len(row)} cells, row 1 has {width}: "
-                "all rows must have the same length"
-            )
+        _check_row_length(row, i, layout, source)
         bad = sorted(set(row) - set(chars))
         if bad:
             raise OrlError(
@@ -367,11 +370,7 @@ def validate_layout(
         raise OrlError(f"{source}: needs at least 3 rows (an edge ring around the interior)")
     width = len(layout[0])
     for i, row in enumerate(layout):
-        if len(row) != width:
-            raise OrlError(
-                f"{source}: row {i + 1} has {len(row)} cells, row 1 has {width}: "
-                "all rows must have the same length"
-            )
+        _check_row_length(row, i, layout, source)
         bad = sorted(set(row) - set(CELL_CHARS))
         if bad and not echo:
             col = next(j for j, ch in enumerate(row) if ch not in CELL_CHARS)
