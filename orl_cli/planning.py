@@ -4,11 +4,21 @@ The model of a world is kept sparse: ``P`` has one row per learnable pair (state
 ``l * 4 + a``) and one column per learnable state; probability mass that enters a terminal cell
 leaves the chain (the episode ends there), and its reward is folded into the expected reward
 ``r[l * 4 + a] = sum_s' P(s'|s,a) R(s')``. Terminal values are 0.
+
+Speed (``benchmarks/scale.py``): a Bellman sweep works on the rows of ``P`` reordered
+action-major, so that the maximum over actions is three element-wise maxima of contiguous
+vectors (not a reduction over an axis of length 4); each row's product, hence every value, is
+the same as with the state-major rows. Policy iteration starts from the greedy policy of a few
+Bellman sweeps on small worlds (the paper's 15x15) and of value iteration to ``START_TOL`` on
+larger ones, where a fixed number of sweeps leaves the far side of the grid unplanned and costs
+one exact solve per cell of distance (145 solves, 7 s on a 200x200 world; 1-2 from the
+value-iteration start).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -17,7 +27,9 @@ from scipy.sparse.linalg import spsolve
 from .worlds import N_ACTIONS, World
 
 TIE_TOL = 1e-9
-WARM_SWEEPS = 50
+WARM_SWEEPS = 50  # the start of policy iteration on small worlds
+SMALL_WORLD_STATES = 1000  # up to this many learnable states a world is small (15x15: 168)
+START_TOL = 1e-6  # value iteration's sup-norm change at the start of PI on larger worlds
 
 
 @dataclass(frozen=True)
@@ -32,6 +44,12 @@ class SparseModel:
     @property
     def n_states(self) -> int:
         return self.P.shape[1]
+
+    @cached_property
+    def by_action(self) -> tuple[sp.csr_matrix, np.ndarray]:
+        """``P`` and ``r`` with their rows action-major (``a * n_states + l``)."""
+        order = np.arange(self.P.shape[0]).reshape(-1, N_ACTIONS).T.ravel()
+        return self.P[order], self.r[order]
 
 
 def sparse_model(
@@ -72,38 +90,59 @@ def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
     return np.asarray(spsolve(A, model.r[rows]))
 
 
+def bellman_sweeps(model: SparseModel, V: np.ndarray, tol: float, max_sweeps: int):
+    """Apply the Bellman optimality operator to V until the sup-norm change is below ``tol``
+    (``tol <= 0``: exactly ``max_sweeps`` times); returns (V, number of sweeps).
+
+    Each sweep is ``q_values(model, V).max(axis=1)``, value for value.
+    """
+    P, r = model.by_action
+    V, new, diff = np.array(V, dtype=float), np.empty(model.n_states), np.empty(model.n_states)
+    sweeps = 0
+    while sweeps < max_sweeps:
+        q = P @ V
+        q *= model.gamma
+        q += r
+        q = q.reshape(N_ACTIONS, model.n_states)
+        np.maximum(q[0], q[1], out=new)
+        for a in range(2, N_ACTIONS):
+            np.maximum(new, q[a], out=new)
+        np.subtract(new, V, out=diff)
+        V, new = new, V
+        sweeps += 1
+        if max(diff.max(), -diff.min()) < tol:  # the sup norm, without an |.| pass
+            break
+    return V, sweeps
+
+
 def value_iteration(model: SparseModel, tol: float = 1e-10, max_iter: int = 100_000):
-    """Bellman optimality iteration until the sup-norm change is below ``tol``.
+    """Bellman optimality iteration from 0 until the sup-norm change is below ``tol``.
 
     Returns (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
     """
-    V = np.zeros(model.n_states)
-    for _ in range(max_iter):
-        V_new = q_values(model, V).max(axis=1)
-        done = np.max(np.abs(V_new - V)) < tol
-        V = V_new
-        if done:
-            break
+    V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, max_iter)
     return V, greedy_policy(q_values(model, V))
+
+
+def initial_policy(model: SparseModel) -> np.ndarray:
+    """The start of policy iteration: the greedy policy of Bellman sweeps from 0 (on a small
+    world WARM_SWEEPS of them, on a larger one value iteration to START_TOL)."""
+    small = model.n_states <= SMALL_WORLD_STATES
+    tol, sweeps = (0.0, WARM_SWEEPS) if small else (START_TOL, 100_000)
+    V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, sweeps)
+    return greedy_policy(q_values(model, V))
 
 
 def policy_iteration(model: SparseModel, max_iter: int = 1000, start: np.ndarray | None = None):
     """Howard's policy iteration: exact evaluation then greedy improvement until stable.
 
     ``start``: the first policy (e.g. the previous plan of a slightly changed model, as an
-    agent replans); by default the greedy policy of a few Bellman sweeps. Returns (V, policy)
-    with V the exact value of the returned policy.
+    agent replans); by
+    default ``initial_policy``, from which PI needs 1-3 exact evaluations instead of about 10
+    from the all-"up" policy, and ends at the same policy (the final greedy step below fixes
+    ties whatever the start). Returns (V, policy) with V the exact value of the returned policy.
     """
-    if start is None:
-        # the greedy policy of a few cheap Bellman sweeps (one sparse product each): PI then
-        # needs 2-3 exact evaluations instead of about 10 from the all-"up" policy, and ends
-        # at the same policy (the final greedy step below fixes ties whatever the start)
-        V = np.zeros(model.n_states)
-        for _ in range(WARM_SWEEPS):
-            V = q_values(model, V).max(axis=1)
-        policy = greedy_policy(q_values(model, V))
-    else:
-        policy = np.asarray(start)
+    policy = initial_policy(model) if start is None else np.asarray(start)
     for _ in range(max_iter):
         V = evaluate_policy(model, policy)
         Q = q_values(model, V)
