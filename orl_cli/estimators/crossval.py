@@ -4,9 +4,11 @@ Folds are scikit-learn's ``KFold(shuffle=True, random_state=seed)``; the score o
 is the mean over folds of the mean held-out log-likelihood of its predictive distribution, as
 ``GridSearchCV(est, grid, cv=KFold(...))`` computes it; the best wins, ties going to the
 simpler candidate (candidates are listed simplest first). Every fold and grid point is fitted
-in one batched pass (for Comp, one EM loop per M); then the chosen candidate alone is refitted
-on all the data, as ``GridSearchCV(refit=True)`` does. ``benchmarks/bench.py`` shows why this
-path exists.
+in one batched pass (for Comp, one EM loop per M; for Sim, one pass over the kernel for every
+sigma and fold); then the chosen candidate alone is refitted on all the data, as
+``GridSearchCV(refit=True)`` does. ``benchmarks/bench.py`` shows why this path exists. The
+candidates' tables are scored one candidate at a time, so that no more than one candidate's
+(F, n_tasks, 4, 9) tables are held at once.
 """
 
 from __future__ import annotations
@@ -17,12 +19,14 @@ from sklearn.model_selection import KFold
 from ..errors import OrlError
 from ..threads import single_threaded
 from .base import (
+    N_ACTIONS,
     N_CELLS,
     SMOOTHING,
     TransitionEstimator,
     check_observations,
     check_positive,
     single_task_rows,
+    smooth,
     task_counts,
     with_own_rows,
 )
@@ -37,6 +41,7 @@ from .components import (
     mixture_counts,
     usable_init,
 )
+from .kernel import kernel_sums, used_columns
 from .similarity import Similarity, kernel_counts
 
 TIE_RTOL = 1e-9
@@ -71,7 +76,8 @@ class _CrossValidated(TransitionEstimator):
         raise NotImplementedError
 
     def _tables(self, counts, obs, candidates):
-        """(n_candidates, F, n_tasks, 4, 9) tables of every candidate on each fold."""
+        """Iterate over the candidates in order: the (F, n_tasks, 4, 9) tables of each on the
+        F folds."""
         raise NotImplementedError
 
     def _refit(self, counts, obs, best: dict):
@@ -86,11 +92,10 @@ class _CrossValidated(TransitionEstimator):
             [task_counts(X[tr, 0], X[tr, 1], y[tr], self.n_tasks_) for tr, _ in folds]
         )
         cands = self._candidates()
-        tables = self._tables(counts, obs, cands)
         scores = np.zeros((len(cands), len(folds)))
-        for f, (_, te) in enumerate(folds):
-            p = tables[:, f, X[te, 0], X[te, 1], y[te]]
-            scores[:, f] = np.log(p).mean(axis=1)
+        for c, tables in enumerate(self._tables(counts, obs, cands)):
+            for f, (_, te) in enumerate(folds):
+                scores[c, f] = np.log(tables[f, X[te, 0], X[te, 1], y[te]]).mean()
         self.candidates_ = cands
         self.cv_scores_ = scores.mean(axis=1)
         best = select_best(self.cv_scores_)
@@ -133,14 +138,35 @@ class SimilarityCV(_CrossValidated):
         return [{"sigma": float(s)} for s in sorted(self.sigmas, reverse=True)]
 
     def _tables(self, counts, obs, candidates):
-        out = []
-        for c in candidates:
-            est = Similarity(sigma=c["sigma"], smoothing=self.smoothing)
-            out.append([est._estimate(cf, obs) for cf in counts])
-        return np.array(out)
+        """One pass over the kernel for every sigma and fold: the folds' counts side by side
+        as the columns of ``kernel_sums``. Eq. 2 is linear in the counts and every transition
+        is in F - 1 training folds, so the full data's weighted counts, for the refit, are the
+        folds' sum over F - 1."""
+        F, U, lam = len(counts), len(obs), self.smoothing
+        cols = np.moveaxis(counts[:, :U].reshape(F, U, N_CELLS), 0, 1).reshape(U, F * N_CELLS)
+        used = used_columns(cols)
+        sigmas = [c["sigma"] for c in candidates]
+        sums = kernel_sums(obs, sigmas, cols[:, used])  # (S, U, used)
+        self._full_sums = {}
+        for s, sigma in enumerate(sigmas):
+            weighted = np.zeros((U, F * N_CELLS))
+            weighted[:, used] = sums[s]
+            weighted = weighted.reshape(U, F, N_ACTIONS, -1)
+            self._full_sums[sigma] = weighted.sum(axis=1) / (F - 1)
+            tables = np.empty(counts.shape)
+            for f in range(F):
+                tables[f, :U] = smooth(weighted[:, f], lam)
+                single_task_rows(tables[f], counts[f], U, lam)
+            yield tables
 
     def _refit(self, counts, obs, best):
-        return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
+        full = (getattr(self, "_full_sums", None) or {}).get(best["sigma"])
+        self._full_sums = None
+        if full is None:  # no cross-validation pass before (not in fit)
+            return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
+        table = np.empty(counts.shape)
+        table[: len(obs)] = smooth(full, self.smoothing)
+        return single_task_rows(table, counts, len(obs), self.smoothing)
 
     def shared_counts(self):
         self._check_fitted()
@@ -217,7 +243,7 @@ class ComponentCV(_CrossValidated):
         base = np.empty((F, *shape))
         for f in range(F):
             single_task_rows(base[f], counts[f], U, self.smoothing)
-        tables, solutions = [], {}
+        solutions = {}
         previous = getattr(self, "cv_solutions_", {}) if self.warm_start else {}
         for m in sorted({c["M"] for c in candidates}):
             regs = [c["reg"] for c in candidates if c["M"] == m]
@@ -234,9 +260,8 @@ class ComponentCV(_CrossValidated):
             for g in range(len(regs)):
                 t = base.copy()
                 t[:, :U] = region[:, g]
-                tables.append(t)
+                yield t
         self.cv_solutions_ = solutions
-        return np.array(tables)
 
     def _refit_init(self, obs, best):
         """The warm start of the chosen candidate's refit: its previous refit if it was

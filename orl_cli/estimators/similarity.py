@@ -1,7 +1,8 @@
 """Similarity-based ORL (paper section 4.1, eq. 2-3).
 
 Region u is estimated from the counts of every observed region v weighted by the Gaussian
-kernel k_u(v) = exp(-||phi(u) - phi(v)||^2 / sigma^2), so k_u(u) = 1.
+kernel k_u(v) = exp(-||phi(u) - phi(v)||^2 / sigma^2), so k_u(u) = 1. The weighted counts are
+computed in blocks of rows (``kernel.py``), never with the whole (U, U) kernel.
 """
 
 from __future__ import annotations
@@ -18,17 +19,24 @@ from .base import (
     smooth,
     with_own_rows,
 )
+from .kernel import kernel_sums, used_columns
 
 
 def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
-    """(U, U) similarities of eq. 3 (sigma = inf gives all ones)."""
+    """(U, U) similarities of eq. 3 (sigma = inf gives all ones); for small U only: the
+    estimators use ``kernel_counts``."""
     obs = np.asarray(obs, dtype=float)
     return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
 
 
 def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarray:
     """(U, 4, 9) eq. 2's weighted counts of the U observed regions: sum_v k_u(v) n_v."""
-    return np.tensordot(gaussian_kernel(obs, sigma), counts[: len(obs)], axes=1)
+    U = len(obs)
+    flat = counts[:U].reshape(U, -1)
+    out = np.zeros(flat.shape)
+    used = used_columns(flat)
+    out[:, used] = kernel_sums(obs, [sigma], flat[:, used])[0]
+    return out.reshape(counts[:U].shape)
 
 
 class Similarity(TransitionEstimator):
