@@ -22,6 +22,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .arrow import column_as_float, column_to_numpy
 from .errors import OrlError
 from .observations import GaussianClasses, sample_observations
 from .regions import RegionLayout, RegionMap
@@ -260,8 +261,9 @@ def read_parquet(path: str | Path) -> pa.Table:
     path = Path(path)
     if not path.exists():
         raise OrlError(f"{path}: file not found")
-    try:
-        table = pq.read_table(path)
+    try:  # not pq.read_table: it goes through pyarrow.dataset, which imports pandas (~0.4 s)
+        with pq.ParquetFile(path) as f:
+            table = f.read()
     except (pa.ArrowException, OSError) as exc:
         raise OrlError(f"{path}: not a readable Parquet file ({exc.__class__.__name__})") from None
     version = (table.schema.metadata or {}).get(META_VERSION)
@@ -291,10 +293,11 @@ def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -
     if col.null_count and not nullable:
         raise OrlError(f"{path}: column {name!r} has {col.null_count} missing value(s)")
     try:  # unsigned and null-typed columns cannot be filled with -1 before the cast
-        col = col.cast(pa.int64())
+        values, missing = column_to_numpy(col, pa.int64())
     except pa.ArrowInvalid:
         raise OrlError(f"{path}: column {name!r} has values beyond the int64 range") from None
-    return np.asarray(col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
+    values[missing] = -1
+    return values
 
 
 def _load_world(path: Path) -> World:
@@ -335,7 +338,7 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     col = t.column("reward")
     if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
         raise OrlError(f"{path}: column 'reward' must hold numbers, found {col.type}")
-    r = np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
+    r = column_as_float(col)
     if col.null_count or not np.isfinite(r).all():
         raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
     return r
@@ -372,7 +375,7 @@ def _load_observations(path: Path) -> np.ndarray:
         )
         raise OrlError(f"{path}: column {bad!r} must be numeric")
     discrete = all(pa.types.is_integer(x) for x in types)
-    data = np.column_stack([t.column(c).to_numpy(zero_copy_only=False).astype(float) for c in cols])
+    data = np.column_stack([column_as_float(t.column(c)) for c in cols])
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")

@@ -13,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from . import __version__
+from .arrow import column_as_float
 from .datasets import int_column, read_parquet, write_parquet_atomic
 from .errors import OrlError
 from .worlds import N_ACTIONS, N_OUTCOMES, World
@@ -71,7 +72,7 @@ def read_model(path: str | Path, world: World):
     ptype = t.column("prob").type
     if not (pa.types.is_floating(ptype) or pa.types.is_integer(ptype)):
         raise OrlError(f"{path}: column 'prob' must hold numbers, found {ptype}")
-    p = np.asarray(t.column("prob").to_numpy(zero_copy_only=False), dtype=float)
+    p = column_as_float(t.column("prob"))
     if not np.isfinite(p).all() or (p < 0).any():
         raise OrlError(f"{path}: column 'prob' must hold finite non-negative numbers")
     li = world.learnable_index[np.clip(s, 0, world.n_states - 1)]

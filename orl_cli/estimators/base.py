@@ -12,11 +12,11 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from sklearn.base import BaseEstimator
 
 from ..errors import OrlError
 from ..threads import single_threaded
 from ..worlds import N_ACTIONS, N_OUTCOMES
+from .params import Params
 from .validation import ArraySummary, check_fitted, check_X, check_y, require_y
 
 N_CELLS = N_ACTIONS * N_OUTCOMES
@@ -60,8 +60,11 @@ def check_positive(value, name: str, strict: bool = True, integer: bool = False)
         raise OrlError(f"{name} = {value!r} is invalid: give {kind} value")
 
 
-class TransitionEstimator(BaseEstimator):
+class TransitionEstimator(Params):
     """Base class: validation, counting, prediction and scoring; subclasses estimate tables.
+
+    scikit-learn's parameter protocol comes from ``Params`` (``params.py``), without
+    importing scikit-learn.
 
     Subclasses implement ``_estimate(counts, obs)`` returning the (n_tasks, 4, 9) table of
     probabilities from (n_tasks, 4, 9) counts; tasks below ``len(obs)`` are observed regions;

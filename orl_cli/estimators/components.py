@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
 
 from ..errors import OrlError
 from ..worlds import N_ACTIONS, N_OUTCOMES
@@ -386,6 +385,9 @@ def check_em_params(est):
 
 def warn_unconverged(converged: bool, max_iter: int):
     if not converged:
+        # imported here: scikit-learn costs ~1.4 s at start-up, a converged fit never needs it
+        from sklearn.exceptions import ConvergenceWarning
+
         warnings.warn(
             f"EM did not converge in max_iter={max_iter} iterations for the best restart; "
             "raise max_iter or tol",

@@ -1,6 +1,7 @@
 """Cross-validation of Sim(sigma) and Comp(M, reg) (DESIGN.md: 5-fold over transitions).
 
-Folds are scikit-learn's ``KFold(shuffle=True, random_state=seed)``; the score of a candidate
+Folds are those of scikit-learn's ``KFold(shuffle=True, random_state=seed)`` (made here, the
+same indices, so that a fit does not import scikit-learn); the score of a candidate
 is the mean over folds of the mean held-out log-likelihood of its predictive distribution, as
 ``GridSearchCV(est, grid, cv=KFold(...))`` computes it; the best wins, ties going to the
 simpler candidate (candidates are listed simplest first). Every fold and grid point is fitted
@@ -13,8 +14,9 @@ candidates' tables are scored one candidate at a time, so that no more than one 
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
-from sklearn.model_selection import KFold
 
 from ..errors import OrlError
 from ..threads import single_threaded
@@ -53,13 +55,37 @@ REG_GRID = (1e-3, 1e-1, 1.0)
 
 
 def fold_indices(n: int, n_folds: int, seed):
-    """(train, test) index pairs of a shuffled K-fold split."""
+    """(train, test) index pairs of a shuffled K-fold split: those of scikit-learn's
+    ``KFold(n_folds, shuffle=True, random_state=seed).split`` (sorted indices; the first
+    ``n % n_folds`` test folds one longer)."""
     check_positive(n_folds, "n_folds", integer=True)
     if n_folds < 2:
         raise OrlError(f"n_folds = {n_folds}: cross-validation needs at least 2 folds")
     if n < n_folds:
         raise OrlError(f"{n} transitions are too few for {n_folds}-fold cross-validation")
-    return list(KFold(n_splits=int(n_folds), shuffle=True, random_state=seed).split(np.arange(n)))
+    n_folds = int(n_folds)
+    order = np.arange(n)
+    _random_state(seed).shuffle(order)
+    sizes = np.full(n_folds, n // n_folds)
+    sizes[: n % n_folds] += 1
+    folds, start = [], 0
+    for size in sizes:
+        test = np.zeros(n, dtype=bool)
+        test[order[start : start + size]] = True
+        folds.append((np.flatnonzero(~test), np.flatnonzero(test)))
+        start += size
+    return folds
+
+
+def _random_state(seed) -> np.random.RandomState:
+    """scikit-learn's ``check_random_state``: None is NumPy's global RandomState."""
+    if seed is None:
+        return np.random.mtrand._rand
+    if isinstance(seed, numbers.Integral):
+        return np.random.RandomState(seed)
+    if isinstance(seed, np.random.RandomState):
+        return seed
+    raise OrlError(f"random_state = {seed!r} is invalid: give an integer seed or None")
 
 
 def select_best(scores: np.ndarray) -> int:

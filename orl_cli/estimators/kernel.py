@@ -18,9 +18,24 @@ neighbour is negligible and a sparse kernel would hold nearly every pair.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 TILE = (64, 4096)  # (regions u, regions v) of one tile: 2 MB of float64
+
+
+def sq_distances(a: np.ndarray, b: np.ndarray, out=None, work=None) -> np.ndarray:
+    """(len(a), len(b)) squared Euclidean distances, summed dimension by dimension as
+    ``scipy.spatial.distance.cdist(a, b, "sqeuclidean")`` sums them (so the same values,
+    without importing scipy.spatial: ~0.2 s at start-up). ``out`` and ``work``: buffers of
+    that shape."""
+    shape = (len(a), len(b))
+    out = np.empty(shape) if out is None else out
+    work = np.empty(shape) if work is None else work
+    out.fill(0.0)
+    for k in range(a.shape[1]):
+        np.subtract.outer(a[:, k], b[:, k], out=work)
+        np.multiply(work, work, out=work)
+        out += work
+    return out
 
 
 def used_columns(columns: np.ndarray) -> np.ndarray:
@@ -57,10 +72,10 @@ def kernel_sums(obs, sigmas, columns, tile: tuple[int, int] | None = None) -> np
                     np.empty((S * shape[0], C)),
                 )
             d, k, part = buffers[shape]
-            cdist(obs[lo:hi], obs[v0:v1], "sqeuclidean", out=d)
+            sq_distances(obs[lo:hi], obs[v0:v1], out=d, work=k[0])
             for s in range(S):
                 np.multiply(d, scale[s], out=k[s])
                 np.exp(k[s], out=k[s])
             np.matmul(k.reshape(S * shape[0], shape[1]), cols[v0:v1], out=part)
-            out[:, lo:hi] += part.reshape(S, *shape[:1], C)
+            out[:, lo:hi] += part.reshape(S, shape[0], C)
     return out

@@ -8,7 +8,6 @@ computed in blocks of rows (``kernel.py``), never with the whole (U, U) kernel.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from .base import (
     SMOOTHING,
@@ -19,14 +18,14 @@ from .base import (
     smooth,
     with_own_rows,
 )
-from .kernel import kernel_sums, used_columns
+from .kernel import kernel_sums, sq_distances, used_columns
 
 
 def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
     """(U, U) similarities of eq. 3 (sigma = inf gives all ones); for small U only: the
     estimators use ``kernel_counts``."""
     obs = np.asarray(obs, dtype=float)
-    return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
+    return np.exp(-sq_distances(obs, obs) / float(sigma) ** 2)
 
 
 def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarray:
