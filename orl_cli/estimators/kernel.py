@@ -6,13 +6,14 @@ k(u, v) = exp(-||phi(u) - phi(v)||^2 / sigma^2) (eq. 3) and c_v a row of columns
 is built one tile of ``TILE`` (rows, columns) at a time: a tile of squared distances, computed
 once, becomes the tile of the kernel of every sigma, and one product multiplies them all with
 the matching rows of the counts. A tile is small enough to stay in the CPU's cache between
-those steps (twice as fast, on a 200x200 world, as blocks of whole rows, which go through
+those steps (1.5 times as fast, on a 200x200 world, as blocks of whole rows, which go through
 memory at every step). Peak memory is (1 + S) tiles plus the result, linear in U; each entry
 is the one the whole (U, U) kernel gives up to rounding (~1e-16 relative), so tiling is exact.
 
-The kernel is not truncated: on the paper's observations (two classes 3 sqrt(2) apart, std
-0.5) the smallest kernel value is about 1e-8 at sigma = 1.5 and 0.5 at sigma = 10, so no
-neighbour is negligible and a sparse kernel would hold nearly every pair.
+The kernel is not truncated: on the paper's observations (two classes 3 sqrt(2) apart, std 1)
+fewer than 0.3% of the pairs of a 100x100 world have a kernel value below 1e-12 at sigma = 1.5
+(2.7% in 10-D) and none at sigma = 10 (all above 0.17): a sparse kernel of the pairs that
+matter would hold nearly all of them.
 """
 
 from __future__ import annotations
