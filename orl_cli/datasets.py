@@ -80,9 +80,15 @@ def sample_transitions(world: World, n: int, rng: np.random.Generator):
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
     pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
+    u = rng.random(n)
+    # o = number of cumulative outcome probabilities of the pair below u, one outcome at a
+    # time: no (n, 9) array (72 B per transition), the same draws and outcomes
+    probs = world.true_outcome_probs
+    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * 4 + a
+    o = np.zeros(n, dtype=np.int64)
+    for j in range(cum.shape[1]):
+        o += u > cum[pair, j]
     li, a = np.divmod(pair, N_ACTIONS)
-    cum = world.true_outcome_probs[li, a].cumsum(axis=1)
-    o = (rng.random((n, 1)) > cum).sum(axis=1)
     return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
