@@ -39,6 +39,7 @@ CELL_CHARS = {"#": "edge", ".": "normal", "~": "slippery", "S": "start", "G": "g
 DEFAULT_LAYOUT = data_path("worlds", "default.txt")
 OUTCOME_DELTAS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])
 WORLD_SCHEMA_VERSION = 2  # 1: the paper's two-kind world; 2: terrain worlds
+OUTCOME_CHUNK = 2**16  # transitions at a time in World.outcome_of
 
 
 @dataclass(frozen=True)
@@ -256,7 +257,17 @@ class World:
     def outcome_of(self, state: np.ndarray, next_state: np.ndarray) -> np.ndarray:
         """Observable outcome index of each transition; -1 where ``next_state`` cannot follow
         ``state`` in one step (or ``state`` is not learnable)."""
-        state, next_state = np.asarray(state), np.asarray(next_state)
+        state, next_state = np.broadcast_arrays(np.asarray(state), np.asarray(next_state))
+        if state.ndim != 1 or len(state) <= OUTCOME_CHUNK:
+            return self._outcome_of(state, next_state)
+        # in chunks: the (n, 9) candidates take ~170 B per transition
+        out = np.empty(len(state), dtype=np.int64)
+        for lo in range(0, len(state), OUTCOME_CHUNK):
+            part = slice(lo, lo + OUTCOME_CHUNK)
+            out[part] = self._outcome_of(state[part], next_state[part])
+        return out
+
+    def _outcome_of(self, state: np.ndarray, next_state: np.ndarray) -> np.ndarray:
         ok = (state >= 0) & (state < self.n_states)
         li = self.learnable_index[np.where(ok, state, 0)]
         ok &= li >= 0
