@@ -285,3 +285,33 @@ def sklearn_similarity_cv(
     cv = KFold(n_splits=n_folds, shuffle=True, random_state=seed)
     grid = {"sigma": sorted(sigmas, reverse=True)}
     return GridSearchCV(est, grid, cv=cv, refit=True, error_score="raise").fit(X, y)
+
+
+def dense_similarity_cv(X, y, observations, n_tasks, seed, sigmas=(1.5, 3.0, 4.5, 6.0, 10.0)):
+    """Sim(CV) as orl computed it before ``orl_cli/estimators/kernel.py``: the whole (U, U)
+    kernel rebuilt for every sigma and fold. Returns (cv scores largest sigma first, chosen
+    sigma, (n_tasks, 4, 9) refitted table)."""
+    from scipy.spatial.distance import cdist
+
+    from orl_cli.estimators.base import single_task_rows, task_counts
+    from orl_cli.estimators.base import smooth as smooth_last
+    from orl_cli.estimators.crossval import fold_indices, select_best
+
+    obs, U, lam = np.asarray(observations, dtype=float), len(observations), 0.25
+
+    def fit(counts, sigma):
+        k = np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
+        table = np.empty_like(counts)
+        table[:U] = smooth_last(np.tensordot(k, counts[:U], axes=1), lam)
+        return single_task_rows(table, counts, U, lam)
+
+    order = sorted(sigmas, reverse=True)
+    folds = fold_indices(len(X), 5, seed)
+    scores = np.zeros((len(order), len(folds)))
+    for f, (tr, te) in enumerate(folds):
+        counts = task_counts(X[tr, 0], X[tr, 1], y[tr], n_tasks)
+        for s, sigma in enumerate(order):
+            scores[s, f] = np.log(fit(counts, sigma)[X[te, 0], X[te, 1], y[te]]).mean()
+    cv = scores.mean(axis=1)
+    best = order[select_best(cv)]
+    return cv, best, fit(task_counts(X[:, 0], X[:, 1], y, n_tasks), best)
