@@ -40,7 +40,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-from orl_cli.datasets import sample_dataset, save_dataset  # noqa: E402
+from orl_cli.datasets import sample_dataset, save_dataset, write_text_atomic  # noqa: E402
 from orl_cli.worlds import World, load_world, random_layout  # noqa: E402
 
 RESULTS = HERE / "results.json"
@@ -320,9 +320,7 @@ def print_report(res: dict):
 def save(res: dict):
     data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
     data["scale"] = res
-    tmp = RESULTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, RESULTS)
+    write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
     print(f"wrote {RESULTS.relative_to(ROOT)} (key scale)")
 
 
