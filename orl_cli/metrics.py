@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 from scipy.special import rel_entr
 
-from .planning import evaluate_policy, plan, sparse_model
+from .planning import PLANNERS, SparseModel, evaluate_policy, sparse_model
 from .worlds import World
+
+KEPT_PLANS = 2  # a model's and the truth's: what eval and compare ask for again
+_plans: OrderedDict = OrderedDict()
 
 
 def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
@@ -23,11 +29,42 @@ def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
     return float(per_pair.mean())
 
 
+def planned(
+    world: World, outcome_probs: np.ndarray, planner: str = "policy-iteration", rewards=None
+) -> tuple[SparseModel, np.ndarray, np.ndarray]:
+    """(model, V, policy): the sparse model of ``outcome_probs`` (with ``rewards`` where given),
+    its planned greedy policy and that policy's exact value under it.
+
+    The last KEPT_PLANS plans are kept, by content: ``orl eval`` and ``orl compare`` ask for
+    a model's plan, its value and the truth's optimum, and on a 200x200 world one plan costs
+    seconds. The same arrays give the same numbers with or without the cache."""
+    key = (world.fingerprint, planner, _digest(outcome_probs), _digest(rewards))
+    if key in _plans:
+        _plans.move_to_end(key)
+        return _plans[key]
+    model = sparse_model(world, outcome_probs, rewards)
+    V, policy = PLANNERS[planner](model)
+    if planner != "policy-iteration":  # policy iteration's V is already the exact value
+        V = evaluate_policy(model, policy)
+    _plans[key] = (model, V, policy)
+    while len(_plans) > KEPT_PLANS:
+        _plans.popitem(last=False)
+    return _plans[key]
+
+
+def _digest(a) -> str:
+    if a is None:
+        return "none"
+    a = np.ascontiguousarray(a, dtype=float)
+    return f"{a.shape}:{hashlib.blake2b(a.tobytes(), digest_size=16).hexdigest()}"
+
+
 def optimal_value(world: World, planner: str = "policy-iteration", truth=None) -> float:
     """Value from S of the optimal policy of the true model (``truth``: a (n_learnable, 4, 9)
     true model other than the world's own, e.g. a dataset's truth.parquet)."""
     truth = world.true_outcome_probs if truth is None else truth
-    return policy_value(world, truth, planner, truth=truth)
+    model, V, _ = planned(world, truth, planner)
+    return float(V[model.start])
 
 
 def policy_value(
@@ -39,7 +76,7 @@ def policy_value(
 ):
     """Plan on the estimated model (with estimated ``rewards`` where given), evaluate the
     greedy policy exactly on the true model (the world's, or ``truth``) with the true rewards."""
-    policy = plan(sparse_model(world, outcome_probs, rewards), planner)
+    _, _, policy = planned(world, outcome_probs, planner, rewards)
     true = sparse_model(world, world.true_outcome_probs if truth is None else truth)
     return float(evaluate_policy(true, policy)[true.start])
 
@@ -47,8 +84,8 @@ def policy_value(
 def model_value(world: World, outcome_probs, planner="policy-iteration", rewards=None) -> float:
     """Value from S of the policy planned on a model, under that same model: what can be
     known of a policy when no true model is."""
-    model = sparse_model(world, outcome_probs, rewards)
-    return float(evaluate_policy(model, plan(model, planner))[model.start])
+    model, V, _ = planned(world, outcome_probs, planner, rewards)
+    return float(V[model.start])
 
 
 def evaluate_model(

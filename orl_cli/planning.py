@@ -22,8 +22,9 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu, spsolve
 
+from .dissection import nested_dissection
 from .worlds import N_ACTIONS, World
 
 TIE_TOL = 1e-9
@@ -40,6 +41,7 @@ class SparseModel:
     r: np.ndarray  # (n_learnable * 4,)
     gamma: float
     start: int  # index of S among learnable states
+    order: np.ndarray | None = None  # elimination order of exact evaluation (large worlds)
 
     @property
     def n_states(self) -> int:
@@ -69,7 +71,21 @@ def sparse_model(
     keep = (col >= 0) & (probs > 0)
     rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
     P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))
-    return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]))
+    order = elimination_order(world) if n > SMALL_WORLD_STATES else None
+    return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]), order)
+
+
+_ORDERS: dict[str, np.ndarray] = {}
+
+
+def elimination_order(world: World) -> np.ndarray:
+    """Nested dissection of the world's learnable cells (``dissection.py``), kept per world."""
+    key = world.fingerprint
+    if key not in _ORDERS:
+        if len(_ORDERS) >= 8:
+            _ORDERS.clear()
+        _ORDERS[key] = nested_dissection(*np.divmod(world.learnable_states, world.width))
+    return _ORDERS[key]
 
 
 def q_values(model: SparseModel, V: np.ndarray) -> np.ndarray:
@@ -83,11 +99,29 @@ def greedy_policy(Q: np.ndarray) -> np.ndarray:
 
 
 def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
-    """Exact value of a deterministic policy: solve (I - gamma P_pi) V = r_pi."""
+    """Exact value of a deterministic policy: solve (I - gamma P_pi) V = r_pi (by SuperLU's
+    own ordering, or by LU in ``model.order``)."""
     n = model.n_states
     rows = np.arange(n) * N_ACTIONS + np.asarray(policy)
     A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
-    return np.asarray(spsolve(A, model.r[rows]))
+    if model.order is None:
+        return np.asarray(spsolve(A, model.r[rows]))
+    return _solve_in_order(A, model.r[rows], model.order)
+
+
+def _solve_in_order(A: sp.csc_matrix, b: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Solve A x = b by LU with the unknowns eliminated in ``order`` and no pivoting: A = I -
+    gamma P_pi is strictly diagonally dominant by rows (by 1 - gamma at least, gamma < 1),
+    so elimination needs no pivots and stays stable, and a pivot would undo the order."""
+    lu = splu(
+        A[order][:, order].tocsc(),
+        permc_spec="NATURAL",
+        diag_pivot_thresh=0.0,
+        options={"SymmetricMode": True},
+    )
+    x = np.empty(len(b))
+    x[order] = lu.solve(b[order])
+    return x
 
 
 def bellman_sweeps(model: SparseModel, V: np.ndarray, tol: float, max_sweeps: int):

@@ -147,3 +147,55 @@ def test_the_tie_rule_ends_policy_iteration_on_a_large_world(large_world):
     stay[:, :, STAY] = 1.0
     V, policy = policy_iteration(sparse_model(large_world, stay))
     assert (policy == 0).all() and (V == 0).all()
+
+
+def test_large_worlds_solve_in_nested_dissection_order(large_world):
+    """The ordered LU without pivots gives spsolve's values (to rounding) for any policy."""
+    from scipy.sparse.linalg import spsolve
+
+    m = _random_model(large_world, 4)
+    small = World(random_layout(9, 0))
+    assert m.order is not None and sparse_model(small, small.true_outcome_probs).order is None
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        policy = rng.integers(0, 4, m.n_states)
+        rows = np.arange(m.n_states) * 4 + policy
+        A = sp.identity(m.n_states, format="csc") - m.gamma * m.P[rows].tocsc()
+        np.testing.assert_allclose(
+            evaluate_policy(m, policy), spsolve(A, m.r[rows]), rtol=0, atol=1e-12
+        )
+
+
+def test_nested_dissection_orders_halves_before_their_separator():
+    from orl_cli.dissection import LEAF, nested_dissection
+
+    rows, cols = np.divmod(np.arange(30 * 40), 40)
+    order = nested_dissection(rows, cols)
+    assert sorted(order) == list(range(30 * 40))
+    # the last cells eliminated are the first separator: a whole line across the longer side
+    last = order[-30:]
+    assert len(set(cols[last])) == 1 and sorted(rows[last]) == list(range(30))
+    line = cols[last][0]
+    # every cell on one side comes before every cell of the line; none is next to the other side
+    pos = np.empty_like(order)
+    pos[order] = np.arange(len(order))
+    assert pos[cols != line].max() < pos[cols == line].min()
+    assert nested_dissection(rows[:LEAF], cols[:LEAF]).tolist() == list(range(LEAF))
+
+
+def test_metrics_plan_each_model_once_and_by_content(default_world, monkeypatch):
+    from orl_cli import metrics
+
+    w = default_world
+    probs = np.random.default_rng(5).dirichlet(np.ones(9), size=(w.n_learnable, 4))
+    metrics._plans.clear()
+    fresh = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
+    calls = []
+    real = metrics.PLANNERS["policy-iteration"]
+    monkeypatch.setitem(metrics.PLANNERS, "policy-iteration", lambda m: calls.append(1) or real(m))
+    metrics._plans.clear()
+    again = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
+    assert again == fresh and len(calls) == 2  # the model's plan and the truth's, once each
+    probs[0, 0] = probs[0, 0][::-1]  # the same array, other numbers: planned again
+    metrics.model_value(w, probs)
+    assert len(calls) == 3
