@@ -30,7 +30,7 @@ from .worlds import N_ACTIONS, World
 TIE_TOL = 1e-9
 WARM_SWEEPS = 50  # the start of policy iteration on small worlds
 SMALL_WORLD_STATES = 1000  # up to this many learnable states a world is small (15x15: 168)
-START_TOL = 1e-6  # value iteration's sup-norm change at the start of PI on larger worlds
+START_TOL = 1e-3  # value iteration's sup-norm change at the start of PI on larger worlds
 
 
 @dataclass(frozen=True)
