@@ -11,8 +11,9 @@ vectors (not a reduction over an axis of length 4); each row's product, hence ev
 the same as with the state-major rows. Policy iteration starts from the greedy policy of a few
 Bellman sweeps on small worlds (the paper's 15x15) and of value iteration to ``START_TOL`` on
 larger ones, where a fixed number of sweeps leaves the far side of the grid unplanned and costs
-one exact solve per cell of distance (145 solves, 7 s on a 200x200 world; 1-2 from the
-value-iteration start).
+about one exact solve per cell of distance (145 solves, 7 s on a 200x200 world; 1-3 from the
+value-iteration start). On large worlds the exact solve eliminates the cells in nested
+dissection order (``dissection.py``); small worlds keep SuperLU's own, value for value.
 """
 
 from __future__ import annotations
