@@ -172,10 +172,10 @@ def policy_iteration(model: SparseModel, max_iter: int = 1000, start: np.ndarray
     """Howard's policy iteration: exact evaluation then greedy improvement until stable.
 
     ``start``: the first policy (e.g. the previous plan of a slightly changed model, as an
-    agent replans); by
-    default ``initial_policy``, from which PI needs 1-3 exact evaluations instead of about 10
-    from the all-"up" policy, and ends at the same policy (the final greedy step below fixes
-    ties whatever the start). Returns (V, policy) with V the exact value of the returned policy.
+    agent replans); by default ``initial_policy``, from which PI needs 1-3 exact evaluations
+    instead of about 10 from the all-"up" policy, and ends at the same policy (the final
+    greedy step below fixes ties whatever the start). Returns (V, policy) with V the exact
+    value of the returned policy.
     """
     policy = initial_policy(model) if start is None else np.asarray(start)
     for _ in range(max_iter):
