@@ -9,8 +9,8 @@ stated; data generation's arrays are measured by ``tracemalloc`` (NumPy reports 
 Timings of orl against a peer are interleaved (ours, theirs, ours, ...) and reported as median
 (min-max).
 
-    .venv/bin/python benchmarks/scale.py                   # 15x15 and 100x100 (~2 min)
-    .venv/bin/python benchmarks/scale.py --full            # plus 200x200 (~6 min more)
+    .venv/bin/python benchmarks/scale.py                   # 15x15 and 100x100 (~1 min)
+    .venv/bin/python benchmarks/scale.py --full            # plus 200x200 (~5 min more)
     .venv/bin/python benchmarks/scale.py --full --compare  # plus orl compare at N = 1e6
 
 Peers: QuantEcon's ``DiscreteDP`` in state-action form on the same sparse model (plus one
@@ -58,7 +58,9 @@ def spread(xs) -> dict:
 
 
 def fmt(s: dict, unit="ms", scale=1e3) -> str:
-    return f"{s['median'] * scale:.1f} ({s['min'] * scale:.1f}-{s['max'] * scale:.1f}) {unit}"
+    digits = 2 if unit == "s" else 1
+    lo, mid, hi = (f"{s[k] * scale:.{digits}f}" for k in ("min", "median", "max"))
+    return f"{mid} ({lo}-{hi}) {unit}"
 
 
 # --- planning -------------------------------------------------------------------------------
@@ -125,7 +127,9 @@ def child_fit(size: int, n: int, method: str) -> dict:
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if method == "dense Sim(CV)":
+        if method == "none":  # the baseline: the same imports, world and dataset
+            chosen = {}
+        elif method == "dense Sim(CV)":
             _, best, _ = naive.dense_similarity_cv(X, y, obs, n_tasks, 0)
             chosen = {"sigma": best}
         else:
@@ -145,18 +149,20 @@ def child_data(size: int, n: int) -> dict:
     return {"seconds": seconds, "traced_bytes": traced, "n": ds.n}
 
 
-def run_child(args: list[str], limit_gb: float) -> dict:
-    """Run this script (or an orl command) in a child: its JSON output, peak RSS, wall time."""
+def run_child(args: list[str], limit_gb: float = 8.0) -> dict:
+    """Run a command (``--child ...``: this script) in a child process: its JSON output (for
+    this script), wall time, CPU time (user + system) and peak RSS, all of this child alone."""
 
     def guard():
         limit = int(limit_gb * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
-    cmd = args if args[0] == ORL else [sys.executable, __file__, *args]
+    ours = args[0] == "--child"
+    cmd = [sys.executable, __file__, *args] if ours else args
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=out, stderr=err, preexec_fn=guard)
-        _, status, usage = os.wait4(proc.pid, 0)  # the rusage of this child alone
+        _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
@@ -164,22 +170,26 @@ def run_child(args: list[str], limit_gb: float) -> dict:
         text, error = out.read().decode(), err.read().decode()
     if proc.returncode != 0:
         return {"error": (error.strip().splitlines() or ["failed"])[-1], "wall_s": wall}
-    info = json.loads(text.splitlines()[-1]) if cmd[0] != ORL else {}
-    return {**info, "wall_s": wall, "peak_rss_bytes": usage.ru_maxrss * 1024}
+    info = json.loads(text.splitlines()[-1]) if ours else {}
+    cpu = usage.ru_utime + usage.ru_stime
+    return {**info, "wall_s": wall, "cpu_s": cpu, "peak_rss_bytes": usage.ru_maxrss * 1024}
 
 
-def bench_fits(sizes, limit_gb) -> list[dict]:
+def bench_fits(sizes, limit_gb, full: bool) -> list[dict]:
+    """Sim(CV) and Comp(CV) per size; the dense Sim(CV) at 15x15 (and 100x100 with --full:
+    a minute and 2 GB; at 200x200 its (U, U) kernels do not fit)."""
     rows = []
     for size in sizes:
         n = N_OF_SIZE[size]
-        base = run_child(["--child", "data", str(size), str(n)], limit_gb)
-        methods = ["Sim(CV)", "Comp(CV)"] + (["dense Sim(CV)"] if size <= 100 else [])
+        base = run_child(["--child", "fit", str(size), str(n), "none"], limit_gb)
+        dense = size == 15 or (full and size == 100)
+        methods = ["Sim(CV)", "Comp(CV)"] + (["dense Sim(CV)"] if dense else [])
         for method in methods:
             print(f"  {method} {size}x{size}, N = {n} ...", end="", flush=True)
             r = run_child(["--child", "fit", str(size), str(n), method], limit_gb)
             r.update(size=size, n=n, method=method, dataset_peak_rss_bytes=base["peak_rss_bytes"])
             secs, mb = r.get("seconds", float("nan")), r.get("peak_rss_bytes", 0) / 2**20
-            print(f" {secs:.1f} s, {mb:.0f} MB")
+            print(f" {secs:.1f} s, {mb:.0f} MB {r.get('error', '')}")
             rows.append(r)
     return rows
 
@@ -247,30 +257,32 @@ assert isinstance(res.exception, WorkBegins), res.output
 
 
 def bench_startup(tmp: Path, repeats: int) -> dict:
-    """Wall time from process start to the command's first library call (fit_dataset,
-    evaluate_model, save_dataset), against ``orl --help``."""
+    """Time from process start to the command's work, the call that reads or draws its data
+    (load_dataset, sample_dataset), against ``orl --help``: wall and CPU of the process."""
     d = tmp / "startup"
     if not d.exists():
         save_dataset(sample_dataset(load_world(), 200, 0), d)
     probes = {
         "orl fit": (
             ["fit", str(d), "-m", "Comp(CV)", "--out", str(tmp / "m.parquet")],
-            "orl_cli.estimators",
-            "fit_dataset",
+            "orl_cli.datasets",
+            "load_dataset",
         ),
-        "orl eval": (["eval", str(d)], "orl_cli.metrics", "evaluate_model"),
-        "orl data": (["data", "--out", str(tmp / "new")], "orl_cli.datasets", "save_dataset"),
+        "orl eval": (["eval", str(d)], "orl_cli.datasets", "load_dataset"),
+        "orl data": (["data", "--out", str(tmp / "new")], "orl_cli.datasets", "sample_dataset"),
     }
     cmds = {"orl --help": [ORL, "--help"]}
     for name, (args, module, func) in probes.items():
         cmds[name] = [sys.executable, "-c", PROBE.format(module=module, func=func, args=args)]
-    times = {k: [] for k in cmds}
-    for _ in range(repeats):
+    wall, cpu = {k: [] for k in cmds}, {k: [] for k in cmds}
+    for _ in range(repeats):  # interleaved
         for name, cmd in cmds.items():
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            times[name].append(time.perf_counter() - t0)
-    return {k: spread(v) for k, v in times.items()}
+            r = run_child(cmd)
+            if "error" in r:
+                raise RuntimeError(f"{name}: {r['error']}")
+            wall[name].append(r["wall_s"])
+            cpu[name].append(r["cpu_s"])
+    return {k: {"wall_s": spread(wall[k]), "cpu_s": spread(cpu[k])} for k in cmds}
 
 
 # --- report ---------------------------------------------------------------------------------
@@ -305,10 +317,9 @@ def print_report(res: dict):
             f"orl eval {e['size']}x{e['size']}: {fmt(e['wall_s'], 's', 1)}, "
             f"{e['peak_rss_bytes'] / 2**20:.0f} MB"
         )
-    print(
-        "start-up, to the first library call (s): "
-        + ", ".join(f"{k} {fmt(v, 's', 1)}" for k, v in res["startup"].items())
-    )
+    print("start-up, to the call that reads or draws the data, wall / CPU:")
+    for k, v in res["startup"].items():
+        print(f"  {k:<10} {fmt(v['wall_s'], 's', 1)} / {fmt(v['cpu_s'], 's', 1)}")
     if "compare" in res:
         c = res["compare"]
         print(
@@ -347,7 +358,7 @@ def main(argv=None):
     print(f"orl scale benchmark: sizes {sizes}, load average {os.getloadavg()[0]:.2f}")
     with threadpool_limits(limits=1):  # both sides at one BLAS thread, as orl's fits are
         res["planning"] = [bench_planning(s, 5 if s < 200 else 3) for s in sizes]
-    res["fits"] = bench_fits(sizes, args.limit_gb)
+    res["fits"] = bench_fits(sizes, args.limit_gb, args.full)
     res["data"] = bench_data(100, (100_000, 1_000_000), args.limit_gb)
     res["eval"] = [bench_eval(s, args.limit_gb, tmp) for s in sizes if s >= 100]
     res["startup"] = bench_startup(tmp, 5)

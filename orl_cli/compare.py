@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from .errors import OrlError
-from .estimators import fit_dataset, parse_method
 from .metrics import evaluate_model, model_value
 from .rewards import estimate_rewards
 
@@ -43,6 +42,8 @@ def resolve_truth(directory: str | Path, world, truth: str | Path | None):
 def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
     """Mean held-out log-likelihood per transition of a method, ``folds``-fold CV over
     transitions shuffled with ``seed`` (the method's own predictive distribution)."""
+    from .estimators import parse_method  # here: eval imports this module for a truth only
+
     m = parse_method(method) if isinstance(method, str) else method
     n = dataset.n
     if n < folds:
@@ -62,6 +63,8 @@ def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
 def compare(dataset, methods, seed=0, truth=None, planner="policy-iteration", folds=CV_FOLDS):
     """One row (dict) per method: chosen parameters, fit time, CV log-likelihood, value under
     its own model and, against ``truth`` (None: unknown), KL, true value and optimal value."""
+    from .estimators import fit_dataset, parse_method
+
     labels = [parse_method(m).label for m in methods]
     if len(set(labels)) != len(labels):
         raise OrlError("a method is named twice: give each once")

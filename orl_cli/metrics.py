@@ -6,7 +6,6 @@ import hashlib
 from collections import OrderedDict
 
 import numpy as np
-from scipy.special import rel_entr
 
 from .planning import PLANNERS, SparseModel, evaluate_policy, sparse_model
 from .worlds import World
@@ -21,6 +20,8 @@ def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
     Both arrays have the outcome axis last; 0 log 0 = 0; an outcome of positive true
     probability that the estimate gives 0 makes the KL infinite (reported, never hidden).
     """
+    from scipy.special import rel_entr  # here: plans and values alone do not need it (~0.05 s)
+
     p_true = np.asarray(p_true, dtype=float)
     p_hat = np.asarray(p_hat, dtype=float)
     if p_true.shape != p_hat.shape:

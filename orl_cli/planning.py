@@ -20,13 +20,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.linalg import splu, spsolve
 
 from .dissection import nested_dissection
 from .worlds import N_ACTIONS, World
+
+if TYPE_CHECKING:  # SciPy is imported where a plan is built (~0.2 s a command needs only then)
+    import scipy.sparse as sp
 
 TIE_TOL = 1e-9
 WARM_SWEEPS = 50  # the start of policy iteration on small worlds
@@ -71,6 +73,8 @@ def sparse_model(
     )
     keep = (col >= 0) & (probs > 0)
     rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
+    import scipy.sparse as sp
+
     P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))
     order = elimination_order(world) if n > SMALL_WORLD_STATES else None
     return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]), order)
@@ -104,6 +108,9 @@ def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
     own ordering, or by LU in ``model.order``)."""
     n = model.n_states
     rows = np.arange(n) * N_ACTIONS + np.asarray(policy)
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
     A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
     if model.order is None:
         return np.asarray(spsolve(A, model.r[rows]))
@@ -114,6 +121,8 @@ def _solve_in_order(A: sp.csc_matrix, b: np.ndarray, order: np.ndarray) -> np.nd
     """Solve A x = b by LU with the unknowns eliminated in ``order`` and no pivoting: A = I -
     gamma P_pi is strictly diagonally dominant by rows (by 1 - gamma at least, gamma < 1),
     so elimination needs no pivots and stays stable, and a pivot would undo the order."""
+    from scipy.sparse.linalg import splu
+
     lu = splu(
         A[order][:, order].tocsc(),
         permc_spec="NATURAL",

@@ -1,6 +1,7 @@
-"""Start-up: `orl fit`, `orl eval` and `orl data` reach their work without importing what
-they do not need (scikit-learn ~1.4 s, pandas ~0.4 s, SciPy ~0.2 s, matplotlib); the
-estimators keep scikit-learn's protocol without importing it; the CV folds are KFold's."""
+"""Start-up: `orl fit`, `orl eval` and `orl data` reach their work (reading or drawing the
+data) without importing what they do not need (scikit-learn ~1.4 s, pandas ~0.4 s, SciPy
+~0.2 s, matplotlib); the estimators keep scikit-learn's protocol without importing it; the CV
+folds are KFold's."""
 
 from __future__ import annotations
 
@@ -19,21 +20,28 @@ from orl_cli.estimators.crossval import fold_indices
 from orl_cli.estimators.params import Params
 from orl_cli.worlds import load_world
 
-# what each command may not have loaded when its work begins (the function it calls first)
+# what each command may not have loaded when its work begins: the call that reads or draws
+# its data (and, for fit, also when the fit begins)
 COMMANDS = {
     "fit": (
         ["fit", "{ds}", "--method", "Comp(CV)", "--out", "{tmp}/m.parquet"],
-        "orl_cli.estimators",
-        "fit_dataset",
+        "orl_cli.datasets",
+        "load_dataset",
         ("sklearn", "scipy", "pandas", "matplotlib"),
     ),
-    "fit Sim(CV)": (
+    "fit, at the fit": (
         ["fit", "{ds}", "--method", "Sim(CV)", "--out", "{tmp}/m.parquet"],
         "orl_cli.estimators",
         "fit_dataset",
         ("sklearn", "scipy", "pandas", "matplotlib"),
     ),
     "eval": (
+        ["eval", "{ds}"],
+        "orl_cli.datasets",
+        "load_dataset",
+        ("sklearn", "scipy.special", "scipy.stats", "pandas", "matplotlib"),
+    ),
+    "eval, at the metrics": (
         ["eval", "{ds}"],
         "orl_cli.metrics",
         "evaluate_model",
@@ -42,7 +50,7 @@ COMMANDS = {
     "data": (
         ["data", "--n", "50", "--out", "{tmp}/new"],
         "orl_cli.datasets",
-        "save_dataset",
+        "sample_dataset",
         ("sklearn", "scipy", "pandas", "matplotlib"),
     ),
 }
