@@ -23,22 +23,6 @@ import numpy as np
 TILE = (64, 4096)  # (regions u, regions v) of one tile: 2 MB of float64
 
 
-def sq_distances(a: np.ndarray, b: np.ndarray, out=None, work=None) -> np.ndarray:
-    """(len(a), len(b)) squared Euclidean distances, summed dimension by dimension as
-    ``scipy.spatial.distance.cdist(a, b, "sqeuclidean")`` sums them (so the same values,
-    without importing scipy.spatial: ~0.2 s at start-up). ``out`` and ``work``: buffers of
-    that shape."""
-    shape = (len(a), len(b))
-    out = np.empty(shape) if out is None else out
-    work = np.empty(shape) if work is None else work
-    out.fill(0.0)
-    for k in range(a.shape[1]):
-        np.subtract.outer(a[:, k], b[:, k], out=work)
-        np.multiply(work, work, out=work)
-        out += work
-    return out
-
-
 def used_columns(columns: np.ndarray) -> np.ndarray:
     """Indices of the columns that are non-zero in some row (the others sum to 0)."""
     return np.flatnonzero(np.asarray(columns).any(axis=0))
@@ -54,6 +38,9 @@ def kernel_sums(obs, sigmas, columns, tile: tuple[int, int] | None = None) -> np
     columns : (U, C) values to weight, e.g. the used cells of every fold side by side.
     tile : (rows, columns) of the kernel computed at once (default ``TILE``).
     """
+    # here, not at import: scipy.spatial costs ~0.1-0.2 s of start-up that Comp fits do not need
+    from scipy.spatial.distance import cdist
+
     obs = np.asarray(obs, dtype=float)
     cols = np.ascontiguousarray(columns, dtype=float)
     U, C, S = len(cols), cols.shape[1], len(sigmas)
@@ -73,7 +60,7 @@ def kernel_sums(obs, sigmas, columns, tile: tuple[int, int] | None = None) -> np
                     np.empty((S * shape[0], C)),
                 )
             d, k, part = buffers[shape]
-            sq_distances(obs[lo:hi], obs[v0:v1], out=d, work=k[0])
+            cdist(obs[lo:hi], obs[v0:v1], "sqeuclidean", out=d)
             for s in range(S):
                 np.multiply(d, scale[s], out=k[s])
                 np.exp(k[s], out=k[s])

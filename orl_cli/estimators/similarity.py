@@ -18,14 +18,16 @@ from .base import (
     smooth,
     with_own_rows,
 )
-from .kernel import kernel_sums, sq_distances, used_columns
+from .kernel import kernel_sums, used_columns
 
 
 def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
     """(U, U) similarities of eq. 3 (sigma = inf gives all ones); for small U only: the
     estimators use ``kernel_counts``."""
+    from scipy.spatial.distance import cdist
+
     obs = np.asarray(obs, dtype=float)
-    return np.exp(-sq_distances(obs, obs) / float(sigma) ** 2)
+    return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
 
 
 def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarray:
