@@ -69,7 +69,10 @@ def busy(console: Console, world, what: str):
 
 def run_console_script(app) -> None:
     """Run the Typer app as the ``orl`` script: a reader that closes the pipe early ends the
-    command quietly with status 0, and a SIGTERM after the command ends the process at once."""
+    command quietly with status 0, and a SIGTERM outside a sweep (which stops as on Ctrl-C)
+    ends the process at once with 143: the baseline handler is set before the command runs,
+    so no moment is left in which the default handler kills the process with -15."""
+    exit_on_sigterm()
     try:
         app()
     except BrokenPipeError:

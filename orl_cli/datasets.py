@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .arrow import column_as_float, column_to_numpy
 from .errors import OrlError
 from .limits import check_dataset, check_seed
 from .observations import GaussianClasses, sample_observations
@@ -92,9 +93,15 @@ def sample_transitions(world: World, n: int, rng: np.random.Generator):
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
     pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
+    u = rng.random(n)
+    # o = number of cumulative outcome probabilities of the pair below u, one outcome at a
+    # time: no (n, 9) array (72 B per transition), the same draws and outcomes
+    probs = world.true_outcome_probs
+    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * 4 + a
+    o = np.zeros(n, dtype=np.int64)
+    for j in range(cum.shape[1]):
+        o += u > cum[pair, j]
     li, a = np.divmod(pair, N_ACTIONS)
-    cum = world.true_outcome_probs[li, a].cumsum(axis=1)
-    o = (rng.random((n, 1)) > cum).sum(axis=1)
     return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
@@ -367,8 +374,9 @@ def read_parquet(path: str | Path) -> pa.Table:
         raise OrlError(f"{path}: file not found")
     if path.is_dir():  # pyarrow would read it as a (here empty) partitioned dataset
         raise OrlError(f"{path}: is a directory, not a Parquet file")
-    try:
-        table = pq.read_table(path)
+    try:  # not pq.read_table: it goes through pyarrow.dataset, which imports pandas (~0.4 s)
+        with pq.ParquetFile(path) as f:
+            table = f.read()
     except (pa.ArrowException, OSError) as exc:
         raise OrlError(f"{path}: not a readable Parquet file ({exc.__class__.__name__})") from None
     version = (table.schema.metadata or {}).get(META_VERSION)
@@ -398,10 +406,11 @@ def int_column(table: pa.Table, name: str, path: Path, nullable: bool = False) -
     if col.null_count and not nullable:
         raise OrlError(f"{path}: column {name!r} has {col.null_count} missing value(s)")
     try:  # unsigned and null-typed columns cannot be filled with -1 before the cast
-        col = col.cast(pa.int64())
+        values, missing = column_to_numpy(col, pa.int64())
     except pa.ArrowInvalid:
         raise OrlError(f"{path}: column {name!r} has values beyond the int64 range") from None
-    return np.asarray(col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
+    values[missing] = -1
+    return values
 
 
 def _load_world(path: Path) -> tuple[World, str | None]:
@@ -467,7 +476,7 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     col = t.column("reward")
     if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
         raise OrlError(f"{path}: column 'reward' must hold numbers, found {col.type}")
-    r = np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
+    r = column_as_float(col)
     if col.null_count or not np.isfinite(r).all():
         raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
     return r
@@ -504,7 +513,7 @@ def _load_observations(path: Path) -> np.ndarray:
         )
         raise OrlError(f"{path}: column {bad!r} must be numeric")
     discrete = all(pa.types.is_integer(x) for x in types)
-    data = np.column_stack([t.column(c).to_numpy(zero_copy_only=False).astype(float) for c in cols])
+    data = np.column_stack([column_as_float(t.column(c)) for c in cols])
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")

@@ -138,7 +138,11 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     if sig == signal.SIGTERM:
-        assert proc.returncode in (0, 143), err  # 0: it finished before the signal
+        # 0: it finished before the signal; -15: the signal came during the interpreter's own
+        # clean-up after the sweep had ended (Python gives SIGTERM back its default action
+        # there), which the report line before it shows
+        finished = "tasks computed" in err and "interrupted" not in err
+        assert proc.returncode in (0, 143) or (finished and proc.returncode == -15), err
         if proc.returncode == 143:
             assert "run the same command again to resume" in err and "Traceback" not in err
     else:

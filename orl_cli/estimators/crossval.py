@@ -1,28 +1,34 @@
 """Cross-validation of Sim(sigma) and Comp(M, reg) (DESIGN.md: 5-fold over transitions).
 
-Folds are scikit-learn's ``KFold(shuffle=True, random_state=seed)``; the score of a candidate
+Folds are those of scikit-learn's ``KFold(shuffle=True, random_state=seed)`` (made here, the
+same indices, so that a fit does not import scikit-learn); the score of a candidate
 is the mean over folds of the mean held-out log-likelihood of its predictive distribution, as
 ``GridSearchCV(est, grid, cv=KFold(...))`` computes it; the best wins, ties going to the
 simpler candidate (candidates are listed simplest first). Every fold and grid point is fitted
-in one batched pass (for Comp, one EM loop per M); then the chosen candidate alone is refitted
-on all the data, as ``GridSearchCV(refit=True)`` does. ``benchmarks/bench.py`` shows why this
-path exists.
+in one batched pass (for Comp, one EM loop per M; for Sim, one pass over the kernel for every
+sigma and fold); then the chosen candidate alone is refitted on all the data, as
+``GridSearchCV(refit=True)`` does. ``benchmarks/bench.py`` shows why this path exists. The
+candidates' tables are scored one candidate at a time, so that no more than one candidate's
+(F, n_tasks, 4, 9) tables are held at once.
 """
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
-from sklearn.model_selection import KFold
 
 from ..errors import OrlError
 from ..threads import single_threaded
 from .base import (
+    N_ACTIONS,
     N_CELLS,
     SMOOTHING,
     TransitionEstimator,
     check_observations,
     check_positive,
     single_task_rows,
+    smooth,
     task_counts,
     with_own_rows,
 )
@@ -37,6 +43,7 @@ from .components import (
     mixture_counts,
     usable_init,
 )
+from .kernel import kernel_sums, used_columns
 from .similarity import Similarity, kernel_counts
 
 TIE_RTOL = 1e-9
@@ -48,13 +55,37 @@ REG_GRID = (1e-3, 1e-1, 1.0)
 
 
 def fold_indices(n: int, n_folds: int, seed):
-    """(train, test) index pairs of a shuffled K-fold split."""
+    """(train, test) index pairs of a shuffled K-fold split: those of scikit-learn's
+    ``KFold(n_folds, shuffle=True, random_state=seed).split`` (sorted indices; the first
+    ``n % n_folds`` test folds one longer)."""
     check_positive(n_folds, "n_folds", integer=True)
     if n_folds < 2:
         raise OrlError(f"n_folds = {n_folds}: cross-validation needs at least 2 folds")
     if n < n_folds:
         raise OrlError(f"{n} transitions are too few for {n_folds}-fold cross-validation")
-    return list(KFold(n_splits=int(n_folds), shuffle=True, random_state=seed).split(np.arange(n)))
+    n_folds = int(n_folds)
+    order = np.arange(n)
+    _random_state(seed).shuffle(order)
+    sizes = np.full(n_folds, n // n_folds)
+    sizes[: n % n_folds] += 1
+    folds, start = [], 0
+    for size in sizes:
+        test = np.zeros(n, dtype=bool)
+        test[order[start : start + size]] = True
+        folds.append((np.flatnonzero(~test), np.flatnonzero(test)))
+        start += size
+    return folds
+
+
+def _random_state(seed) -> np.random.RandomState:
+    """scikit-learn's ``check_random_state``: None is NumPy's global RandomState."""
+    if seed is None:
+        return np.random.mtrand._rand
+    if isinstance(seed, numbers.Integral):
+        return np.random.RandomState(seed)
+    if isinstance(seed, np.random.RandomState):
+        return seed
+    raise OrlError(f"random_state = {seed!r} is invalid: give an integer seed or None")
 
 
 def select_best(scores: np.ndarray) -> int:
@@ -71,7 +102,8 @@ class _CrossValidated(TransitionEstimator):
         raise NotImplementedError
 
     def _tables(self, counts, obs, candidates):
-        """(n_candidates, F, n_tasks, 4, 9) tables of every candidate on each fold."""
+        """Iterate over the candidates in order: the (F, n_tasks, 4, 9) tables of each on the
+        F folds."""
         raise NotImplementedError
 
     def _refit(self, counts, obs, best: dict):
@@ -86,11 +118,10 @@ class _CrossValidated(TransitionEstimator):
             [task_counts(X[tr, 0], X[tr, 1], y[tr], self.n_tasks_) for tr, _ in folds]
         )
         cands = self._candidates()
-        tables = self._tables(counts, obs, cands)
         scores = np.zeros((len(cands), len(folds)))
-        for f, (_, te) in enumerate(folds):
-            p = tables[:, f, X[te, 0], X[te, 1], y[te]]
-            scores[:, f] = np.log(p).mean(axis=1)
+        for c, tables in enumerate(self._tables(counts, obs, cands)):
+            for f, (_, te) in enumerate(folds):
+                scores[c, f] = np.log(tables[f, X[te, 0], X[te, 1], y[te]]).mean()
         self.candidates_ = cands
         self.cv_scores_ = scores.mean(axis=1)
         best = select_best(self.cv_scores_)
@@ -133,14 +164,35 @@ class SimilarityCV(_CrossValidated):
         return [{"sigma": float(s)} for s in sorted(self.sigmas, reverse=True)]
 
     def _tables(self, counts, obs, candidates):
-        out = []
-        for c in candidates:
-            est = Similarity(sigma=c["sigma"], smoothing=self.smoothing)
-            out.append([est._estimate(cf, obs) for cf in counts])
-        return np.array(out)
+        """One pass over the kernel for every sigma and fold: the folds' counts side by side
+        as the columns of ``kernel_sums``. Eq. 2 is linear in the counts and every transition
+        is in F - 1 training folds, so the full data's weighted counts, for the refit, are the
+        folds' sum over F - 1."""
+        F, U, lam = len(counts), len(obs), self.smoothing
+        cols = np.moveaxis(counts[:, :U].reshape(F, U, N_CELLS), 0, 1).reshape(U, F * N_CELLS)
+        used = used_columns(cols)
+        sigmas = [c["sigma"] for c in candidates]
+        sums = kernel_sums(obs, sigmas, cols[:, used])  # (S, U, used)
+        self._full_sums = {}
+        for s, sigma in enumerate(sigmas):
+            weighted = np.zeros((U, F * N_CELLS))
+            weighted[:, used] = sums[s]
+            weighted = weighted.reshape(U, F, N_ACTIONS, -1)
+            self._full_sums[sigma] = weighted.sum(axis=1) / (F - 1)
+            tables = np.empty(counts.shape)
+            for f in range(F):
+                tables[f, :U] = smooth(weighted[:, f], lam)
+                single_task_rows(tables[f], counts[f], U, lam)
+            yield tables
 
     def _refit(self, counts, obs, best):
-        return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
+        full = (getattr(self, "_full_sums", None) or {}).get(best["sigma"])
+        self._full_sums = None
+        if full is None:  # no cross-validation pass before (not in fit)
+            return Similarity(sigma=best["sigma"], smoothing=self.smoothing)._estimate(counts, obs)
+        table = np.empty(counts.shape)
+        table[: len(obs)] = smooth(full, self.smoothing)
+        return single_task_rows(table, counts, len(obs), self.smoothing)
 
     def shared_counts(self):
         self._check_fitted()
@@ -217,7 +269,7 @@ class ComponentCV(_CrossValidated):
         base = np.empty((F, *shape))
         for f in range(F):
             single_task_rows(base[f], counts[f], U, self.smoothing)
-        tables, solutions = [], {}
+        solutions = {}
         previous = getattr(self, "cv_solutions_", {}) if self.warm_start else {}
         for m in sorted({c["M"] for c in candidates}):
             regs = [c["reg"] for c in candidates if c["M"] == m]
@@ -234,9 +286,8 @@ class ComponentCV(_CrossValidated):
             for g in range(len(regs)):
                 t = base.copy()
                 t[:, :U] = region[:, g]
-                tables.append(t)
+                yield t
         self.cv_solutions_ = solutions
-        return np.array(tables)
 
     def _refit_init(self, obs, best):
         """The warm start of the chosen candidate's refit: its previous refit if it was
