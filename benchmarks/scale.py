@@ -244,15 +244,18 @@ def bench_compare(limit_gb, tmp: Path) -> dict:
 # --- start-up -------------------------------------------------------------------------------
 PROBE = """
 import importlib, sys
-from typer.testing import CliRunner
 import orl_cli.cli as cli
 class WorkBegins(Exception):
     pass
 def begin(*a, **k):
     raise WorkBegins
 setattr(importlib.import_module({module!r}), {func!r}, begin)
-res = CliRunner().invoke(cli.app, {args!r})
-assert isinstance(res.exception, WorkBegins), res.output
+sys.argv = ["orl", *{args!r}]
+try:
+    cli.main()  # the orl entry point
+except WorkBegins:
+    sys.exit(0)
+sys.exit(3)  # the command never reached its work
 """
 
 
@@ -328,11 +331,33 @@ def print_report(res: dict):
         )
 
 
+KEYS = {"planning": ("size",), "fits": ("size", "method"), "eval": ("size",)}
+
+
 def save(res: dict):
+    """Into results.json's ``scale``: rows of this run replace those of the same case (size,
+    method), the others stay (a default run keeps a --full run's 200x200 rows); each row
+    says when and at which commit it was measured."""
     data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
-    data["scale"] = res
+    old = data.get("scale", {})
+    stamp = {"measured": time.strftime("%Y-%m-%dT%H:%M:%S"), "commit": git_head()}
+    out = {**old, **{k: v for k, v in res.items() if k not in KEYS}}
+    for section, key in KEYS.items():
+        new = [{**row, **stamp} for row in res[section]]
+        seen = {tuple(r[k] for k in key) for r in new}
+        kept = [r for r in old.get(section, []) if tuple(r.get(k) for k in key) not in seen]
+        out[section] = sorted(kept + new, key=lambda r: (r["size"], str(r.get("method", ""))))
+    for section in ("data", "startup", "compare"):
+        if section in res:
+            out[section] = {**res[section], **stamp}
+    data["scale"] = out
     write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
     print(f"wrote {RESULTS.relative_to(ROOT)} (key scale)")
+
+
+def git_head() -> str | None:
+    r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    return r.stdout.strip() or None
 
 
 def main(argv=None):
