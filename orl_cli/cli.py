@@ -420,7 +420,7 @@ def fit(
         ..., help="Dataset directory (from 'orl data').", metavar="DIR"
     ),
     methods: list[str] = typer.Option(
-        ["Comp(CV)"], "--method", "-m", help=f"Method: {VALID_FORMS}."
+        ["Comp(CV)"], "--method", "-m", metavar="METHOD", help=f"Method: {VALID_FORMS}."
     ),
     seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
     out_file: Path = typer.Option(..., "--out", help="Model file to write (Parquet)."),
@@ -661,7 +661,11 @@ def compare_cmd(
         ..., help="Dataset directory (from 'orl data' or by hand).", metavar="DIR"
     ),
     methods: list[str] = typer.Option(
-        ..., "--method", "-m", help=f"A method to fit; repeat for several ({VALID_FORMS})."
+        ...,
+        "--method",
+        "-m",
+        metavar="METHOD",
+        help=f"A method to fit; repeat for several ({VALID_FORMS}).",
     ),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
