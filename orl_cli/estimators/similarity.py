@@ -2,7 +2,7 @@
 
 Region u is estimated from the counts of every observed region v weighted by the Gaussian
 kernel k_u(v) = exp(-||phi(u) - phi(v)||^2 / sigma^2), so k_u(u) = 1. The weighted counts are
-computed in blocks of rows (``kernel.py``), never with the whole (U, U) kernel.
+computed in tiles of the kernel (``kernel.py``), never with the whole (U, U) matrix.
 """
 
 from __future__ import annotations
@@ -19,15 +19,6 @@ from .base import (
     with_own_rows,
 )
 from .kernel import kernel_sums, used_columns
-
-
-def gaussian_kernel(obs: np.ndarray, sigma: float) -> np.ndarray:
-    """(U, U) similarities of eq. 3 (sigma = inf gives all ones); for small U only: the
-    estimators use ``kernel_counts``."""
-    from scipy.spatial.distance import cdist
-
-    obs = np.asarray(obs, dtype=float)
-    return np.exp(-cdist(obs, obs, "sqeuclidean") / float(sigma) ** 2)
 
 
 def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarray:
