@@ -63,9 +63,7 @@ def _digest(a) -> str:
 def optimal_value(world: World, planner: str = "policy-iteration", truth=None) -> float:
     """Value from S of the optimal policy of the true model (``truth``: a (n_learnable, 4, 9)
     true model other than the world's own, e.g. a dataset's truth.parquet)."""
-    truth = world.true_outcome_probs if truth is None else truth
-    model, V, _ = planned(world, truth, planner)
-    return float(V[model.start])
+    return model_value(world, world.true_outcome_probs if truth is None else truth, planner)
 
 
 def policy_value(

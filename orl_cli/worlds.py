@@ -425,16 +425,21 @@ def _check_reachable(layout, source: str) -> None:
     raise OrlError(f"{source}: the goal G cannot be reached from S without crossing an edge cell")
 
 
+def _read_text(path: Path, what: str) -> str:
+    """A world's text file, its size checked before it is read; one-line errors."""
+    try:
+        check_layout_file(path.stat().st_size, f"{what} {path}")
+        return path.read_text()
+    except OSError as exc:
+        raise OrlError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise OrlError(f"cannot read {what} {path}: not a UTF-8 text file") from None
+
+
 def read_layout(path: str | Path) -> tuple[str, ...]:
     """Read a layout text file (blank lines and lines starting with ';' are ignored)."""
     path = Path(path)
-    try:
-        check_layout_file(path.stat().st_size, f"layout file {path}")  # before reading it
-        text = path.read_text()
-    except OSError as exc:
-        raise OrlError(f"cannot read layout file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise OrlError(f"cannot read layout file {path}: not a UTF-8 text file") from None
+    text = _read_text(path, "layout file")
     rows = [ln.rstrip("\n").rstrip() for ln in text.splitlines()]
     rows = tuple(r for r in rows if r and not r.startswith(";"))
     validate_layout(rows, source=str(path), echo=False)
@@ -600,13 +605,7 @@ def read_world_file(path: str | Path) -> World:
     path = Path(path)
     if path.is_dir():
         raise OrlError(f"{path} is a directory: give a world file (.toml, .json or a layout)")
-    try:
-        check_layout_file(path.stat().st_size, f"world file {path}")  # before reading it
-        text = path.read_text()
-    except OSError as exc:
-        raise OrlError(f"cannot read world file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise OrlError(f"cannot read world file {path}: not a UTF-8 text file") from None
+    text = _read_text(path, "world file")
     if path.suffix.lower() == ".toml":
         try:
             d = tomllib.loads(text)
