@@ -11,7 +11,6 @@ transitions, and the value of each planned policy under its own model.
 from __future__ import annotations
 
 import json
-import time
 import warnings
 from pathlib import Path
 
@@ -63,22 +62,22 @@ def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
 def compare(dataset, methods, seed=0, truth=None, planner="policy-iteration", folds=CV_FOLDS):
     """One row (dict) per method: chosen parameters, fit time, CV log-likelihood, value under
     its own model and, against ``truth`` (None: unknown), KL, true value and optimal value."""
-    from .estimators import fit_dataset, parse_method
+    from .estimators import MethodFits, parse_method
 
     labels = [parse_method(m).label for m in methods]
     if len(set(labels)) != len(labels):
         raise OrlError("a method is named twice: give each once")
     rewards = estimate_rewards(dataset)
+    fits = MethodFits(dataset, labels, seed=seed)
     rows = []
     for label in labels:
-        t0 = time.perf_counter()
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            probs, est = fit_dataset(dataset, label, seed=seed)
+            probs, est, seconds = fits.fit(label)
         row = {
             "method": label,
             "params": est.chosen_params(),
-            "fit_seconds": time.perf_counter() - t0,
+            "fit_seconds": seconds,
             "cv_loglik": cv_loglik(dataset, label, seed, folds),
             "model_value": model_value(dataset.world, probs, planner, rewards),
             "converged": _plain(getattr(est, "converged_", None)),

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from . import __version__
 from .errors import OrlError
-from .estimators import fit_dataset, parse_method
+from .estimators import MethodFits, parse_method
 from .experiments import Spec, method_seed, task_seed
 from .limits import check_jobs, check_spec, workers_for
 from .metrics import kl_divergence, optimal_value, policy_value
@@ -63,12 +63,12 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     seed = method_seed(spec, n, run)
     opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
     rows = []
-    for label in spec.methods:
-        method = parse_method(label)
-        t0 = time.perf_counter()
+    methods = [parse_method(label) for label in spec.methods]
+    fits = MethodFits(ds, methods, seed=seed)
+    for method in methods:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            probs, est = fit_dataset(ds, method, seed=seed)
+            probs, est, fit_seconds = fits.fit(method)
         t1 = time.perf_counter()
         kl = kl_divergence(truth, probs) if "kl" in spec.metrics else None
         value = (
@@ -95,7 +95,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
                 "warnings": "; ".join(sorted({str(w.message) for w in caught})) or None,
                 "data_seed": json.dumps(list(ss.entropy)),
                 "method_seed": seed,
-                "fit_seconds": t1 - t0,
+                "fit_seconds": fit_seconds,
                 "eval_seconds": t2 - t1,
                 "version": __version__,
                 "spec_fingerprint": spec.fingerprint,

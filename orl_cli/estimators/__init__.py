@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
-from ..errors import OrlError
 from ..labels import PAPER_ORDER
-from ..limits import check_fit
-from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import TransitionEstimator
+from .batch import MethodFits
 from .components import ComponentModel
 from .crossval import ComponentCV, SimilarityCV
 from .methods import Method, parse_method
@@ -21,6 +17,7 @@ __all__ = [
     "ComponentCV",
     "ComponentModel",
     "Method",
+    "MethodFits",
     "PAPER_ORDER",
     "Pooled",
     "Similarity",
@@ -35,24 +32,10 @@ __all__ = [
 
 
 def fit_dataset(dataset, method: str | Method, seed=None):
-    """Fit a method on a dataset; returns ((n_learnable, 4, 9) probabilities, estimator)."""
-    m = parse_method(method) if isinstance(method, str) else method
-    n_obs, n_regions = len(dataset.observations), dataset.regions.n_regions
-    if n_obs != n_regions:
-        raise OrlError(
-            f"the dataset has {n_regions} regions but {n_obs} observation rows: "
-            "give exactly one observation vector per region"
-        )
-    check_fit(dataset, m)  # before anything is allocated
-    est = m.make(dataset.observations, n_tasks=dataset.regions.n_tasks, seed=seed)
-    est.fit(dataset.X, dataset.y)
-    probs = est.predict_proba(dataset.pair_tasks())
-    if not np.isfinite(probs).all():  # never written to a model file or a result
-        raise OrlError(
-            f"{m.label} gave NaN or infinite probabilities on this dataset: report it as a "
-            "bug, or use another method"
-        )
-    return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES), est
+    """Fit a method on a dataset; returns ((n_learnable, 4, 9) probabilities, estimator).
+    Several methods on one dataset: ``MethodFits`` (it fits a reg path in one EM loop)."""
+    probs, est, _ = MethodFits(dataset, [method], seed=seed).fit(method)
+    return probs, est
 
 
 def fit_summary(est) -> dict:

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OrlError
+from ..threads import one_thread
 from ..worlds import N_ACTIONS, N_OUTCOMES
 from .base import (
     N_CELLS,
@@ -36,6 +37,7 @@ from .base import (
     check_positive,
     single_task_rows,
     smooth,
+    task_counts,
     with_own_rows,
 )
 from .gating import (
@@ -497,17 +499,54 @@ class ComponentModel(TransitionEstimator):
             init=init,
             **em_options(self),
         )
-        self.em_solution_ = res.solution
-        self.beta_ = res.beta[0, 0].reshape(self.n_components, *counts.shape[1:])
-        self.gate_ = np.exp(res.log_gate[0, 0]).T
-        self.posterior_ = res.posterior[0, 0].T
-        self.converged_ = bool(res.converged[0, 0])
-        self.n_iter_ = int(res.n_iter[0, 0])
-        self.lower_bound_ = float(res.lower_bound[0, 0])
+        return self._adopt(res, counts, U)
+
+    def _adopt(self, res: EMResult, counts, U: int, grid: int = 0):
+        """Take grid point ``grid`` of a one-fold EM result as this fit: the fitted
+        attributes and the (n_tasks, 4, 9) table; warns if it did not converge."""
+        self.em_solution_ = res.solution.select(slice(0, 1), slice(grid, grid + 1))
+        M = res.beta.shape[2]
+        self.beta_ = res.beta[0, grid].reshape(M, *counts.shape[1:])
+        self.gate_ = np.exp(res.log_gate[0, grid]).T
+        self.posterior_ = res.posterior[0, grid].T
+        self.converged_ = bool(res.converged[0, grid])
+        self.n_iter_ = int(res.n_iter[0, grid])
+        self.lower_bound_ = float(res.lower_bound[0, grid])
         warn_unconverged(self.converged_, self.max_iter)
         table = np.empty_like(counts)
-        table[:U] = res.region_tables(self.predictive)[0, 0].reshape(U, *counts.shape[1:])
+        table[:U] = res.region_tables(self.predictive)[0, grid].reshape(U, *counts.shape[1:])
         return single_task_rows(table, counts, U, self.smoothing)
+
+    def fit_path(self, X, y, regs):
+        """Fit this model for every reg in ``regs`` in one EM loop (one problem per reg and
+        restart on a shared axis, as Comp(CV) fits its grid), yielding one fitted copy per
+        reg, in order; each is the fit ``set_params(reg=r).fit(X, y)`` makes alone (the same
+        restarts and stopping, equal to rounding). The loop runs at the first ``next``; each
+        copy's ConvergenceWarning, if any, comes as it is yielded."""
+        obs, X, y = self._prepare(X, y)
+        for r in regs:
+            check_positive(r, "reg", strict=False)
+        counts = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        U = len(obs)
+        if U == 0:
+            raise OrlError("Comp(M) needs observations of at least one region")
+        warm = getattr(self, "em_solution_", None) if self.warm_start else None
+        init = usable_init(warm, 1, len(regs), self, obs)
+        with one_thread():
+            res = em_fit(
+                counts[None, :U].reshape(1, U, N_CELLS),
+                obs,
+                self.n_components,
+                list(regs),
+                init=init,
+                **em_options(self),
+            )
+        for g, r in enumerate(regs):
+            est = copy.deepcopy(self).set_params(reg=r)
+            est._prepare(X, y)
+            est.counts_, est.gating_ = counts, resolve_gating(self.gating, obs)
+            est.table_ = est._adopt(res, counts, U, grid=g)
+            yield est
 
     def chosen_params(self):
         return {"M": int(self.n_components), "reg": float(self.reg), "gating": self.gating_}

@@ -1,0 +1,106 @@
+"""Fitting several methods on one dataset, as a sweep task and ``orl compare`` do.
+
+Comp(M) methods that differ only in ``reg`` (Figure 3(a)'s sweep) are fitted in one EM loop
+(``ComponentModel.fit_path``): every reg and restart is one problem on a shared axis, which
+costs about what two or three separate fits cost (``benchmarks/bench.py``). Each method's
+fit is the one it gets alone, to rounding (about 1e-13: the batched products sum in
+another order).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from ..errors import OrlError
+from ..limits import check_fit
+from ..worlds import N_ACTIONS, N_OUTCOMES
+from .components import ComponentModel
+from .methods import Method, parse_method
+
+
+def _path_key(m: Method):
+    """Methods with one key share an EM loop: Comp(M) with the same settings but reg."""
+    if m.cls is not ComponentModel:
+        return None
+    return tuple(sorted((k, repr(v)) for k, v in m.params.items() if k != "reg"))
+
+
+def check_dataset(dataset, m: Method) -> None:
+    """What ``fit_dataset`` refuses before it allocates anything."""
+    n_obs, n_regions = len(dataset.observations), dataset.regions.n_regions
+    if n_obs != n_regions:
+        raise OrlError(
+            f"the dataset has {n_regions} regions but {n_obs} observation rows: "
+            "give exactly one observation vector per region"
+        )
+    check_fit(dataset, m)
+
+
+def probabilities(dataset, m: Method, est) -> np.ndarray:
+    """(n_learnable, 4, 9) predictions of a fitted ``est``; never NaN or infinite."""
+    probs = est.predict_proba(dataset.pair_tasks())
+    if not np.isfinite(probs).all():  # never written to a model file or a result
+        raise OrlError(
+            f"{m.label} gave NaN or infinite probabilities on this dataset: report it as a "
+            "bug, or use another method"
+        )
+    return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES)
+
+
+class MethodFits:
+    """Fits of ``methods`` on ``dataset`` with one seed, asked for one method at a time
+    (``fit``). The methods of a reg path are fitted together when the first of them is
+    asked for; each gets an even share of the loop's time, and its warnings, recorded as it
+    was fitted, come again when it is asked for."""
+
+    def __init__(self, dataset, methods, seed=None):
+        self.dataset, self.seed = dataset, seed
+        groups: dict = {}
+        for m in methods:
+            m = parse_method(m) if isinstance(m, str) else m
+            if (key := _path_key(m)) is not None:
+                groups.setdefault(key, {})[m.label] = m
+        self._groups = {
+            label: list(g.values()) for g in groups.values() if len(g) > 1 for label in g
+        }
+        self._made: dict = {}  # label -> (estimator, seconds, warnings) of path members
+
+    def fit(self, method) -> tuple[np.ndarray, object, float]:
+        """(probabilities, fitted estimator, fit seconds) of one method."""
+        m = parse_method(method) if isinstance(method, str) else method
+        check_dataset(self.dataset, m)
+        if m.label in self._groups:
+            if m.label not in self._made:
+                self._fit_path(self._groups[m.label])
+            est, seconds, caught = self._made.pop(m.label)
+            for w in caught:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        else:
+            t0 = time.perf_counter()
+            est = self._make(m)
+            est.fit(self.dataset.X, self.dataset.y)
+            seconds = time.perf_counter() - t0
+        return probabilities(self.dataset, m, est), est, seconds
+
+    def _make(self, m: Method):
+        ds = self.dataset
+        return m.make(ds.observations, n_tasks=ds.regions.n_tasks, seed=self.seed)
+
+    def _fit_path(self, group: list[Method]) -> None:
+        t0 = time.perf_counter()
+        path = self._make(group[0]).fit_path(
+            self.dataset.X,
+            self.dataset.y,
+            [m.params.get("reg", ComponentModel().reg) for m in group],
+        )
+        fitted = []
+        for m in group:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                fitted.append((m.label, next(path), list(caught)))
+        share = (time.perf_counter() - t0) / len(group)
+        for label, est, caught in fitted:
+            self._made[label] = (est, share, caught)
