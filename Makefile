@@ -28,13 +28,17 @@ format: install
 	$(BIN)/ruff check --fix .
 
 # The paper end to end: the world, all four experiment specs (50 runs each, resumable),
-# then the tables (Markdown + LaTeX, beside the published numbers) and the figures.
+# then the tables (Markdown + LaTeX, beside the published numbers, also printed) and, on the
+# other core at the same time, the figures.
 reproduce: install
 	$(BIN)/orl world show
 	$(BIN)/orl run paper-2d paper-10d fig3a fig3b --results $(RESULTS) --jobs $(JOBS)
-	$(BIN)/orl report $(RESULTS) --out $(RESULTS)/report.md --out $(RESULTS)/report.tex
-	$(BIN)/orl figures $(RESULTS) --out $(RESULTS)
-	$(BIN)/orl report $(RESULTS)
+	@log=$$(mktemp); echo "$(BIN)/orl figures $(RESULTS) --out $(RESULTS) &"; \
+	$(BIN)/orl figures $(RESULTS) --out $(RESULTS) >$$log 2>&1 & figures=$$!; \
+	echo "$(BIN)/orl report $(RESULTS) --out $(RESULTS)/report.md --out $(RESULTS)/report.tex --show"; \
+	$(BIN)/orl report $(RESULTS) --out $(RESULTS)/report.md --out $(RESULTS)/report.tex --show; \
+	report=$$?; wait $$figures; drawn=$$?; cat $$log; rm -f $$log; \
+	test $$report -eq 0 && test $$drawn -eq 0
 
 # Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each).
 BEYOND ?= results/beyond

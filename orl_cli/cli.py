@@ -961,6 +961,9 @@ def report_cmd(
         False, "--paper-std", help="Show the paper's std beside its mean: (paper 0.375 ± 0.065)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the tables and claims as JSON."),
+    show: bool = typer.Option(
+        False, "--show", help="With --out: print the report to the terminal as well."
+    ),
 ):
     """Tables 1-4 of the paper (and one per other experiment and metric) from a result store.
 
@@ -1003,8 +1006,9 @@ def report_cmd(
         f = fmt or format_of(out_file)
         _write_text_atomic(out_file, render(tables, f) + extra(f))
         err.print(f"wrote {len(tables)} tables to {out_file}", highlight=False)
-    if out_files:
+    if out_files and not show:
         return
+    fmt = None if out_files else fmt  # --show prints for the terminal, whatever the files
     if fmt in (None, "terminal") and not out.is_terminal:  # piped: full width, no wrapping
         sys.stdout.write(render(tables, "terminal") + extra("terminal"))
     elif fmt in (None, "terminal"):

@@ -42,3 +42,10 @@ def test_piped_report_is_not_wrapped(tmp_path):
     rows = [line for line in text.splitlines() if line.strip().startswith("Sim(fixed)")]
     assert rows and all("±" in r and r.count("±") == 2 for r in rows)  # each row on one line
     assert "Warning: with 3 runs" in text
+    # --show: the files are written and the same report printed (what make reproduce does)
+    md = tmp_path / "r.md"
+    shown = ok("report", tmp_path / "st", "--no-paper", "--out", md, "--show").stdout
+    assert md.read_text().count("Sim(fixed)") >= 2
+    assert [x for x in shown.splitlines() if "Sim(fixed)" in x] == rows
+    quiet = ok("report", tmp_path / "st", "--no-paper", "--out", tmp_path / "q.md").stdout
+    assert "Sim(fixed)" not in quiet
