@@ -64,12 +64,14 @@ online: install
 bench-online: install
 	$(BIN)/python benchmarks/bench_online.py
 
-# The estimators against straightforward implementations, then scale (planning against
+# The estimators against straightforward implementations, EM against this machine's
+# arithmetic limit (em_limit.py), then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
 SCALE ?=
 bench: install
 	$(BIN)/python benchmarks/bench.py
+	$(BIN)/python benchmarks/em_limit.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
 
 clean:

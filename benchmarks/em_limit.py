@@ -1,0 +1,156 @@
+"""How far orl's EM is from this machine's arithmetic limit (issue 11's limit ratios).
+
+For Comp(2) (10 restarts) and Comp(CV) (5 folds x 9 grid points x 10 restarts, plus the
+refit) on the benchmark datasets (default world, N = 200, 2-D and 10-D observations, seeds
+0..k-1), it counts the work EM really does, problem by problem and iteration by iteration:
+
+- the two matrix products of every evaluation and M-step, (B, M, C) x (C, U) with C the seen
+  cells and U the regions with data: 2 B M C U flops each;
+- the exponentials of the E-step and of the softmax gating: B M U each per evaluation;
+
+then prices it at this process's own measured peak: one-core ``np.dot`` on 512 x 512 blocks
+(GFLOP/s) and ``np.exp`` on 10^6 elements (per second). The limit is that price; the ratio is
+the measured median fit time over it. Everything else (reductions, the gating's Newton
+systems, the bookkeeping) counts as zero in the limit, so the ratio is an upper bound on what
+a perfect kernel could gain.
+
+    .venv/bin/python benchmarks/em_limit.py [--datasets 5] [--repeats 5] [--no-save]
+
+Results go to ``benchmarks/results.json`` (key ``em_limit``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+from orl_cli.datasets import sample_dataset, write_text_atomic  # noqa: E402
+from orl_cli.estimators import ComponentCV, ComponentModel  # noqa: E402
+from orl_cli.estimators import components as C  # noqa: E402
+from orl_cli.worlds import load_world  # noqa: E402
+
+RESULTS = HERE / "results.json"
+
+
+class Work:
+    """Counts flops and exponentials of every ``_EMState.evaluate`` and ``m_step_beta``."""
+
+    def __init__(self):
+        self.flops = self.exps = 0
+
+    def __enter__(self):
+        self._evaluate, self._m_step = C._EMState.evaluate, C._EMState.m_step_beta
+        work = self
+
+        def evaluate(st, gate):
+            B, M, U = len(st.R), st.M, st.cT.shape[1]
+            work.flops += 2 * B * M * len(st.cells) * U
+            work.exps += 2 * B * M * U  # the E-step's, the softmax gate's
+            return work._evaluate(st, gate)
+
+        def m_step(st):
+            work.flops += 2 * len(st.R) * st.M * len(st.cells) * st.cT.shape[1]
+            return work._m_step(st)
+
+        C._EMState.evaluate, C._EMState.m_step_beta = evaluate, m_step
+        return self
+
+    def __exit__(self, *exc):
+        C._EMState.evaluate, C._EMState.m_step_beta = self._evaluate, self._m_step
+
+
+def peak_rates() -> dict:
+    """One-core dgemm GFLOP/s and exp/s, the best of several timings."""
+    a, b = np.random.default_rng(0).random((2, 512, 512))
+    t = min(timeit.repeat(lambda: a @ b, number=20, repeat=5)) / 20
+    x = np.random.default_rng(1).random(10**6) - 0.5
+    e = min(timeit.repeat(lambda: np.exp(x), number=20, repeat=5)) / 20
+    return {"dgemm_gflops": 2 * 512**3 / t / 1e9, "exp_per_s": 10**6 / e}
+
+
+def datasets(dim: int, k: int):
+    world = load_world()
+    return [sample_dataset(world, 200, seed, obs_dim=dim) for seed in range(k)]
+
+
+def estimator(name: str, ds):
+    kw = dict(observations=ds.observations, n_tasks=ds.regions.n_tasks, random_state=0)
+    return ComponentModel(n_components=2, **kw) if name == "Comp(2)" else ComponentCV(**kw)
+
+
+def measure(name: str, data, repeats: int, rates: dict) -> dict:
+    with Work() as w:
+        for ds in data:
+            estimator(name, ds).fit(ds.X, ds.y)
+    flops, exps = w.flops / len(data), w.exps / len(data)
+    times = []
+    for _ in range(repeats):  # interleaved over the datasets: the load hits all alike
+        t0 = time.perf_counter()
+        for ds in data:
+            estimator(name, ds).fit(ds.X, ds.y)
+        times.append((time.perf_counter() - t0) / len(data))
+    limit = flops / (rates["dgemm_gflops"] * 1e9) + exps / rates["exp_per_s"]
+    med = float(np.median(times))
+    return {
+        "method": name,
+        "median_ms": 1e3 * med,
+        "min_ms": 1e3 * min(times),
+        "max_ms": 1e3 * max(times),
+        "mflop": flops / 1e6,
+        "mexp": exps / 1e6,
+        "limit_ms": 1e3 * limit,
+        "ratio": med / limit,
+        "achieved_gflops": flops / med / 1e9,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--datasets", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-save", action="store_true")
+    args = ap.parse_args(argv)
+    with threadpool_limits(limits=1):
+        rates = peak_rates()
+        print(
+            f"one core: dgemm {rates['dgemm_gflops']:.1f} GFLOP/s, exp "
+            f"{rates['exp_per_s'] / 1e6:.0f} M/s; load average {os.getloadavg()[0]:.2f}"
+        )
+        rows = []
+        for dim in (2, 10):
+            data = datasets(dim, args.datasets)
+            for name in ("Comp(2)", "Comp(CV)"):
+                r = {"obs_dim": dim, **measure(name, data, args.repeats, rates)}
+                rows.append(r)
+                print(
+                    f"{dim:>2}-D {name:<9} {r['median_ms']:7.1f} ms ({r['min_ms']:.1f}-"
+                    f"{r['max_ms']:.1f}); work {r['mflop']:.0f} MFLOP + {r['mexp']:.2f} M exp; "
+                    f"limit {r['limit_ms']:.2f} ms; ratio {r['ratio']:.0f}x"
+                )
+    if not args.no_save:
+        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
+        data["em_limit"] = {
+            "measured": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "load_end": os.getloadavg(),
+            "rates": rates,
+            "rows": rows,
+        }
+        write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {RESULTS.relative_to(ROOT)} (key em_limit)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
