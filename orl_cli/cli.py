@@ -26,6 +26,7 @@ from .cli_io import (
     quiet_stdout,
     run_console_script,
 )
+from .cli_ties import rule_info, tie_rule, tie_seed_option, ties_option
 from .errors import OrlError
 from .labels import VALID_FORMS, params_text
 from .limits import check_seed
@@ -497,6 +498,8 @@ def evaluate(
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
     seed: int = typer.Option(0, help="Seed of the CV folds (when there is no truth)."),
+    ties: str = ties_option(),
+    tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
     """KL of a model to the true one, and the value of the policy planned on it.
@@ -517,16 +520,19 @@ def evaluate(
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
     check_seed(seed, "--seed")
+    rule = tie_rule(ties, tie_seed)
     ds, probs, p_true, rewards, info = _dataset_and_model(directory, model, truth)
     info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
+    info.update(rule_info(*rule))
     with busy(err, ds.world, "planning on the model and on the truth"):
         if p_true is not None:
-            info.update(evaluate_model(ds.world, probs, planner, p_true, rewards))
-        info["model_value"] = model_value(ds.world, probs, planner, rewards)
+            info.update(evaluate_model(ds.world, probs, planner, p_true, rewards, *rule))
+        info["model_value"] = model_value(ds.world, probs, planner, rewards, *rule)
     if p_true is None and "method" in info:
         info["cv_loglik"] = cv_loglik(ds, info["method"], seed)
     if as_json:
-        info["policy"] = plan_policy(ds.world, probs, planner, rewards).action_names()
+        policy = plan_policy(ds.world, probs, planner, rewards, None, *rule)
+        info["policy"] = policy.action_names()
         print(json.dumps(info, indent=2))
         return
     if p_true is None:
@@ -537,9 +543,10 @@ def evaluate(
             highlight=False,
         )
         return
+    random_ties = f", ties: random (seed {rule[1]})" if rule[0] == "random" else ""
     out.print(
         f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
-        f"(optimal {info['optimal_value']:.4f})",
+        f"(optimal {info['optimal_value']:.4f}){random_ties}",
         highlight=False,
     )
 
@@ -557,6 +564,8 @@ def plan_cmd(
     ),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    ties: str = ties_option(),
+    tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ):
     """Plan the greedy policy on a model and write it: one row (state, action, value) per
@@ -572,9 +581,10 @@ def plan_cmd(
 
     if png is not None:
         check_figure_path(png)  # before any work
+    rule = tie_rule(ties, tie_seed)
     ds, probs, p_true, rewards, origin = _dataset_and_model(directory, model, truth)
     origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    policy = plan_policy(ds.world, probs, planner, rewards, origin)
+    policy = plan_policy(ds.world, probs, planner, rewards, origin, *rule)
     write_policy(out_file, ds.world, policy)
     if png is not None:
         label = origin.get("method", "the true model" if model == "true" else model)
@@ -670,6 +680,8 @@ def compare_cmd(
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    ties: str = ties_option(),
+    tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ):
     """Fit several methods on one dataset and print one table.
@@ -688,15 +700,20 @@ def compare_cmd(
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
     check_seed(seed, "--seed")
+    rule = tie_rule(ties, tie_seed)
     ds = load_dataset(directory)
     p_true, where = resolve_truth(directory, ds.world, truth)
-    rows = compare(ds, methods, seed=seed, truth=p_true, planner=planner)
+    rows = compare(
+        ds, methods, seed=seed, truth=p_true, planner=planner, ties=rule[0], tie_seed=rule[1]
+    )
     if as_json:
-        print(json.dumps({"truth": where, "n": ds.n, "methods": rows}, indent=2))
+        summary = {"truth": where, "n": ds.n, **rule_info(*rule), "methods": rows}
+        print(json.dumps(summary, indent=2))
         return
     from rich.table import Table
 
-    table = Table(title=f"{directory}: {ds.n} transitions, truth: {where}")
+    random_ties = f", ties: random (seed {rule[1]})" if rule[0] == "random" else ""
+    table = Table(title=f"{directory}: {ds.n} transitions, truth: {where}{random_ties}")
     cols = ["method", "KL", "value", "CV log-lik", "value (own model)", "params", "fit s"]
     for c in cols:
         table.add_column(c, justify="left" if c in ("method", "params") else "right")
@@ -725,6 +742,13 @@ def run(
     ),
     results: Path = typer.Option(Path("results/paper"), help="Result store directory."),
     runs: int | None = typer.Option(None, help="Override the spec's run count (quick looks)."),
+    ties: str | None = typer.Option(
+        None,
+        "--ties",
+        metavar="first|random",
+        help="Override the spec's tie rule of the planned policies ('ties' key): first or "
+        "random (seeded per run). Another rule is another fingerprint: give another --results.",
+    ),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Parallel workers."),
     backend: str = typer.Option("loky", help="loky (local joblib) or dask."),
     scheduler: str | None = typer.Option(
@@ -777,7 +801,9 @@ def run(
     try:
         with sigterm_as_interrupt():  # SIGTERM as Ctrl-C, from here on
             # all valid before any runs
-            sweeps = [s.with_runs(runs) for name in specs for s in load_specs(name)]
+            if ties is not None:
+                tie_rule(ties, None)  # a bad value: the --ties error, before any spec is read
+            sweeps = [s.with_runs(runs).with_ties(ties) for name in specs for s in load_specs(name)]
             done = _run_specs(sweeps, results, quiet or as_json, options)
             stop_workers()  # now, not at exit: an exit with no worker left is over at once
         if as_json:

@@ -59,9 +59,21 @@ def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
     return total / n
 
 
-def compare(dataset, methods, seed=0, truth=None, planner="policy-iteration", folds=CV_FOLDS):
+def compare(
+    dataset,
+    methods,
+    seed=0,
+    truth=None,
+    planner="policy-iteration",
+    folds=CV_FOLDS,
+    ties="first",
+    tie_seed=None,
+):
     """One row (dict) per method: chosen parameters, fit time, CV log-likelihood, value under
-    its own model and, against ``truth`` (None: unknown), KL, true value and optimal value."""
+    its own model and, against ``truth`` (None: unknown), KL, true value and optimal value.
+
+    ``ties``/``tie_seed``: how near-ties of every plan are broken (``metrics.planned``); one
+    seed for all methods, so that equally tied states are broken alike whatever the order."""
     from .estimators import MethodFits, parse_method
 
     labels = [parse_method(m).label for m in methods]
@@ -79,13 +91,15 @@ def compare(dataset, methods, seed=0, truth=None, planner="policy-iteration", fo
             "params": est.chosen_params(),
             "fit_seconds": seconds,
             "cv_loglik": cv_loglik(dataset, label, seed, folds),
-            "model_value": model_value(dataset.world, probs, planner, rewards),
+            "model_value": model_value(dataset.world, probs, planner, rewards, ties, tie_seed),
             "converged": _plain(getattr(est, "converged_", None)),
             "n_iter": _plain(getattr(est, "n_iter_", None)),
             "warnings": sorted({str(w.message) for w in caught}),
         }
         if truth is not None:
-            row.update(evaluate_model(dataset.world, probs, planner, truth, rewards))
+            row.update(
+                evaluate_model(dataset.world, probs, planner, truth, rewards, ties, tie_seed)
+            )
         rows.append(row)
     return rows
 

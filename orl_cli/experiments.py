@@ -27,6 +27,7 @@ from .errors import OrlError
 from .estimators import parse_method
 from .limits import check_seed
 from .observations import OBS_KINDS, GaussianClasses
+from .planning import check_ties
 from .regions import RegionLayout
 from .resources import data_path
 from .worlds import DEFAULT_LAYOUT, World, load_world, random_layout
@@ -54,6 +55,7 @@ OPTIONAL = {
     "collect": "uniform",
     "collect_epsilon": 0.1,
     "regions": "",
+    "ties": "first",
 }
 
 
@@ -141,6 +143,7 @@ class Spec(WorldKeys):
     collect: str = "uniform"
     collect_epsilon: float = 0.1
     regions: str = ""  # a RegionLayout label ("block:3,none:0.2"); "" is one per state
+    ties: str = "first"  # the tie rule of the planned policies (planning.TIE_RULES)
 
     @property
     def region_layout(self) -> RegionLayout | None:
@@ -180,6 +183,16 @@ class Spec(WorldKeys):
             raise OrlError(f"--runs {runs}: give at least 1 run")
         return Spec(**{**asdict(self), "runs": runs})
 
+    def with_ties(self, ties: str | None) -> Spec:
+        """The spec with another tie rule (``orl run --ties``; None: the spec's own)."""
+        if ties is None:
+            return self
+        return Spec(**{**asdict(self), "ties": check_ties(ties)})
+
+    def tie_seed(self, n: int, run: int) -> int | None:
+        """The seed of a task's random tie-break (None with ``ties = "first"``)."""
+        return tie_seed(self, n, run) if self.ties == "random" else None
+
     @property
     def fingerprint(self) -> str:
         """Hash of everything that decides a task's numbers (not which tasks there are)."""
@@ -207,6 +220,8 @@ class Spec(WorldKeys):
             del content["collect"], content["collect_epsilon"]
         if not self.regions:  # one region per state, as before the key: fingerprints stay
             del content["regions"]
+        if self.ties == "first":  # the tie rule of every store before the key
+            del content["ties"]
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -254,6 +269,17 @@ def task_seed(spec: Spec, n: int, run: int) -> np.random.SeedSequence:
 def method_seed(spec: Spec, n: int, run: int) -> int:
     """The integer seed of EM restarts and CV folds of a task (shared by all its methods)."""
     return int(task_seed(spec, n, run).generate_state(1)[0])
+
+
+TIE_STREAM = 0x7469  # 'ti': the tie-break's entropy word, apart from the data's spawned streams
+
+
+def tie_seed(spec: Spec, n: int, run: int) -> int:
+    """The integer seed of a task's random tie-break, from the run's seeds: one for every
+    method of the task (tied states are broken alike, paired as the data are), whatever the
+    order of the methods, and independent of the data's and the methods' streams."""
+    ss = np.random.SeedSequence([int(spec.base_seed), int(n), int(run), TIE_STREAM])
+    return int(ss.generate_state(1)[0])
 
 
 def _layout_path(layout: str, source: str) -> Path:
@@ -346,6 +372,13 @@ def _regions(v, path: Path) -> str:
     except OrlError as exc:
         raise OrlError(f"{path}: 'regions': {exc}") from None
     return "" if layout.is_default else layout.label
+
+
+def _ties(v, path: Path) -> str:
+    try:
+        return check_ties(v)
+    except OrlError as exc:
+        raise OrlError(f"{path}: 'ties': {exc}") from None
 
 
 def _optional_number(v, key: str, path: Path) -> float | None:
@@ -494,6 +527,7 @@ def _spec(raw: dict, path: Path) -> Spec:
         collect=_str(d["collect"], "collect", path),
         collect_epsilon=_number(d["collect_epsilon"], "collect_epsilon", path),
         regions=_regions(d["regions"], path),
+        ties=_ties(d["ties"], path),
     )
     try:
         check_collect(spec.collect, spec.collect_epsilon)

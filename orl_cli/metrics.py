@@ -7,7 +7,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .planning import PLANNERS, SparseModel, evaluate_policy, sparse_model
+from .planning import PLANNERS, SparseModel, check_ties, evaluate_policy, sparse_model
 from .worlds import World
 
 KEPT_PLANS = 2  # a model's and the truth's: what eval and compare ask for again
@@ -31,20 +31,28 @@ def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
 
 
 def planned(
-    world: World, outcome_probs: np.ndarray, planner: str = "policy-iteration", rewards=None
+    world: World,
+    outcome_probs: np.ndarray,
+    planner: str = "policy-iteration",
+    rewards=None,
+    ties: str = "first",
+    tie_seed: int | None = None,
 ) -> tuple[SparseModel, np.ndarray, np.ndarray]:
     """(model, V, policy): the sparse model of ``outcome_probs`` (with ``rewards`` where given),
-    its planned greedy policy and that policy's exact value under it.
+    its planned greedy policy (near-ties broken by ``ties``, ``random`` seeded by ``tie_seed``,
+    default 0: ``planning.tie_priority``) and that policy's exact value under it.
 
     The last KEPT_PLANS plans are kept, by content: ``orl eval`` and ``orl compare`` ask for
     a model's plan, its value and the truth's optimum, and on a 200x200 world one plan costs
     seconds. The same arrays give the same numbers with or without the cache."""
-    key = (world.fingerprint, planner, _digest(outcome_probs), _digest(rewards))
+    check_ties(ties)
+    seed = None if ties == "first" else (0 if tie_seed is None else int(tie_seed))
+    key = (world.fingerprint, planner, _digest(outcome_probs), _digest(rewards), ties, seed)
     if key in _plans:
         _plans.move_to_end(key)
         return _plans[key]
     model = sparse_model(world, outcome_probs, rewards)
-    V, policy = PLANNERS[planner](model)
+    V, policy = PLANNERS[planner](model, ties=ties, rng=seed)
     if planner != "policy-iteration":  # policy iteration's V is already the exact value
         V = evaluate_policy(model, policy)
     _plans[key] = (model, V, policy)
@@ -72,18 +80,28 @@ def policy_value(
     planner: str = "policy-iteration",
     truth=None,
     rewards=None,
+    ties: str = "first",
+    tie_seed: int | None = None,
 ):
-    """Plan on the estimated model (with estimated ``rewards`` where given), evaluate the
-    greedy policy exactly on the true model (the world's, or ``truth``) with the true rewards."""
-    _, _, policy = planned(world, outcome_probs, planner, rewards)
+    """Plan on the estimated model (with estimated ``rewards`` where given; near-ties broken
+    by ``ties``/``tie_seed`` as in ``planned``), evaluate the greedy policy exactly on the true
+    model (the world's, or ``truth``) with the true rewards."""
+    _, _, policy = planned(world, outcome_probs, planner, rewards, ties, tie_seed)
     true = sparse_model(world, world.true_outcome_probs if truth is None else truth)
     return float(evaluate_policy(true, policy)[true.start])
 
 
-def model_value(world: World, outcome_probs, planner="policy-iteration", rewards=None) -> float:
-    """Value from S of the policy planned on a model, under that same model: what can be
-    known of a policy when no true model is."""
-    model, V, _ = planned(world, outcome_probs, planner, rewards)
+def model_value(
+    world: World,
+    outcome_probs,
+    planner="policy-iteration",
+    rewards=None,
+    ties: str = "first",
+    tie_seed: int | None = None,
+) -> float:
+    """Value from S of the policy planned on a model (ties as in ``planned``), under that
+    same model: what can be known of a policy when no true model is."""
+    model, V, _ = planned(world, outcome_probs, planner, rewards, ties, tie_seed)
     return float(V[model.start])
 
 
@@ -93,12 +111,15 @@ def evaluate_model(
     planner: str = "policy-iteration",
     truth=None,
     rewards=None,
+    ties: str = "first",
+    tie_seed: int | None = None,
 ):
     """The metrics of one estimated model, as a dict (kl, value, optimal_value), against the
-    world's true model or ``truth``."""
+    world's true model or ``truth``; ``ties``/``tie_seed`` break the near-ties of the model's
+    plan (the optimum does not depend on them: every greedy policy of the true Q is optimal)."""
     p_true = world.true_outcome_probs if truth is None else truth
     return {
         "kl": kl_divergence(p_true, outcome_probs),
-        "value": policy_value(world, outcome_probs, planner, truth=truth, rewards=rewards),
+        "value": policy_value(world, outcome_probs, planner, truth, rewards, ties, tie_seed),
         "optimal_value": optimal_value(world, planner, truth=truth),
     }

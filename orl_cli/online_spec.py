@@ -95,6 +95,15 @@ class OnlineSpec(WorldKeys):
             raise OrlError(f"--runs {runs}: give at least 1 run")
         return OnlineSpec(**{**asdict(self), "runs": runs})
 
+    def with_ties(self, ties: str | None) -> OnlineSpec:
+        """``orl run --ties`` is for offline specs: an agent's plans keep the lowest index."""
+        if ties is None:
+            return self
+        raise OrlError(
+            f"{self.name}: --ties applies to offline specs; an online agent's plans break ties "
+            "by the lowest action index: drop --ties for this spec"
+        )
+
     def config(self, method: int, strategy: int) -> AgentConfig:
         return AgentConfig(
             method=self.methods[method],

@@ -14,6 +14,12 @@ larger ones, where a fixed number of sweeps leaves the far side of the grid unpl
 about one exact solve per cell of distance (145 solves, 7 s on a 200x200 world; 1-3 from the
 value-iteration start). On large worlds the exact solve eliminates the cells in nested
 dissection order (``dissection.py``); small worlds keep SuperLU's own, value for value.
+
+Ties: actions whose Q is within ``TIE_TOL`` of a state's best are tied. ``ties="first"`` (the
+default, and the rule of every stored result) takes the lowest action index ("up");
+``ties="random"`` takes one of them uniformly at random, deterministically given a seed. Unseen
+pairs of a sparse dataset all have the same estimate, hence exactly tied Q, so the rule decides
+much of such a policy (the Single task row of Table 2).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .dissection import nested_dissection
+from .errors import OrlError
 from .worlds import N_ACTIONS, World
 
 if TYPE_CHECKING:  # SciPy is imported where a plan is built (~0.2 s a command needs only then)
@@ -34,6 +41,7 @@ TIE_TOL = 1e-9
 WARM_SWEEPS = 50  # the start of policy iteration on small worlds
 SMALL_WORLD_STATES = 1000  # up to this many learnable states a world is small (15x15: 168)
 START_TOL = 1e-3  # value iteration's sup-norm change at the start of PI on larger worlds
+TIE_RULES = ("first", "random")
 
 
 @dataclass(frozen=True)
@@ -98,9 +106,41 @@ def q_values(model: SparseModel, V: np.ndarray) -> np.ndarray:
     return (model.r + model.gamma * (model.P @ V)).reshape(-1, N_ACTIONS)
 
 
-def greedy_policy(Q: np.ndarray) -> np.ndarray:
-    """Greedy action per state; near-ties (within TIE_TOL) go to the lowest action index."""
-    return np.argmax(Q >= Q.max(axis=1, keepdims=True) - TIE_TOL, axis=1)
+def check_ties(ties: str) -> str:
+    """``ties`` if it is a tie rule, else a one-line OrlError naming the valid ones."""
+    if ties not in TIE_RULES:
+        raise OrlError(
+            f"unknown tie rule {ties!r}: use first (the lowest action index) or random "
+            "(uniform among the tied actions, seeded)"
+        )
+    return ties
+
+
+def tie_priority(
+    n_states: int, ties: str = "first", rng: np.random.Generator | int | None = None
+) -> np.ndarray | None:
+    """The ranks that break near-ties of one plan: None for ``first`` (the lowest index wins);
+    for ``random`` a uniform number per (state, action), drawn once from ``rng``.
+
+    Among any set of tied actions the one of highest rank is then uniform, and every greedy
+    step of the plan (value iteration's, each of policy iteration's) breaks a state's ties
+    the same way, so the two planners still agree and the draw does not depend on how many
+    steps a plan takes.
+    """
+    if check_ties(ties) == "first":
+        return None
+    if rng is None:
+        raise OrlError("ties='random' needs a seed or a numpy Generator (rng=...)")
+    return np.random.default_rng(rng).random((n_states, N_ACTIONS))
+
+
+def greedy_policy(Q: np.ndarray, priority: np.ndarray | None = None) -> np.ndarray:
+    """Greedy action per state; near-ties (within TIE_TOL) go to the lowest action index, or
+    with ``priority`` (``tie_priority``) to the tied action of highest priority."""
+    best = Q >= Q.max(axis=1, keepdims=True) - TIE_TOL
+    if priority is None:
+        return np.argmax(best, axis=1)
+    return np.argmax(np.where(best, priority, -1.0), axis=1)
 
 
 def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
@@ -159,34 +199,54 @@ def bellman_sweeps(model: SparseModel, V: np.ndarray, tol: float, max_sweeps: in
     return V, sweeps
 
 
-def value_iteration(model: SparseModel, tol: float = 1e-10, max_iter: int = 100_000):
+def value_iteration(
+    model: SparseModel,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+):
     """Bellman optimality iteration from 0 until the sup-norm change is below ``tol``.
 
-    Returns (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
+    ``ties``/``rng``: the tie rule of the greedy policy (``tie_priority``). Returns
+    (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
     """
+    priority = tie_priority(model.n_states, ties, rng)
     V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, max_iter)
-    return V, greedy_policy(q_values(model, V))
+    return V, greedy_policy(q_values(model, V), priority)
 
 
-def initial_policy(model: SparseModel) -> np.ndarray:
+def initial_policy(model: SparseModel, priority: np.ndarray | None = None) -> np.ndarray:
     """The start of policy iteration: the greedy policy of Bellman sweeps from 0 (on a small
     world WARM_SWEEPS of them, on a larger one value iteration to START_TOL)."""
     small = model.n_states <= SMALL_WORLD_STATES
     tol, sweeps = (0.0, WARM_SWEEPS) if small else (START_TOL, 100_000)
     V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, sweeps)
-    return greedy_policy(q_values(model, V))
+    return greedy_policy(q_values(model, V), priority)
 
 
-def policy_iteration(model: SparseModel, max_iter: int = 1000, start: np.ndarray | None = None):
+def policy_iteration(
+    model: SparseModel,
+    max_iter: int = 1000,
+    start: np.ndarray | None = None,
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+):
     """Howard's policy iteration: exact evaluation then greedy improvement until stable.
 
     ``start``: the first policy (e.g. the previous plan of a slightly changed model, as an
     agent replans); by default ``initial_policy``, from which PI needs 1-3 exact evaluations
     instead of about 10 from the all-"up" policy, and ends at the same policy (the final
-    greedy step below fixes ties whatever the start). Returns (V, policy) with V the exact
-    value of the returned policy.
+    greedy step below fixes ties whatever the start). ``ties``/``rng``: the tie rule
+    (``tie_priority``). Returns (V, policy) with V the exact value of the returned policy.
+
+    No tie rule makes PI cycle: a state changes its action only when another is better by
+    more than TIE_TOL, and the rule then picks among the actions within TIE_TOL of the best,
+    each strictly better than the current one, so every step is an improvement; a state whose
+    action is tied-best keeps it until the final greedy step applies the rule once.
     """
-    policy = initial_policy(model) if start is None else np.asarray(start)
+    priority = tie_priority(model.n_states, ties, rng)
+    policy = initial_policy(model, priority) if start is None else np.asarray(start)
     for _ in range(max_iter):
         V = evaluate_policy(model, policy)
         Q = q_values(model, V)
@@ -195,15 +255,20 @@ def policy_iteration(model: SparseModel, max_iter: int = 1000, start: np.ndarray
         better = Q.max(axis=1) > current + TIE_TOL
         if not better.any():
             # the same tie rule as value iteration, so both planners return one policy
-            final = greedy_policy(Q)
+            final = greedy_policy(Q, priority)
             return (V if np.array_equal(final, policy) else evaluate_policy(model, final)), final
-        policy = np.where(better, greedy_policy(Q), policy)
+        policy = np.where(better, greedy_policy(Q, priority), policy)
     return evaluate_policy(model, policy), policy
 
 
 PLANNERS = {"policy-iteration": policy_iteration, "value-iteration": value_iteration}
 
 
-def plan(model: SparseModel, planner: str = "policy-iteration") -> np.ndarray:
-    """Optimal (greedy) policy of a model."""
-    return PLANNERS[planner](model)[1]
+def plan(
+    model: SparseModel,
+    planner: str = "policy-iteration",
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+) -> np.ndarray:
+    """Optimal (greedy) policy of a model, near-ties broken by ``ties`` (``tie_priority``)."""
+    return PLANNERS[planner](model, ties=ties, rng=rng)[1]

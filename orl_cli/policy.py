@@ -20,7 +20,7 @@ from . import __version__
 from .datasets import int_column, read_parquet, write_parquet_atomic
 from .errors import OrlError
 from .modelfile import json_metadata
-from .planning import PLANNERS, evaluate_policy, sparse_model
+from .planning import PLANNERS, check_ties, evaluate_policy, sparse_model
 from .worlds import ACTION_DELTAS, ACTIONS, N_ACTIONS, World
 
 META_POLICY = b"orl.policy"
@@ -68,6 +68,8 @@ def plan_policy(
     planner: str = "policy-iteration",
     rewards: np.ndarray | None = None,
     meta: dict | None = None,
+    ties: str = "first",
+    tie_seed: int | None = None,
 ) -> Policy:
     """Plan the greedy policy on a model and evaluate it exactly on that same model.
 
@@ -84,11 +86,20 @@ def plan_policy(
         estimates them from a dataset's reward column).
     meta : dict, optional
         Provenance kept with the policy (e.g. ``{"model": "true"}``).
+    ties : {'first', 'random'}
+        How near-ties of Q are broken: the lowest action index, or uniformly at random
+        (``orl_cli.planning.tie_priority``), seeded by ``tie_seed`` (default 0). Both are kept
+        in the policy's ``meta`` (``tie_seed`` with ``random`` only).
+    tie_seed : int, optional
+        The seed of ``ties="random"``.
     """
     if planner not in PLANNERS:
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
+    rule = {"ties": check_ties(ties)}
+    if ties == "random":
+        rule["tie_seed"] = 0 if tie_seed is None else int(tie_seed)
     model = sparse_model(world, outcome_probs, rewards)
-    _, actions = PLANNERS[planner](model)
+    _, actions = PLANNERS[planner](model, ties=ties, rng=rule.get("tie_seed"))
     # value iteration returns its iterate, not the policy's value: evaluate exactly
     values = evaluate_policy(model, actions)
     return Policy(
@@ -96,7 +107,7 @@ def plan_policy(
         np.asarray(actions, dtype=np.int64),
         np.asarray(values, dtype=float),
         int(world.start),
-        {"planner": planner, **(meta or {})},
+        {"planner": planner, **rule, **(meta or {})},
     )
 
 

@@ -253,12 +253,15 @@ class Table:
     notes: list[str] = field(default_factory=list)
     summary: list[str] = field(default_factory=list)
     paper_std_shown: bool = False  # cells read (paper mean ± std) instead of (paper mean)
+    ties: str = "first"  # the tie rule of the planned policies (value tables of a spec's key)
 
     @property
     def description(self) -> str:
         where = f"{self.experiment}, {self.obs_dim}-D observations"
         if self.run_id != "main":
             where += f", run id {self.run_id}"
+        if self.ties != "first":
+            where += f", ties: {self.ties}"
         text = METRIC_TEXT[self.metric]
         return f"{text[0].upper()}{text[1:]} ({where})"
 
@@ -269,7 +272,8 @@ class Table:
 
     @property
     def label(self) -> str:
-        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{self.metric}"
+        ties = "" if self.ties == "first" else f"-ties-{self.ties}"
+        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{self.metric}{ties}"
 
     def column_label(self, col, latex: bool = False) -> str:
         """The header of column ``col`` (an N here; online tables have other columns)."""
@@ -352,6 +356,7 @@ def build_tables(
     all_methods: bool = False,
     paper_std: bool = False,
     paper_like: dict[str, str] | None = None,
+    ties: dict[tuple[str, str], str] | None = None,
 ) -> list[Table]:
     """One table per (experiment, run id, obs_dim, metric) with data, paper tables first.
 
@@ -360,6 +365,8 @@ def build_tables(
     ``paper_std``: show the paper's standard deviation beside its mean.
     ``paper_like``: experiment -> the paper experiment (paper-2d, paper-10d) whose published
     tables it is held to (a spec's ``compare_with``).
+    ``ties``: (experiment, run id) -> the tie rule of its plans where not ``first`` (a spec's
+    ``ties``), named in the value tables' captions and labels.
     """
     like = paper_like or {}
     _check_test(test)
@@ -395,6 +402,8 @@ def build_tables(
                 all_methods,
             )
             t.paper_std_shown = paper_std
+            if metric == "value":  # KL does not depend on the plans
+                t.ties = (ties or {}).get((str(exp), str(run_id)), "first")
             if (exp, run_id) in dup_note:
                 t.notes.append(
                     f"The store holds {dup_note[(exp, run_id)]} duplicate row(s) of this "
@@ -905,13 +914,21 @@ def report_bundle(
     df = store.read(empty_ok=bool(online))  # a store of online experiments only is fine
     manifest = store.manifest()
     options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
-    like = paper_like(manifest)
-    tables = (
-        build_tables(df, paper=published, paper_std=paper_std, paper_like=like, **options)
-        if len(df)
-        else []
-    )
+    options.update(paper_like=paper_like(manifest), ties=tie_rules(manifest))
+    tables = build_tables(df, paper=published, paper_std=paper_std, **options) if len(df) else []
     return tables + online, df, manifest, published
+
+
+def tie_rules(manifest: dict) -> dict[tuple[str, str], str]:
+    """(experiment, run id) -> the tie rule of its spec, where not the default ``first``."""
+    out = {}
+    for key, entry in manifest.get("experiments", {}).items():
+        spec = entry.get("spec") if isinstance(entry, dict) else None
+        rule = spec.get("ties", "first") if isinstance(spec, dict) else "first"
+        if rule != "first" and "/" in key:
+            experiment, run_id = key.rsplit("/", 1)
+            out[(experiment, run_id)] = str(rule)
+    return out
 
 
 def paper_like(manifest: dict) -> dict[str, str]:

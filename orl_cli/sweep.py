@@ -62,6 +62,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     rewards = estimate_rewards(ds)
     seed = method_seed(spec, n, run)
     opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
+    ties = {"ties": spec.ties, "tie_seed": spec.tie_seed(n, run)}
     rows = []
     methods = [parse_method(label) for label in spec.methods]
     fits = MethodFits(ds, methods, seed=seed)
@@ -72,7 +73,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
         t1 = time.perf_counter()
         kl = kl_divergence(truth, probs) if "kl" in spec.metrics else None
         value = (
-            policy_value(world, probs, truth=truth, rewards=rewards)
+            policy_value(world, probs, truth=truth, rewards=rewards, **ties)
             if "value" in spec.metrics
             else None
         )

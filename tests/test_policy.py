@@ -50,7 +50,7 @@ def test_plan_on_the_true_model_is_optimal(default_world, planner):
     assert policy.start_value == pytest.approx(optimal_value(w), abs=1e-12)
     np.testing.assert_array_equal(policy.states, w.learnable_states)
     check_greedy_and_exact(w, w.true_outcome_probs, policy)
-    assert policy.meta == {"planner": planner, "model": "true"}
+    assert policy.meta == {"planner": planner, "ties": "first", "model": "true"}
 
 
 def test_plan_on_a_fitted_model_values_it_under_that_model(default_world, fitted):
