@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate online bench bench-online clean
+.PHONY: install test lint format reproduce beyond calibrate online ties bench bench-online clean
 
 install: $(STAMP)
 
@@ -52,6 +52,13 @@ calibrate: install
 	$(BIN)/orl run calibrate-obs --results $(CALIBRATE) --jobs $(JOBS)
 	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
 	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
+
+# Table 2 with the seeded random tie-break (issue 13): paper-2d again, near-ties of every plan
+# broken at random instead of by the lowest action index (its own store: another fingerprint).
+TIES ?= results/ties
+ties: install
+	$(BIN)/orl run paper-2d --ties random --results $(TIES) --jobs $(JOBS)
+	$(BIN)/orl report $(TIES) --out $(TIES)/report.md
 
 # Observational RL in the loop: agents that collect their own data (about 7 min at --jobs 2
 # on a shared 2-core machine; resumable like the others).
