@@ -26,7 +26,7 @@ from .cli_io import (
     quiet_stdout,
     run_console_script,
 )
-from .cli_ties import rule_info, tie_rule, tie_seed_option, ties_option
+from .cli_ties import rule_info, rule_suffix, tie_rule, tie_seed_option, ties_option
 from .errors import OrlError
 from .labels import VALID_FORMS, params_text
 from .limits import check_seed
@@ -543,11 +543,11 @@ def evaluate(
             highlight=False,
         )
         return
-    random_ties = f", ties: random (seed {rule[1]})" if rule[0] == "random" else ""
     out.print(
         f"model {model}: KL {info['kl']:.4f}, value {info['value']:.4f} "
-        f"(optimal {info['optimal_value']:.4f}){random_ties}",
+        f"(optimal {info['optimal_value']:.4f}){rule_suffix(*rule)}",
         highlight=False,
+        soft_wrap=True,
     )
 
 
@@ -604,8 +604,8 @@ def plan_cmd(
     drawn = f" and {png}" if png is not None else ""
     known = "no true model known" if p_true is None else f"{true_value:.4f} on the truth"
     out.print(
-        f"policy planned on model {model}: value from S {policy.start_value:.4f} under the "
-        f"model, {known} -> {out_file}{drawn}",
+        f"policy planned on model {model}{rule_suffix(*rule)}: value from S "
+        f"{policy.start_value:.4f} under the model, {known} -> {out_file}{drawn}",
         highlight=False,
         soft_wrap=True,
     )
@@ -712,8 +712,7 @@ def compare_cmd(
         return
     from rich.table import Table
 
-    random_ties = f", ties: random (seed {rule[1]})" if rule[0] == "random" else ""
-    table = Table(title=f"{directory}: {ds.n} transitions, truth: {where}{random_ties}")
+    table = Table(title=f"{directory}: {ds.n} transitions, truth: {where}{rule_suffix(*rule)}")
     cols = ["method", "KL", "value", "CV log-lik", "value (own model)", "params", "fit s"]
     for c in cols:
         table.add_column(c, justify="left" if c in ("method", "params") else "right")

@@ -44,3 +44,8 @@ def tie_rule(ties: str, tie_seed: int | None) -> tuple[str, int | None]:
 def rule_info(ties: str, tie_seed: int | None) -> dict:
     """The tie rule as the commands' JSON reports it (as a policy file's metadata)."""
     return {"ties": ties} if tie_seed is None else {"ties": ties, "tie_seed": tie_seed}
+
+
+def rule_suffix(ties: str, tie_seed: int | None) -> str:
+    """What the commands' text lines add for a random tie-break (nothing for the default)."""
+    return "" if ties == "first" else f", ties: {ties} (seed {tie_seed})"
