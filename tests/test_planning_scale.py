@@ -192,7 +192,8 @@ def test_metrics_plan_each_model_once_and_by_content(default_world, monkeypatch)
     fresh = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
     calls = []
     real = metrics.PLANNERS["policy-iteration"]
-    monkeypatch.setitem(metrics.PLANNERS, "policy-iteration", lambda m: calls.append(1) or real(m))
+    count = lambda m, **kw: calls.append(1) or real(m, **kw)  # noqa: E731
+    monkeypatch.setitem(metrics.PLANNERS, "policy-iteration", count)
     metrics._plans.clear()
     again = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
     assert again == fresh and len(calls) == 2  # the model's plan and the truth's, once each
