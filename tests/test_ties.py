@@ -290,3 +290,18 @@ def test_cli_run_ties_refused_for_online_specs(tmp_path):
     res = run("run", "online-2d", "--results", tmp_path / "s", "-q", "--ties", "random")
     assert res.exit_code == 2 and "--ties applies to offline specs" in res.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_random_ties_give_the_same_store_with_one_or_two_workers(tmp_path):
+    from orl_cli.store import ResultStore
+    from orl_cli.sweep import run_sweep
+
+    path = tmp_path / "r.toml"
+    path.write_text(SPEC + 'ties = "random"\n')
+    spec = load_spec(path)
+    run_sweep(spec, ResultStore(tmp_path / "j1"), jobs=1)
+    run_sweep(spec, ResultStore(tmp_path / "j2"), jobs=2)
+    keep = ["n", "run", "method", "kl", "value", "optimal_value"]
+    a, b = (ResultStore(tmp_path / d).read()[keep] for d in ("j1", "j2"))
+    a, b = (x.sort_values(["n", "run", "method"], ignore_index=True) for x in (a, b))
+    assert a.equals(b) and len(a) == 4
