@@ -98,6 +98,8 @@ def store_figures(store, out: Path, fmt: str, notes: list[str], paper_world) -> 
                 continue
             for dim, g in rows[rows[metric].notna()].groupby("obs_dim"):
                 title = f"{exp}: {metric.upper() if metric == 'kl' else 'value'}, {dim}-D"
+                if metric == "value" and getattr(spec, "ties", "first") != "first":
+                    title += f", ties: {spec.ties}"
                 fig = versus_n_figure(g, metric, title)
                 written.append(_save(fig, out / f"{exp}_d{dim}_{metric}_vs_n.{fmt}"))
     return written

@@ -305,3 +305,21 @@ def test_random_ties_give_the_same_store_with_one_or_two_workers(tmp_path):
     a, b = (ResultStore(tmp_path / d).read()[keep] for d in ("j1", "j2"))
     a, b = (x.sort_values(["n", "run", "method"], ignore_index=True) for x in (a, b))
     assert a.equals(b) and len(a) == 4
+
+
+def test_value_against_n_figure_names_random_ties(tmp_path, monkeypatch, default_world):
+    from orl_cli import store_figures
+    from orl_cli.store import ResultStore
+    from orl_cli.sweep import run_sweep
+
+    path = tmp_path / "r.toml"
+    path.write_text(SPEC.replace("ns = [30]", "ns = [30, 40]") + 'ties = "random"\n')
+    store = ResultStore(tmp_path / "s")
+    run_sweep(load_spec(path), store)
+    titles = []
+    real = store_figures.versus_n_figure
+    monkeypatch.setattr(
+        store_figures, "versus_n_figure", lambda g, m, t: titles.append(t) or real(g, m, t)
+    )
+    store_figures.store_figures(store, tmp_path, "png", [], default_world)
+    assert titles == ["tiny: KL, 2-D", "tiny: value, 2-D, ties: random"]
