@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .report import TABLE1_ORDER, p_value
+from .report import TABLE1_ORDER
+from .significance import p_value
 
 FIXED = ("Comp(1)", "Comp(2)", "Comp(3)", "Sim(fixed)")
 CLOSE = 0.10  # "almost as well": within 10 % (claim 3); "quite close to optimal" (claim 4)
@@ -278,7 +279,7 @@ def render_claims(claims: list[Claim], fmt: str, alpha: float, test: str) -> str
 
 
 def _tex(text: str) -> str:
-    from .report import latex_escape
+    from .render import latex_escape
 
     return latex_escape(text)
 

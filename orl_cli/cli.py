@@ -999,7 +999,8 @@ def report_cmd(
     Example: orl report results/paper --out tables.md --out tables.tex
     """
     from .claims import claims_text
-    from .report import FORMATS, format_of, render, report_bundle, terminal_renderables
+    from .render import FORMATS, format_of, render, terminal_renderables
+    from .report import report_bundle
 
     if fmt is not None and fmt not in FORMATS:
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
@@ -1017,7 +1018,7 @@ def report_cmd(
 
     if as_json:
         from .claims import claims_json
-        from .report import tables_json
+        from .render import tables_json
 
         blob = {"tables": tables_json(tables), **claims_json(df, manifest, published, alpha, test)}
         print(json.dumps(blob, indent=2))

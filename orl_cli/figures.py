@@ -351,7 +351,7 @@ def _calibration_rows(store_df: pd.DataFrame | None) -> pd.DataFrame | None:
 def calibration_figure(rows: pd.DataFrame):
     """KL of Comp(2), Comp(CV), Sim(fixed) and Sim(CV) against the observation std, one
     panel per N (mean ± std over runs), the paper's Table 1 value as a dotted line."""
-    from .report import load_published
+    from .published import load_published
 
     pub = load_published()
     pub = pub[pub["table"] == 1].set_index(["method", "N"])["mean"]

@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 
 from .online import steps_to_within
-from .report import Cell, Table, bootstrap_ci, mark_column, order_methods
+from .report import Cell, Table, order_methods
+from .significance import bootstrap_ci, mark_column
 
 WITHIN_PCT = (5, 1)
 HIGHER = {"value": True, "steps_to": False, "regret": False}

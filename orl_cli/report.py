@@ -1,8 +1,9 @@
 """The paper's tables from a result store: mean ± std over runs, bold by a t-test, paper beside.
 
 ``build_tables(df)`` turns the rows of a result store (``ResultStore(dir).read()``) into one
-:class:`Table` per (experiment, run id, observation dimension, metric); ``render(tables, fmt)``
-writes them as plain/rich terminal text, GitHub Markdown or LaTeX (booktabs).
+:class:`Table` per (experiment, run id, observation dimension, metric); ``render.py`` writes
+them as plain/rich terminal text, GitHub Markdown, LaTeX (booktabs) or JSON,
+``significance.py`` holds the bolding test, ``published.py`` reads the paper's numbers.
 
 Fixed choices (stated under every table):
 
@@ -30,31 +31,17 @@ from __future__ import annotations
 import math
 import re
 import warnings
-import zlib
 from dataclasses import dataclass, field
-from io import StringIO
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from scipy import stats
 
 from .errors import OrlError
 from .labels import PAPER_ORDER
-from .plaintext import printable
-from .resources import data_path
-
-DEFAULT_PAPER_CSV = data_path("paper", "published_tables.csv")
-PAPER_CSV_COLUMNS = ("table", "obs_dim", "metric", "method", "N", "mean", "std")
-PAPER_RUNS = 50
-PAPER_OPTIMAL_VALUE = 0.799  # the text of section 5.1 (not in the published tables)
-FORMATS = ("terminal", "md", "latex")
-SUFFIX_FORMATS = {".md": "md", ".markdown": "md", ".tex": "latex"}  # anything else: terminal
-TESTS = ("paired", "welch")
-METRICS = ("kl", "value")
-BOOTSTRAP_RESAMPLES = 2000
-BOOTSTRAP_SEED = 20140101
-OPTIMAL_LABEL = "Optimal policy"
+from .published import METRICS, PAPER_OPTIMAL_VALUE, PAPER_RUNS, load_published
+from .render import FORMATS
+from .significance import BOOTSTRAP_RESAMPLES, bootstrap_ci, check_alpha, check_test, mark_column
 
 TABLE1_ORDER = PAPER_ORDER  # Table 1 lists every method, in the order of the estimators
 SHORT_ORDER = ("Comp(CV)", "Sim(CV)", "Comp(1)", "Single task")
@@ -70,154 +57,6 @@ METRIC_TEXT = {
     "value": "value from S of the policy planned on the estimated model (higher is better)",
 }
 HIGHER_IS_BETTER = {"kl": False, "value": True}
-
-
-# --- statistics ----------------------------------------------------------------------------
-def p_value(a: pd.Series, b: pd.Series, test: str = "paired") -> float | None:
-    """Two-sided p-value of the difference between two samples of runs (index = run).
-
-    ``paired``: ``scipy.stats.ttest_rel`` on the runs present (non-NaN) in both;
-    ``welch``: ``scipy.stats.ttest_ind(equal_var=False)``. Returns None when the test is not
-    possible (fewer than 2 values, or 2 shared runs for the paired test) and 1.0 for identical
-    samples (no evidence of a difference).
-    """
-    _check_test(test)
-    a = pd.Series(a, dtype=float).dropna()
-    b = pd.Series(b, dtype=float).dropna()
-    if test == "paired":
-        common = a.index.intersection(b.index).sort_values()
-        if len(common) < 2:
-            return None
-        x, y = a.loc[common].to_numpy(), b.loc[common].to_numpy()
-        if np.array_equal(x, y):
-            return 1.0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            p = stats.ttest_rel(x, y).pvalue
-    else:
-        if len(a) < 2 or len(b) < 2:
-            return None
-        x, y = a.sort_index().to_numpy(), b.sort_index().to_numpy()
-        if np.array_equal(np.sort(x), np.sort(y)):
-            return 1.0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            p = stats.ttest_ind(x, y, equal_var=False).pvalue
-    p = float(p)
-    return 1.0 if math.isnan(p) else p  # NaN only when both samples are constant and equal
-
-
-@dataclass
-class ColumnMarks:
-    """Bolding of one column: the best method, the bold ones, the p-values against the best."""
-
-    best: str | None
-    bold: set[str]
-    p_values: dict[str, float]
-    untested: list[str]
-    single_run: bool
-
-
-def mark_column(
-    samples: dict[str, pd.Series],
-    higher_is_better: bool,
-    test: str = "paired",
-    alpha: float = 0.001,
-) -> ColumnMarks:
-    """Bold the best method and every method not significantly different from it at alpha.
-
-    ``samples`` maps method -> values indexed by run, in row order (ties on the mean go to
-    the earlier method).
-    """
-    _check_test(test)
-    _check_alpha(alpha)
-    clean = {m: pd.Series(s, dtype=float).dropna() for m, s in samples.items()}
-    means = {m: float(s.mean()) for m, s in clean.items() if len(s)}
-    if not means:
-        return ColumnMarks(None, set(), {}, [], False)
-    sign = -1.0 if higher_is_better else 1.0
-    best = min(means, key=lambda m: (sign * means[m], list(clean).index(m)))
-    single = max(len(s) for s in clean.values()) <= 1
-    bold, pvals, untested = {best}, {}, []
-    for m in means:
-        if m == best:
-            continue
-        p = p_value(clean[m], clean[best], test)
-        if p is None:
-            untested.append(m)
-            continue
-        pvals[m] = p
-        if p >= alpha:
-            bold.add(m)
-    return ColumnMarks(best, bold, pvals, untested, single)
-
-
-def bootstrap_ci(
-    values, key: str = "", resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95
-) -> tuple[float, float] | None:
-    """Percentile bootstrap CI of the mean; the generator is seeded from ``key``."""
-    x = np.asarray(pd.Series(values, dtype=float).dropna(), dtype=float)
-    if len(x) < 2:
-        return None
-    seed = np.random.SeedSequence([BOOTSTRAP_SEED, zlib.crc32(key.encode())])
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
-    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
-    return float(lo), float(hi)
-
-
-# --- the published numbers -----------------------------------------------------------------
-def load_published(path: str | Path | None = None) -> pd.DataFrame:
-    """Read the published tables CSV (columns table,obs_dim,metric,method,N,mean,std)."""
-    p = Path(path) if path is not None else DEFAULT_PAPER_CSV
-    if p.is_dir():
-        raise OrlError(f"published tables {p} is a directory: give --paper CSV (a file)")
-    if not p.is_file():
-        raise OrlError(
-            f"published tables {p} not found: give --paper CSV (columns "
-            f"{','.join(PAPER_CSV_COLUMNS)}) or --no-paper"
-        )
-    try:
-        df = pd.read_csv(p, dtype=str, keep_default_na=False)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
-        raise OrlError(f"{p}: not a readable CSV ({reason})") from None
-    missing = [c for c in PAPER_CSV_COLUMNS if c not in df.columns]
-    if missing:
-        raise OrlError(
-            f"{p}: missing column(s) {', '.join(missing)}; expected {','.join(PAPER_CSV_COLUMNS)}"
-        )
-    df = df[list(PAPER_CSV_COLUMNS)].copy()
-    for col, kind in (("table", int), ("obs_dim", int), ("N", int), ("mean", float)):
-        df[col] = _numeric_column(df[col], col, kind, p)
-    df["std"] = _numeric_column(df["std"], "std", float, p, allow_empty=True)
-    df["method"] = df["method"].str.strip().map(printable)
-    df["metric"] = df["metric"].str.strip()
-    bad = sorted(set(df["metric"]) - set(METRICS))
-    if bad:
-        raise OrlError(f"{p}: unknown metric {bad[0]!r} (use {' or '.join(METRICS)})")
-    dup = df.duplicated(["table", "method", "N"])
-    if dup.any():
-        r = df[dup].iloc[0]
-        raise OrlError(f"{p}: table {r['table']} lists {r['method']} at N = {r['N']} twice")
-    return df.sort_values(["table", "method", "N"], kind="stable").reset_index(drop=True)
-
-
-def _numeric_column(col: pd.Series, name: str, kind, path: Path, allow_empty=False):
-    out = []
-    for i, text in enumerate(col, start=2):
-        text = str(text).strip()
-        if allow_empty and text == "":
-            out.append(math.nan)
-            continue
-        try:
-            v = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
-        except ValueError:
-            raise OrlError(f"{path}: line {i}: {name} {text!r} is not a number") from None
-        if kind is float and not math.isfinite(v):
-            raise OrlError(f"{path}: line {i}: {name} {text!r} is not a finite number")
-        out.append(v)
-    return pd.Series(out, index=col.index, dtype="int64" if kind is int else "float64")
 
 
 # --- tables --------------------------------------------------------------------------------
@@ -325,16 +164,6 @@ def sweep_order(methods) -> list[str] | None:
     return sorted(methods, key=lambda m: parsed[m].params[varying[0]])
 
 
-def _check_test(test: str) -> None:
-    if test not in TESTS:
-        raise OrlError(f"unknown test {test!r}: use one of {', '.join(TESTS)}")
-
-
-def _check_alpha(alpha: float) -> None:
-    if not (isinstance(alpha, int | float) and 0.0 < float(alpha) < 1.0):
-        raise OrlError(f"alpha = {alpha} must lie strictly between 0 and 1")
-
-
 def _check_frame(df: pd.DataFrame) -> None:
     need = {"experiment", "run_id", "obs_dim", "n", "run", "method"}
     missing = sorted(need - set(df.columns))
@@ -369,8 +198,8 @@ def build_tables(
     ``ties``), named in the value tables' captions and labels.
     """
     like = paper_like or {}
-    _check_test(test)
-    _check_alpha(alpha)
+    check_test(test)
+    check_alpha(alpha)
     _check_frame(df)
     keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
     df = df.copy()
@@ -628,257 +457,6 @@ def _paper_summary(t: Table, higher: bool) -> list[str]:
     return lines
 
 
-# --- rendering -----------------------------------------------------------------------------
-def _num(x: float | None, decimals: int = 3) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    s = f"{x:.{decimals}f}"
-    return s[1:] if s.startswith("-") and float(s) == 0 else s  # no '-0.000
-
-
-def _cell_parts(c: Cell, paper_std: bool = False) -> tuple[str, str, str]:
-    """(mean ± std, ' [lo, hi]' or '', ' (paper x)', ' (paper x ± s)' or '')."""
-    d = c.decimals
-    main = f"{_num(c.mean, d)} ± {_num(c.std, d)}"
-    ci = f" [{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]" if c.ci else ""
-    pap = f" (paper {_paper_text(c, paper_std)})" if c.paper_mean is not None else ""
-    return main, ci, pap
-
-
-def _paper_text(c: Cell, paper_std: bool, pm: str = " ± ") -> str:
-    shown = paper_std and c.paper_std is not None
-    return _num(c.paper_mean) + (f"{pm}{_num(c.paper_std)}" if shown else "")
-
-
-def _opt_text(t: Table, n: int) -> str:
-    v = t.optimal.get(n) if t.optimal else None
-    if v is None:
-        return "–"
-    return _num(v) + (f" (paper {_num(t.paper_optimal)})" if t.paper_optimal is not None else "")
-
-
-def _finite(x):
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
-
-
-def tables_json(tables: list[Table]) -> list[dict]:
-    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell."""
-    out = []
-    for t in tables:
-        cells = [
-            {
-                "method": m,
-                "n": n,
-                "mean": _finite(c.mean),
-                "std": _finite(c.std),
-                "runs": c.count,
-                "bold": c.bold,
-                "best": c.best,
-                "p_value": _finite(c.p_value),
-                "ci": list(c.ci) if c.ci else None,
-                "paper_mean": c.paper_mean,
-                "paper_std": c.paper_std,
-            }
-            for (m, n), c in sorted(t.cells.items(), key=lambda kv: (kv[0][1], kv[0][0]))
-        ]
-        out.append(
-            {
-                "title": t.title,
-                "experiment": t.experiment,
-                "run_id": t.run_id,
-                "obs_dim": t.obs_dim,
-                "metric": t.metric,
-                "paper_table": t.paper_table,
-                "methods": list(t.methods),
-                "ns": list(t.ns),
-                "cells": cells,
-                "optimal": {str(k): v for k, v in (t.optimal or {}).items()},
-                "notes": list(t.notes),
-                "summary": list(t.summary),
-            }
-        )
-    return out
-
-
-def format_of(path: str | Path) -> str:
-    """The report format a file name asks for: md for .md, latex for .tex, else terminal."""
-    return SUFFIX_FORMATS.get(Path(path).suffix.lower(), "terminal")
-
-
-def render(tables: list[Table], fmt: str = "terminal", width: int = 200) -> str:
-    """All tables as one string ('terminal' is plain text, bold cells marked with *)."""
-    if fmt not in FORMATS:
-        raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
-    if not tables:
-        raise OrlError("no tables to report: the store has no kl or value results")
-    if fmt == "md":
-        return "\n".join(render_markdown(t) for t in tables)
-    if fmt == "latex":
-        return "\n".join(render_latex(t) for t in tables)
-    from rich.console import Console
-
-    buf = StringIO()
-    console = Console(file=buf, width=width, color_system=None, force_terminal=False)
-    for r in terminal_renderables(tables, marker=True):
-        console.print(r)
-    return "\n".join(line.rstrip() for line in buf.getvalue().splitlines()) + "\n"
-
-
-def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
-    """rich renderables; bold via style (and a trailing * when ``marker``, for plain text)."""
-    from rich import box
-    from rich.table import Table as RichTable
-    from rich.text import Text
-
-    out = []
-    for t in tables:
-        out.append(Text(t.title, style="bold"))
-        rt = RichTable(box=box.SIMPLE_HEAD)
-        rt.add_column("Method")
-        for n in t.ns:
-            rt.add_column(t.column_label(n), justify="right")
-        for m in t.methods:
-            row = [Text(m)]
-            for n in t.ns:
-                c = t.cells.get((m, n))
-                if c is None:
-                    row.append(Text("–"))
-                    continue
-                main, ci, pap = _cell_parts(c, t.paper_std_shown)
-                txt = Text()
-                txt.append(main + ("*" if marker and c.bold else ""), "bold" if c.bold else "")
-                txt.append(ci)
-                txt.append(pap, "dim")
-                row.append(txt)
-            rt.add_row(*row)
-        if t.optimal:
-            rt.add_section()
-            rt.add_row(OPTIMAL_LABEL, *[_opt_text(t, n) for n in t.ns])
-        out.append(rt)
-        notes = list(t.notes)
-        if marker:  # found by content: other notes (optimal value) may come before it
-            notes = [_star_bold_note(n) for n in notes]
-        out.append(Text("\n".join(notes + t.summary) + "\n", style="dim"))
-    return out
-
-
-def _star_bold_note(note: str) -> str:
-    return note.replace("Bold:", "Bold (and *):", 1) if note.startswith("Bold:") else note
-
-
-def _md_escape(text: str) -> str:
-    for ch in ("\\", "|", "*", "_", "`"):
-        text = text.replace(ch, "\\" + ch)
-    return text
-
-
-def render_markdown(t: Table) -> str:
-    header = ["Method"] + [t.column_label(n) for n in t.ns]
-    lines = [f"### {_md_escape(t.title)}", ""]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "|".join([":---"] + ["---:"] * len(t.ns)) + "|")
-    for m in t.methods:
-        cells = [_md_escape(m)]
-        for n in t.ns:
-            c = t.cells.get((m, n))
-            if c is None:
-                cells.append("–")
-                continue
-            main, ci, pap = _cell_parts(c, t.paper_std_shown)
-            cells.append((f"**{main}**" if c.bold else main) + ci + pap)
-        lines.append("| " + " | ".join(cells) + " |")
-    if t.optimal:
-        lines.append("| " + " | ".join([OPTIMAL_LABEL] + [_opt_text(t, n) for n in t.ns]) + " |")
-    lines.append("")
-    lines += [f"- {_md_escape(s)}" for s in t.notes + t.summary]
-    lines.append("")
-    return "\n".join(lines)
-
-
-_LATEX_SPECIAL = {
-    "\\": r"\textbackslash{}",
-    "&": r"\&",
-    "%": r"\%",
-    "$": r"\$",
-    "#": r"\#",
-    "_": r"\_",
-    "{": r"\{",
-    "}": r"\}",
-    "~": r"\textasciitilde{}",
-    "^": r"\textasciicircum{}",
-}
-_LATEX_UNICODE = {
-    "±": r"$\pm$",
-    "–": "--",
-    "τ": r"$\tau$",
-    "α": r"$\alpha$",
-    "<": r"$<$",
-    ">": r"$>$",
-}
-
-
-def latex_escape(text: str) -> str:
-    """Escape LaTeX's special characters (and the few non-ASCII ones the notes use)."""
-    out = "".join(_LATEX_SPECIAL.get(ch, ch) for ch in text).replace("--", "-{}-")
-    for k, v in _LATEX_UNICODE.items():
-        out = out.replace(k, v)
-    return out
-
-
-def _latex_cell(c: Cell | None, paper_std: bool = False) -> str:
-    if c is None:
-        return "--"
-    d = c.decimals
-    mean, std = _num(c.mean, d), _num(c.std, d)
-    if c.bold:
-        s = rf"$\mathbf{{{mean}}} \pm \mathbf{{{std}}}$"
-    else:
-        s = rf"${mean} \pm {std}$"
-    if c.ci:
-        s += rf" {{\scriptsize $[{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]$}}"
-    if c.paper_mean is not None:
-        paper = _paper_text(c, paper_std, pm=r" \pm ")
-        s += rf" {{\scriptsize (paper ${paper}$)}}"
-    return s
-
-
-def render_latex(t: Table) -> str:
-    """A booktabs table environment (needs \\usepackage{booktabs})."""
-    caption = t.description
-    if t.paper_table:
-        caption += f"; the paper's Table {t.paper_table}"
-    lines = [
-        f"% orl report: {latex_escape(t.title)}".replace("\n", " "),
-        r"% needs \usepackage{booktabs}",
-        r"\begin{table}[htbp]",
-        r"\centering",
-        rf"\caption{{{latex_escape(caption)}}}",
-        rf"\label{{{t.label}}}",
-        r"\begin{tabular}{l" + "c" * len(t.ns) + "}",
-        r"\toprule",
-        "Method & " + " & ".join(t.column_label(n, latex=True) for n in t.ns) + r" \\",
-        r"\midrule",
-    ]
-    for m in t.methods:
-        cells = [latex_escape(m)]
-        cells += [_latex_cell(t.cells.get((m, n)), t.paper_std_shown) for n in t.ns]
-        lines.append(" & ".join(cells) + r" \\")
-    if t.optimal:
-        lines.append(r"\midrule")
-        opt = []
-        for n in t.ns:
-            v = t.optimal.get(n)
-            s = "--" if v is None else f"${_num(v)}$"
-            if v is not None and t.paper_optimal is not None:
-                s += rf" {{\scriptsize (paper ${_num(t.paper_optimal)}$)}}"
-            opt.append(s)
-        lines.append(" & ".join([OPTIMAL_LABEL] + opt) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}", "", r"\smallskip", r"{\footnotesize"]
-    lines += [latex_escape(s) + r"\par" for s in t.notes + t.summary]
-    lines += ["}", r"\end{table}", ""]
-    return "\n".join(lines)
-
-
 # --- the whole report ----------------------------------------------------------------------
 def report(store_dir: str | Path, **options) -> list[Table]:
     """Tables of a result store directory; ``options`` as ``report_bundle``'s."""
@@ -904,8 +482,8 @@ def report_bundle(
 
     if fmt not in FORMATS:
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
-    _check_test(test)
-    _check_alpha(alpha)
+    check_test(test)
+    check_alpha(alpha)
     from .online_report import online_tables
 
     published = None if paper is False else load_published(paper)
@@ -941,15 +519,4 @@ def paper_like(manifest: dict) -> dict[str, str]:
     return out
 
 
-__all__ = [
-    "Cell",
-    "ColumnMarks",
-    "Table",
-    "bootstrap_ci",
-    "build_tables",
-    "load_published",
-    "mark_column",
-    "p_value",
-    "render",
-    "report",
-]
+__all__ = ["Cell", "Table", "build_tables", "report", "report_bundle"]

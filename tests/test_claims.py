@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from orl_cli.claims import calibration_rows, evaluate_claims, render_claims
-from orl_cli.report import load_published
+from orl_cli.published import load_published
 
 RUNS = 20
 

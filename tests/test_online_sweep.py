@@ -14,7 +14,7 @@ from orl_cli.online import AgentConfig, run_agent
 from orl_cli.online_report import online_tables
 from orl_cli.online_spec import OnlineSpec, online_seed, report_steps
 from orl_cli.online_store import ONLINE_FILES, ONLINE_TIMING_COLUMNS
-from orl_cli.report import render
+from orl_cli.render import render
 from orl_cli.store import ResultStore
 from orl_cli.sweep import SweepInterrupted, run_sweep
 
