@@ -22,7 +22,6 @@ Results go to ``benchmarks/results.json`` (key ``em_limit``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -35,13 +34,14 @@ from threadpoolctl import threadpool_limits
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
 
-from orl_cli.datasets import sample_dataset, write_text_atomic  # noqa: E402
+from results_file import save_entry  # noqa: E402
+
+from orl_cli.datasets import sample_dataset  # noqa: E402
 from orl_cli.estimators import ComponentCV, ComponentModel  # noqa: E402
 from orl_cli.estimators import components as C  # noqa: E402
 from orl_cli.worlds import load_world  # noqa: E402
-
-RESULTS = HERE / "results.json"
 
 
 class Work:
@@ -140,15 +140,7 @@ def main(argv=None):
                     f"limit {r['limit_ms']:.2f} ms; ratio {r['ratio']:.0f}x"
                 )
     if not args.no_save:
-        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
-        data["em_limit"] = {
-            "measured": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "load_end": os.getloadavg(),
-            "rates": rates,
-            "rows": rows,
-        }
-        write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
-        print(f"wrote {RESULTS.relative_to(ROOT)} (key em_limit)")
+        save_entry("em_limit", {"rates": rates, "rows": rows})
     return 0
 
 

@@ -16,7 +16,6 @@ Results go to ``benchmarks/results.json`` (key ``reproduce``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -30,10 +29,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
 
-from orl_cli.datasets import write_text_atomic  # noqa: E402
+from results_file import save_entry  # noqa: E402
 
-RESULTS = HERE / "results.json"
 SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
 
 
@@ -119,17 +118,7 @@ def main(argv=None):
             f"sweeps {s['median']:.1f} s ({s['min']:.1f}-{s['max']:.1f})"
         )
     if not args.no_save:
-        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True)
-        data["reproduce"] = {
-            "measured": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "commit": head.stdout.decode().strip(),
-            "load_end": os.getloadavg(),
-            "cpus": os.cpu_count(),
-            "versions": res,
-        }
-        write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
-        print(f"wrote {RESULTS.relative_to(ROOT)} (key reproduce)")
+        save_entry("reproduce", {"versions": res})
     return 0
 
 
