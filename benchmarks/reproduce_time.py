@@ -1,5 +1,7 @@
 """Wall time of ``make reproduce`` from an empty result store, stage by stage, optionally
-interleaved with the same pipeline at other commits (the old code on the same machine load).
+interleaved with the same pipeline at other commits (the old code on the same machine load),
+with the CPU seconds it takes (all processes: on a shared machine, the number that does not
+grow with the others' load; half of it is the wall time two idle cores would need).
 
 For each repeat and each version (this checkout, then every ``--ref``), in turn: ``orl run``
 of the four paper specs (``--jobs 2``) into a fresh directory, then the report (Markdown and
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -34,6 +37,12 @@ sys.path.insert(0, str(HERE))
 from results_file import save_entry  # noqa: E402
 
 SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time of every finished child process (and theirs: loky workers)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def timed(cmd, env=None, cwd=ROOT) -> float:
@@ -97,7 +106,9 @@ def main(argv=None):
         for k in range(args.repeats):
             for name in runs:
                 store = tmp / f"store-{name}-{k}"
+                cpu = cpu_seconds()
                 r = ours(store) if name == "HEAD" else theirs(trees[name], store)
+                r["cpu_s"] = cpu_seconds() - cpu
                 runs[name].append(r)
                 shutil.rmtree(store, ignore_errors=True)
                 print(
@@ -111,11 +122,14 @@ def main(argv=None):
         name: {k: summary([r[k] for r in rs]) for k in ("total_s", "run_s")}
         for name, rs in runs.items()
     }
+    for name, rs in runs.items():
+        res[name]["cpu_s"] = summary([r["cpu_s"] for r in rs])
     for name, r in res.items():
         t, s = r["total_s"], r["run_s"]
         print(
             f"{name:>8}: make reproduce {t['median']:.1f} s ({t['min']:.1f}-{t['max']:.1f}), "
-            f"sweeps {s['median']:.1f} s ({s['min']:.1f}-{s['max']:.1f})"
+            f"sweeps {s['median']:.1f} s ({s['min']:.1f}-{s['max']:.1f}), "
+            f"CPU {r['cpu_s']['median']:.1f} s"
         )
     if not args.no_save:
         save_entry("reproduce", {"versions": res})
