@@ -766,7 +766,8 @@ def run(
 
     One task = (obs_dim, N, run): one dataset, every method fitted and evaluated. Finished
     tasks are never recomputed: rerun the same command to resume after Ctrl-C. Several specs
-    run one after another in one process (the workers stay warm between them).
+    run one after another in one process (the workers stay warm between them; with
+    --backend dask, one cluster serves them all).
 
     \b
     Example: orl run paper-2d paper-10d fig3a fig3b --results results/paper --jobs 2
@@ -822,11 +823,15 @@ def _run_specs(sweeps, results, quiet, options):
     from .store import ResultStore
     from .sweep import check_sweeps
 
+    from .cluster import cluster_for
+
     check_sweeps(sweeps, options["jobs"], options["backend"], options["scheduler"])
     store = ResultStore(results)
     for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
         store.check(sp, options["run_id"])  # sweeps (the first one is checked as it opens)
-    return [_run_one(sp, store, results, quiet, **options) for sp in sweeps]
+    # one dask cluster for all the specs, started by the first with work, closed once
+    with cluster_for(options["backend"], options["jobs"], options["scheduler"]) as cluster:
+        return [_run_one(sp, store, results, quiet, cluster=cluster, **options) for sp in sweeps]
 
 
 def _run_one(sp, store, results, quiet, **options):

@@ -1,6 +1,7 @@
 """Running experiment sweeps: one task = one dataset, every method fitted and evaluated.
 
-Tasks run on joblib (loky) locally or on a dask.distributed cluster; results come back to the
+Tasks run on joblib (loky) locally or on a dask.distributed cluster (one for all the sweeps of
+an invocation: ``orl_cli/cluster.py``); results come back to the
 calling process, which writes each finished task atomically into the store as it arrives, so
 an interrupted sweep keeps everything finished and a rerun skips it. A task's numbers depend
 only on its seeds, never on the backend, the number of workers or the order of completion.
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 
 from . import __version__
 from .errors import OrlError
+from .cluster import DaskCluster
 from .estimators import MethodFits, parse_method
 from .experiments import Spec, method_seed, task_seed
 from .limits import check_jobs, check_spec, workers_for
@@ -179,60 +181,6 @@ def stop_workers() -> None:
             executor.shutdown(wait=True)
 
 
-def _dask(spec, keys, jobs, scheduler) -> Iterable:
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise OrlError(
-            "--backend dask needs the dask extra: pip install 'orl[dask]' "
-            "(or pip install 'dask[distributed]')"
-        ) from None
-    keys = list(keys)  # every task claimed before any is submitted
-    if not keys:
-        return
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise OrlError(f"cannot reach the dask scheduler at {scheduler}: {exc}") from None
-        cluster = None
-    else:
-        cluster = _local_cluster(LocalCluster, workers_for(jobs, len(keys)))
-        client = Client(cluster)
-    try:
-        futures = client.map(_keyed, [spec] * len(keys), keys, pure=False)
-        for fut in as_completed(futures):
-            yield fut.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _local_cluster(LocalCluster, workers: int):
-    """A local dask cluster on 127.0.0.1 with no dashboard (no HTTP port opened), quiet:
-    its workers ignore SIGINT, so Ctrl-C reaches this process alone and prints one line."""
-    import logging
-
-    import dask
-
-    logging.getLogger("distributed").setLevel(logging.ERROR)  # no shutdown chatter
-    # the scheduler always listens for HTTP (default port 8787): serve nothing there, and
-    # only on 127.0.0.1, like the scheduler itself and the workers
-    no_http = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
-    with dask.config.set(no_http):
-        return LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            scheduler_kwargs={"dashboard": False},
-            silence_logs=logging.CRITICAL,  # a task's error still reaches us as an exception
-            preload=["orl_cli.daskquiet"],
-        )
-
-
 def _keyed(spec, key):
     return key, run_task(spec, key)
 
@@ -291,17 +239,23 @@ def run_sweep(
     scheduler: str | None = None,
     on_start: Callable[[int, int], None] | None = None,
     on_task: Callable[[tuple], None] | None = None,
+    cluster: DaskCluster | None = None,
 ) -> SweepReport:
     """Run every task of ``spec`` not yet in ``store``; write each as it finishes.
 
     ``on_start(total, skipped)`` and ``on_task(key)`` feed a progress display (``on_task``
     also for a task another process stored meanwhile). A KeyboardInterrupt or SIGTERM stops
     dispatching, stops the workers and raises ``SweepInterrupted`` once the finished tasks
-    are stored.
+    are stored. ``cluster``: the dask backend's cluster, shared with other sweeps of the
+    caller (who closes it); None starts one for this sweep alone, if it has work.
     """
     check_options(jobs, backend, scheduler)
     check_spec(spec, jobs)
-    with sigterm_as_interrupt():
+    with sigterm_as_interrupt(), contextlib.ExitStack() as stack:
+        if backend != "dask":
+            cluster = None
+        elif cluster is None:
+            cluster = stack.enter_context(DaskCluster(jobs, scheduler))
         done = store.open(spec, run_id)  # each task file is read once, here
         keys = spec.tasks()
         todo = [k for k in keys if k not in done]
@@ -314,7 +268,7 @@ def run_sweep(
             while todo:
                 others: list = []
                 mine = _claimed(store, spec, run_id, todo, claims, others, report, on_task)
-                results = _results(spec, mine, len(todo), jobs, backend, scheduler)
+                results = _results(spec, mine, len(todo), jobs, cluster)
                 for key, rows in results:
                     for row in rows:
                         row["run_id"] = run_id
@@ -343,15 +297,16 @@ def _unclaim(store, spec, run_id, claims: set, key) -> None:
     store.release(spec, run_id, key)
 
 
-def _results(spec, keys: Iterator, n: int, jobs: int, backend: str, scheduler) -> Iterable:
+def _results(spec, keys: Iterator, n: int, jobs: int, cluster) -> Iterable:
     """(key, rows) of each task of ``keys`` (a lazy iterator: loky and the single-process
-    path claim a task only when they dispatch it), in the order they finish."""
+    path claim a task only when they dispatch it), in the order they finish; on ``cluster``
+    (dask) if there is one."""
+    if cluster is not None:
+        return cluster.map(_keyed, spec, keys)
     jobs = workers_for(jobs, n)
-    if jobs == 1 and backend == "loky":
+    if jobs == 1:
         return (_keyed(spec, k) for k in keys)
-    if backend == "loky":
-        return _loky(spec, keys, jobs)
-    return _dask(spec, keys, jobs, scheduler)
+    return _loky(spec, keys, jobs)
 
 
 def _claimed(store, spec, run_id, keys, claims: set, others: list, report, on_task) -> Iterator:

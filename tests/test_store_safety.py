@@ -331,9 +331,9 @@ def test_dask_local_cluster_has_no_dashboard_and_listens_on_localhost_only():
     import urllib.error
     import urllib.request
 
-    from orl_cli.sweep import _local_cluster
+    from orl_cli.cluster import local_cluster
 
-    with _local_cluster(distributed.LocalCluster, 1) as cluster:
+    with local_cluster(distributed.LocalCluster, 1) as cluster:
         sched = cluster.scheduler  # its HTTP server (always started) serves no route at all
         assert sched.address.startswith("tcp://127.0.0.1:")
         for w in cluster.scheduler_info["workers"]:
