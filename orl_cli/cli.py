@@ -820,10 +820,9 @@ def run(
 
 def _run_specs(sweeps, results, quiet, options):
     """Every spec checked (options, sizes, store) before the first one runs, then each."""
+    from .cluster import cluster_for
     from .store import ResultStore
     from .sweep import check_sweeps
-
-    from .cluster import cluster_for
 
     check_sweeps(sweeps, options["jobs"], options["backend"], options["scheduler"])
     store = ResultStore(results)

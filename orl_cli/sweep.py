@@ -28,8 +28,8 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 from . import __version__
-from .errors import OrlError
 from .cluster import DaskCluster
+from .errors import OrlError
 from .estimators import MethodFits, parse_method
 from .experiments import Spec, method_seed, task_seed
 from .limits import check_jobs, check_spec, workers_for
