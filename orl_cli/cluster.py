@@ -97,8 +97,10 @@ class DaskCluster:
             for fut in as_completed(futures):
                 yield fut.result()
         finally:
-            with contextlib.suppress(Exception):  # a cluster already gone has nothing queued
-                client.cancel(futures)
+            queued = [f for f in futures if not f.done()]
+            if queued:
+                with contextlib.suppress(Exception):  # a cluster already gone runs nothing
+                    client.cancel(queued)
 
     def close(self) -> None:
         """Close the client, then the local cluster (if any was started); idempotent."""
