@@ -75,6 +75,8 @@ bench-online: install
 # arithmetic limit (em_limit.py), then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
+# The dask backend against loky (local cluster, external scheduler + workers, the old cluster
+# per spec; ~5 min, so not in the default run): .venv/bin/python benchmarks/dask_overhead.py
 SCALE ?=
 bench: install
 	$(BIN)/python benchmarks/bench.py
