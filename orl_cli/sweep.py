@@ -263,6 +263,7 @@ def run_sweep(
         if on_start:
             on_start(report.total, report.skipped)
         claims: set = set()  # claimed, not yet written: released whatever happens
+        ours = (__version__, spec.fingerprint)  # what every task's rows must carry
         results = iter(())
         try:
             while todo:
@@ -270,6 +271,7 @@ def run_sweep(
                 mine = _claimed(store, spec, run_id, todo, claims, others, report, on_task)
                 results = _results(spec, mine, len(todo), jobs, cluster)
                 for key, rows in results:
+                    _check_computed_alike(spec, ours, key, rows)
                     for row in rows:
                         row["run_id"] = run_id
                     store.write_task(spec, run_id, key, rows)
@@ -287,9 +289,26 @@ def run_sweep(
                 _stop_loky_workers()
             raise SweepInterrupted(report) from None
         finally:
+            with contextlib.suppress(Exception):  # after an error: cancel what is queued
+                getattr(results, "close", lambda: None)()
             for key in list(claims):
                 _unclaim(store, spec, run_id, claims, key)
     return report
+
+
+def _check_computed_alike(spec, ours: tuple[str, str], key, rows: list[dict]) -> None:
+    """A task computed elsewhere (a dask worker on another machine) with another orl version
+    or other world or data files at the spec's paths is refused before it is stored: it
+    would mix results the store keeps apart by fingerprint."""
+    theirs = {(r["version"], r["spec_fingerprint"]) for r in rows}
+    if theirs - {ours}:
+        version, print_ = sorted(theirs - {ours})[0]
+        raise OrlError(
+            f"{spec.name} task {key}: a worker computed it with orl {version} and spec "
+            f"fingerprint {print_}, this process has orl {ours[0]} and {ours[1]}: install the "
+            "same orl on every worker and give them the spec's world and data files at the "
+            "same paths (nothing stored for this task)"
+        )
 
 
 def _unclaim(store, spec, run_id, claims: set, key) -> None:

@@ -183,3 +183,20 @@ def test_external_scheduler_and_workers_give_the_loky_store(tmp_path):
     ext, loky = (stable_columns(ResultStore(s).read()) for s in (store, tmp_path / "loky"))
     assert len(ext) == (1 + 4) * 3
     pd.testing.assert_frame_equal(loky, ext)
+
+
+def test_rows_computed_with_another_orl_or_world_are_not_stored(tmp_path, monkeypatch):
+    import orl_cli.sweep as sweep
+    from orl_cli.errors import OrlError
+    from orl_cli.experiments import load_spec
+
+    real = sweep.run_task
+
+    def elsewhere(spec, key):  # what a worker with other files at the spec's paths returns
+        return [{**row, "spec_fingerprint": "0123abcd"} for row in real(spec, key)]
+
+    monkeypatch.setattr(sweep, "run_task", elsewhere)
+    spec = load_spec(_specs(tmp_path)[1])
+    with pytest.raises(OrlError, match=r"fingerprint 0123abcd.*same orl on every worker"):
+        sweep.run_sweep(spec, ResultStore(tmp_path / "s"))
+    assert not list((tmp_path / "s").rglob("*.parquet"))
