@@ -101,6 +101,7 @@ def old_tree(rev: str, tmp: Path) -> Path:
 
 def measure(runs_list, rounds: int, rev: str) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="orl-bench-dask-"))
+    load_start = os.getloadavg()
     procs = []
     try:
         procs, address, startup = start_external(tmp)
@@ -124,7 +125,13 @@ def measure(runs_list, rounds: int, rev: str) -> dict:
     rows = [
         {"runs": r, "case": c, "wall_s": spread(xs), "samples": xs} for (r, c), xs in wall.items()
     ]
-    return {"rows": rows, "external_startup_s": startup, "old": rev, "rounds": rounds}
+    return {
+        "rows": rows,
+        "external_startup_s": startup,
+        "old": rev,
+        "rounds": rounds,
+        "load_start": load_start,
+    }
 
 
 def report(res: dict) -> None:
