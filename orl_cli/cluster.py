@@ -59,8 +59,7 @@ class DaskCluster:
             self.client = self._start(n_todo)
         elif self.cluster is not None and workers_for(self.jobs, n_todo) > self.workers:
             self.workers = workers_for(self.jobs, n_todo)
-            with no_http():  # the new workers are made here, with the config in effect
-                self.cluster.scale(self.workers)
+            self.cluster.scale(self.workers)  # the new workers get local_cluster's options
         return self.client
 
     def _start(self, n_todo: int):
@@ -127,7 +126,10 @@ def cluster_for(backend: str, jobs: int, scheduler: str | None = None):
 def local_cluster(LocalCluster, workers: int):
     """A local dask cluster on 127.0.0.1 with no dashboard (no HTTP port opened), quiet:
     its workers ignore SIGINT, so Ctrl-C reaches this process alone and prints one line."""
+    import copy
     import logging
+
+    import dask
 
     logging.getLogger("distributed").setLevel(logging.ERROR)  # no shutdown chatter
     with no_http():
@@ -140,6 +142,9 @@ def local_cluster(LocalCluster, workers: int):
             scheduler_kwargs={"dashboard": False},
             silence_logs=logging.CRITICAL,  # a task's error still reaches us as an exception
             preload=["orl_cli.daskquiet"],
+            # the workers' config as of now, also for the ones scale() adds later (a nanny
+            # gives its worker dask's config of the moment, merged with this)
+            config={"distributed": copy.deepcopy(dask.config.get("distributed"))},
         )
 
 

@@ -200,3 +200,22 @@ def test_rows_computed_with_another_orl_or_world_are_not_stored(tmp_path, monkey
     with pytest.raises(OrlError, match=r"fingerprint 0123abcd.*same orl on every worker"):
         sweep.run_sweep(spec, ResultStore(tmp_path / "s"))
     assert not list((tmp_path / "s").rglob("*.parquet"))
+
+
+def test_workers_added_to_a_grown_cluster_serve_no_http_either():
+    import urllib.error
+    import urllib.request
+
+    with DaskCluster(jobs=2) as c:
+        c.connect(1).wait_for_workers(1, timeout=60)
+        client = c.connect(5)  # grown to 2 workers
+        client.wait_for_workers(2, timeout=60)
+        workers = client.scheduler_info()["workers"]
+        assert len(workers) == 2
+        for address, w in workers.items():
+            assert address.startswith("tcp://127.0.0.1:")
+            port = w["services"]["dashboard"]  # the HTTP server every worker starts
+            with pytest.raises(urllib.error.HTTPError) as info:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5)
+            info.value.close()
+            assert info.value.code == 404
