@@ -71,6 +71,10 @@ class DaskCluster:
                 "(or pip install 'dask[distributed]')"
             ) from None
         if self.scheduler:
+            import logging
+
+            # losing the scheduler is orl's one-line error (_result), not dask's log lines
+            logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
             try:
                 return Client(self.scheduler, timeout="10s")
             except (OSError, TimeoutError, ValueError) as exc:
@@ -94,7 +98,7 @@ class DaskCluster:
         futures = client.map(fn, [spec] * len(keys), keys, pure=False)
         try:
             for fut in as_completed(futures):
-                yield fut.result()
+                yield _result(fut)
         finally:
             queued = [f for f in futures if not f.done()]
             if queued:
@@ -111,6 +115,25 @@ class DaskCluster:
         with contextlib.suppress(Exception):
             if cluster is not None:
                 cluster.close()
+
+
+def _result(fut):
+    """A finished task's result, or its own exception; losing it to the cluster (scheduler
+    gone, workers that kept dying under it) is a one-line error that says how to resume."""
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker
+    from distributed.comm import CommClosedError
+
+    try:
+        return fut.result()
+    except (CancelledError, KilledWorker, CommClosedError) as exc:
+        reason = (str(exc).strip().splitlines() or [""])[0]
+        raise OrlError(
+            f"the dask cluster lost a task ({type(exc).__name__}: {reason}): check the "
+            "scheduler and its workers, then run the same command again to resume (the "
+            "finished tasks are stored)"
+        ) from None
 
 
 @contextlib.contextmanager

@@ -219,3 +219,48 @@ def test_workers_added_to_a_grown_cluster_serve_no_http_either():
                 urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5)
             info.value.close()
             assert info.value.code == 404
+
+
+def test_a_task_the_cluster_lost_is_a_one_line_error():
+    from orl_cli.cluster import _result
+    from orl_cli.errors import OrlError
+
+    with DaskCluster(jobs=1) as c:
+        client = c.connect(1)
+        fut = client.submit(time.sleep, 30, pure=False)
+        client.cancel(fut)
+        with pytest.raises(OrlError, match=r"lost a task .*run the same command again") as info:
+            _result(fut)
+        assert "\n" not in str(info.value)
+        with pytest.raises(ZeroDivisionError):  # a task's own error stays itself
+            _result(client.submit(divmod, 1, 0, pure=False))
+
+
+def test_losing_the_external_scheduler_mid_sweep_keeps_the_finished_tasks(tmp_path):
+    spec = tmp_path / "many.toml"
+    spec.write_text(OFFLINE.format(name="many", ns=[20, 30], runs=10, seed=3))
+    scheduler, address = _free_scheduler(tmp_path)
+    worker = _dask(tmp_path, "worker", address, "--nworkers", "1", "--nthreads", "1")
+    store = tmp_path / "s"
+    cmd = [sys.executable, "-m", "orl_cli", "run", str(spec), "--results", str(store), "-q"]
+    proc = subprocess.Popen(
+        cmd + ["--backend", "dask", "--scheduler", address], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and len(list(store.rglob("*.parquet"))) < 2:
+            time.sleep(0.05)
+        _stop(scheduler)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _stop(worker)
+        _stop(scheduler)
+    done = len(list(store.rglob("*.parquet")))
+    if proc.returncode == 0:  # finished before the scheduler went: nothing to check
+        assert done == 20
+    else:
+        assert proc.returncode == 2, err
+        assert err.startswith("error: the dask cluster lost a task") and err.count("\n") == 1
+        assert "Traceback" not in err
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # resume on loky
+    assert res.returncode == 0 and f"{done} already stored" in res.stderr
