@@ -753,7 +753,8 @@ def run(
     scheduler: str | None = typer.Option(
         None,
         help="Dask scheduler tcp://HOST:PORT, or tls://HOST:PORT with TLS set in dask's config "
-        "(needs --backend dask; default: a local cluster on 127.0.0.1).",
+        "(needs --backend dask; default: a local cluster on 127.0.0.1, one for all the specs; "
+        "with a scheduler its workers set the parallelism, not --jobs).",
     ),
     run_id: str = typer.Option("main", help="Keep results of a changed spec apart."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),

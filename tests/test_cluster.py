@@ -227,7 +227,7 @@ def test_a_task_the_cluster_lost_is_a_one_line_error():
 
     with DaskCluster(jobs=1) as c:
         client = c.connect(1)
-        fut = client.submit(time.sleep, 30, pure=False)
+        fut = client.submit(time.sleep, 1, pure=False)  # runs on, unseen, once cancelled
         client.cancel(fut)
         with pytest.raises(OrlError, match=r"lost a task .*run the same command again") as info:
             _result(fut)
