@@ -36,11 +36,9 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-from scale import fmt, git_head, spread  # noqa: E402
+from results_file import save_entry  # noqa: E402
+from scale import fmt, spread  # noqa: E402
 
-from orl_cli.datasets import write_text_atomic  # noqa: E402
-
-RESULTS = HERE / "results.json"
 SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
 OLD = "e74c212"  # main before the shared cluster: one LocalCluster per spec
 DASK = str(Path(sys.executable).with_name("dask"))
@@ -141,14 +139,6 @@ def report(res: dict) -> None:
     print(f"external scheduler + 2 workers up in {res['external_startup_s']:.1f} s (not timed)")
 
 
-def save(res: dict) -> None:
-    data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"schema_version": 1}
-    stamp = {"measured": time.strftime("%Y-%m-%dT%H:%M:%S"), "commit": git_head()}
-    data["dask"] = {**res, **stamp, "load_end": os.getloadavg()}
-    write_text_atomic(RESULTS, json.dumps(data, indent=2) + "\n")
-    print(f"wrote {RESULTS.relative_to(ROOT)} (key dask)")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, nargs="+", default=[1, 3], help="--runs of orl run")
@@ -163,7 +153,7 @@ def main(argv=None) -> int:
     res = measure(args.runs, args.rounds, args.old)
     report(res)
     if not args.no_save:
-        save(res)
+        save_entry("dask", res)
     return 0
 
 
