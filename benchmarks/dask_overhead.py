@@ -36,10 +36,10 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
+from results_file import PAPER_SPECS as SPECS  # noqa: E402
 from results_file import save_entry  # noqa: E402
 from scale import fmt, spread  # noqa: E402
 
-SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
 OLD = "e74c212"  # main before the shared cluster: one LocalCluster per spec
 DASK = str(Path(sys.executable).with_name("dask"))
 

@@ -29,14 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from results_file import save_entry  # noqa: E402
-
-SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
+from results_file import PAPER_SPECS as SPECS  # noqa: E402
+from results_file import ROOT, save_entry  # noqa: E402
 
 
 def cpu_seconds() -> float:

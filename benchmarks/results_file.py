@@ -12,6 +12,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results.json"
+PAPER_SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")  # what make reproduce runs
 sys.path.insert(0, str(ROOT))
 
 from orl_cli.datasets import write_text_atomic  # noqa: E402
