@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from .collect import check_collect, collector
 from .datasets import Dataset, load_dataset, sample_dataset
 from .errors import OrlError
 from .estimators import parse_method
+from .fingerprints import legacy_fingerprint, setting_content, setting_fingerprint
 from .limits import check_seed
 from .observations import OBS_KINDS, GaussianClasses
 from .planning import check_ties
@@ -193,37 +193,23 @@ class Spec(WorldKeys):
         """The seed of a task's random tie-break (None with ``ties = "first"``)."""
         return tie_seed(self, n, run) if self.ties == "random" else None
 
+    grows = True  # rows are per (task, method): the spec may gain methods (growth.py)
+
+    @functools.cached_property
+    def setting(self) -> dict:
+        """What decides a row's numbers but its method (``fingerprints.setting_content``)."""
+        return setting_content(self)
+
     @property
     def fingerprint(self) -> str:
-        """Hash of everything that decides a task's numbers (not which tasks there are)."""
-        content = asdict(self)
-        for key in ("runs", "ns", "obs_dims", "description", "source", "name"):
-            content.pop(key)
-        world = self.world()
-        content["world"] = world.fingerprint
-        content["methods"] = [parse_method(m).label for m in self.methods]
-        content["layout"] = None
-        # the numbers in effect (the world's fingerprint holds them too): stores written before
-        # these keys became optional keep their fingerprints
-        content.pop("world_file")
-        for key in ("compare_with", "variant"):
-            content.pop(key)
-        self.classes_in_effect(content, world, bool(self.dataset))
-        if self.dataset:  # what the files hold, not where they are
-            content["dataset"] = user_data(self.dataset)[2]
-        else:
-            content.pop("dataset")
-        content["gamma"] = world.gamma
-        content["fail_slippery"] = world.fail_slippery
-        content["fail_normal"] = world.fail_normal
-        if content["collect"] == "uniform":  # the paper's collection: fingerprints as before
-            del content["collect"], content["collect_epsilon"]
-        if not self.regions:  # one region per state, as before the key: fingerprints stay
-            del content["regions"]
-        if self.ties == "first":  # the tie rule of every store before the key
-            del content["ties"]
-        blob = json.dumps(content, sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+        """The setting fingerprint: of everything that decides a row's numbers but its
+        method; not which tasks or methods there are (``fingerprints.py``)."""
+        return setting_fingerprint(self.setting)
+
+    def legacy_fingerprint(self, methods=None) -> str:
+        """The fingerprint of stores written before methods could grow (manifest schema 1):
+        the setting with ``methods`` (default: the spec's), in their order."""
+        return legacy_fingerprint(self.setting, self.methods if methods is None else methods)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -29,10 +29,18 @@ import pyarrow.parquet as pq
 from .datasets import write_parquet_atomic, write_text_atomic
 from .errors import OrlError
 from .experiments import Spec, is_valid_name
+from .growth import (
+    check_methods,
+    entry_matches,
+    entry_methods,
+    foreign_prints,
+    grown_entry,
+    known_methods,
+)
 from .locking import acquire, manifest_lock, release, task_offset
 from .plaintext import printable
 
-STORE_VERSION = 1
+STORE_VERSION = 2  # 1: one fingerprint per spec; 2: per setting, rows per method (growth.py)
 TASK_FILE = re.compile(r"d(\d+)-n(\d+)-r(\d+)\.parquet")
 TASK_TEMP = re.compile(r"\.(.+\.parquet)\.[^.]+\.tmp")  # mkstemp_beside's temporary names
 MANIFEST_TEMP = ".manifest.json.*.tmp"
@@ -146,14 +154,18 @@ class ResultStore:
     def task_dir(self, experiment: str, run_id: str) -> Path:
         return self.root / experiment / run_id
 
-    def check(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
-        """Everything ``open`` refuses, without writing: the run id, the manifest's fingerprint
-        and every task file (``done``). Returns the finished task keys."""
-        self._check_fingerprint(spec, run_id)
-        return self.done(spec, run_id)
+    def check(self, spec: Spec, run_id: str = "main") -> dict[tuple, frozenset[str]]:
+        """Everything ``open`` refuses, without writing: the run id, the manifest's fingerprint,
+        every task file (``stored``) and the spec's methods against the stored ones
+        (``growth.check_methods``). Returns the methods stored per task key."""
+        have = self._check_fingerprint(spec, run_id)
+        stored = self.stored(spec, run_id)
+        check_methods(f"{self.root} {spec.name}/{run_id}", spec, known_methods(have, stored, spec))
+        return stored
 
     def _check_fingerprint(self, spec: Spec, run_id: str) -> dict | None:
-        """The manifest entry of (experiment, run_id), if any; refuse another fingerprint."""
+        """The manifest entry of (experiment, run_id), if any; refuse another setting (or,
+        for a spec that does not grow, another spec: ``growth.entry_matches``)."""
         if not RUN_ID.fullmatch(run_id):
             raise OrlError(
                 f"run id {run_id!r}: start with a letter or digit, then use letters, digits, "
@@ -161,7 +173,7 @@ class ResultStore:
             )
         key = f"{spec.name}/{run_id}"
         have = self.manifest()["experiments"].get(key)
-        if have and have["fingerprint"] != spec.fingerprint:
+        if have and not entry_matches(have, spec):
             raise OrlError(
                 f"{self.root} holds {key} results of spec fingerprint {have['fingerprint']}, "
                 f"this spec has {spec.fingerprint}: use another --results directory or "
@@ -169,33 +181,34 @@ class ResultStore:
             )
         return have
 
-    def open(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
+    def open(self, spec: Spec, run_id: str = "main") -> dict[tuple, frozenset[str]]:
         """Register the spec under (experiment, run_id) once ``check`` found nothing against
-        it (so a refused run leaves the manifest as it was); returns the finished task keys.
+        it (so a refused run leaves the manifest as it was); returns the methods stored per
+        task key.
 
         The manifest is re-read, checked and written under its lock, so concurrent runs of
         other specs lose no entry and a run of another fingerprint is refused; leftover
         temporary files of dead writers are removed (those of live writers are kept).
         """
-        done = self.check(spec, run_id)
+        stored = self.check(spec, run_id)
         try:
             self.root.mkdir(parents=True, exist_ok=True)
             with manifest_lock(self.root):
                 have = self._check_fingerprint(spec, run_id)  # another run may have come
+                known = known_methods(have, stored, spec)
+                check_methods(f"{self.root} {spec.name}/{run_id}", spec, known)
                 m = self.manifest()
                 for stale in self.root.glob(MANIFEST_TEMP):  # only a manifest writer makes
                     stale.unlink(missing_ok=True)  # them, and it holds this lock
                 self.task_dir(spec.name, run_id).mkdir(parents=True, exist_ok=True)
                 self._check_links(spec.name, run_id)  # a link made since check()
-                entry = {"fingerprint": spec.fingerprint, "spec": spec.to_dict()}
-                if have:  # keep the largest run count asked for, so summaries show it
-                    entry["spec"]["runs"] = max(have["spec"]["runs"], spec.runs)
-                m["experiments"][f"{spec.name}/{run_id}"] = entry
+                m["experiments"][f"{spec.name}/{run_id}"] = grown_entry(spec, have, known)
+                m["schema_version"] = STORE_VERSION  # older orl: refused, not misread
                 _write_json_atomic(self.manifest_path, m)  # also proves the store is writable
             self._remove_dead_temps(spec, run_id)
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
-        return done
+        return stored
 
     def _check_links(self, experiment: str, run_id: str) -> None:
         """Refuse an experiment or run directory that is a symbolic link out of the store."""
@@ -238,47 +251,78 @@ class ResultStore:
     def task_path(self, spec: Spec, run_id: str, key) -> Path:
         return self.task_dir(spec.name, run_id) / files_of(spec).name(key)
 
-    def done(self, spec: Spec, run_id: str = "main") -> set[tuple[int, int, int]]:
-        """Keys of finished tasks; a file that cannot be read whole is a one-line error.
+    def stored(self, spec: Spec, run_id: str = "main") -> dict[tuple, frozenset[str]]:
+        """The methods stored per task key; a file that cannot be read whole, or whose rows
+        are of another setting, is a one-line error.
 
         Every file is read completely (about 2 ms each), so a damaged task stops the run before
         it computes anything rather than surfacing later in ``orl report``; it is never
         recomputed over, since that would delete the user's file.
         """
-        out, files = set(), files_of(spec)
+        out, files, legacy = {}, files_of(spec), {}
         self._check_links(spec.name, run_id)
         for path in sorted(self.task_dir(spec.name, run_id).glob("*.parquet")):
-            match = files.pattern.fullmatch(path.name)
-            if not match:
+            key = files.key(path.name)
+            if key is None:
                 continue
             table = self._read_task(path, files)
-            prints = set(table.column("spec_fingerprint").to_pylist())
-            if not prints:
+            if not table.num_rows:
                 raise OrlError(_bad_file_message(path, "empty (no result rows)"))
-            if prints != {spec.fingerprint}:  # e.g. files kept after a manifest was moved away
+            methods = table.column("method").to_pylist()
+            prints = table.column("spec_fingerprint").to_pylist()
+            bad = foreign_prints(prints, methods, spec, legacy)
+            if bad:  # e.g. files kept after a manifest was moved away
                 raise OrlError(
-                    f"{path} holds results of spec fingerprint "
-                    f"{', '.join(sorted(map(str, prints)))}, this spec has {spec.fingerprint}: "
-                    "use another --results directory or --run-id NEW to keep both"
+                    f"{path} holds results of spec fingerprint {', '.join(bad)}, this spec "
+                    f"has {spec.fingerprint}: use another --results directory or --run-id NEW "
+                    "to keep both"
                 )
-            out.add(tuple(int(x) for x in match.groups()))
+            out[key] = frozenset(methods)
         return out
 
+    def methods_in(self, spec: Spec, run_id: str, key) -> frozenset[str] | None:
+        """The methods of a task's file (None: no file); for a caller holding its claim."""
+        path = self.task_path(spec, run_id, key)
+        if not path.exists():
+            return None
+        return frozenset(self._read_task(path, files_of(spec)).column("method").to_pylist())
+
     def write_task(self, spec: Spec, run_id: str, key, rows: list[dict]) -> None:
-        """Write a task's file under its claim (taken here too, if the caller did not)."""
-        table = pa.Table.from_pylist(rows, schema=files_of(spec).schema)
+        """Write a task's file under its claim (taken here too, if the caller did not); a
+        task that has a file (a spec grown by methods) gets its rows added to the stored ones,
+        which stay as they are: the file is replaced whole, so a crash leaves the old one."""
+        files = files_of(spec)
+        table = pa.Table.from_pylist(rows, schema=files.schema)
         try:
             self.claim(spec, run_id, key, block=True)
             try:
+                path = self.task_path(spec, run_id, key)
+                if path.exists():
+                    table = self._grown_table(path, files, table)
+                    if table is None:
+                        return
                 # fsynced before the rename, so an OS crash never leaves an empty task file
                 # under its name; the directory is not synced: a lost rename is only a task
                 # computed again on resume (it halves the cost, benchmarks/fsync_cost.py)
-                path = self.task_path(spec, run_id, key)
                 write_parquet_atomic(table, path, "results", sync_dir=False)
             finally:
                 self.release(spec, run_id, key)
         except OSError as exc:
             raise OrlError(f"cannot write results into {self.root}: {exc.strerror}") from None
+
+    def _grown_table(self, path: Path, files: TaskFiles, new: pa.Table) -> pa.Table | None:
+        """The stored rows of a task file, as they are (any extra columns too), then the rows
+        of ``new`` whose method it lacks; None if it lacks none."""
+        have = set(self._read_task(path, files).column("method").to_pylist())
+        keep = [m not in have for m in new.column("method").to_pylist()]
+        if not any(keep):
+            return None
+        try:
+            old = pq.read_table(path)
+        except READ_ERRORS:
+            raise OrlError(_bad_file_message(path, "damaged (its data cannot be read)")) from None
+        old = old.replace_schema_metadata(None)
+        return pa.concat_tables([old, new.filter(keep)], promote_options="default")
 
     def read(
         self,
@@ -339,11 +383,14 @@ class ResultStore:
         return None
 
     def summary(self, verify: bool = False) -> list[dict]:
-        """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files.
+        """Per (experiment, run id): tasks done/total, methods (the last spec's, and every
+        method stored), fingerprint, unusable files.
 
         A task counts as done only if its footer reads and has the SCHEMA columns (cheap: the
-        footer only), and with ``verify`` only if its data read too (as ``read`` does); the
-        others are listed under ``unusable`` with what is wrong.
+        footer only; offline tasks also read their method column, since a task counts as done
+        only once it holds every method of the spec), and with ``verify`` only if its data
+        read too (as ``read`` does); the others are listed under ``unusable`` with what is
+        wrong.
         """
         rows = []
         for key, entry in sorted(self.manifest()["experiments"].items()):
@@ -359,14 +406,25 @@ class ResultStore:
                 for p in self.task_dir(name, run_id).glob("*.parquet")
                 if kind.pattern.fullmatch(p.name)
             )
-            problems = [q for p in files if (q := self._file_problem(p, verify, kind))]
+            done, problems = 0, []
+            for p in files:
+                q = self._file_problem(p, verify, kind)
+                if q is None and kind is OFFLINE:  # a task yet to grow by a method is not done
+                    q, held = _methods_problem(p)
+                    if q is None and not set(spec["methods"]) <= held:
+                        continue
+                if q:
+                    problems.append(q)
+                else:
+                    done += 1
             rows.append(
                 {
                     "experiment": name,
                     "run_id": run_id,
-                    "done": len(files) - len(problems),
+                    "done": done,
                     "total": total,
                     "methods": spec["methods"],
+                    "stored_methods": entry_methods(entry),
                     "fingerprint": entry["fingerprint"],
                     "unusable": problems,
                 }
@@ -389,6 +447,14 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
             got = schema.field(i).type
             return f"not an orl result file (column {field.name!r} is {got}, not {field.type})"
     return None
+
+
+def _methods_problem(path: Path) -> tuple[str | None, set]:
+    """(what is wrong, None if nothing; the methods) of a task file's method column."""
+    try:
+        return None, set(pq.read_table(path, columns=["method"]).column(0).to_pylist())
+    except READ_ERRORS:
+        return _bad_file_message(path, "damaged (its data cannot be read)"), set()
 
 
 def _bad_file_message(path: Path, problem: str) -> str:
@@ -443,6 +509,9 @@ def _entry_problem(key: str, entry) -> str | None:
             return f"'spec.{field}' is not a list"
     if isinstance(spec.get("runs"), bool) or not isinstance(spec.get("runs"), int):
         return "'spec.runs' is not an integer"
+    methods = entry.get("methods", [])
+    if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
+        return "'methods' is not a list of strings"
     return None
 
 

@@ -5,6 +5,7 @@ an invocation: ``orl_cli/cluster.py``); results come back to the
 calling process, which writes each finished task atomically into the store as it arrives, so
 an interrupted sweep keeps everything finished and a rerun skips it. A task's numbers depend
 only on its seeds, never on the backend, the number of workers or the order of completion.
+A spec grown by methods (``growth.py``) computes only the rows its stored tasks lack.
 
 Several sweeps of one spec may run at once on one store (other processes, other machines on a
 shared filesystem): each claims a task before it dispatches it (``ResultStore.claim``), skips
@@ -32,6 +33,7 @@ from .cluster import DaskCluster
 from .errors import OrlError
 from .estimators import MethodFits, parse_method
 from .experiments import Spec, method_seed, task_seed
+from .growth import needed
 from .limits import check_jobs, check_spec, workers_for
 from .metrics import kl_divergence, optimal_value, policy_value
 from .rewards import estimate_rewards
@@ -43,8 +45,10 @@ BACKENDS = ("loky", "dask")
 SCHEDULER = re.compile(r"((tcp|tls|wss?|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}")
 
 
-def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
-    """Draw the task's dataset, fit and evaluate every method; one row per method.
+def run_task(spec: Spec, key: tuple[int, int, int], methods=None) -> list[dict]:
+    """Draw the task's dataset, fit and evaluate every method (or only ``methods``, those a
+    grown spec adds); one row per method. A method's row is the same whichever others run:
+    the dataset and the method seed come from the task key alone.
 
     BLAS runs single-threaded in every task, whatever the backend (``orl_cli/threads.py``).
     """
@@ -53,10 +57,10 @@ def run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
             from .online_spec import run_online_task
 
             return run_online_task(spec, key)
-        return _run_task(spec, key)
+        return _run_task(spec, key, spec.methods if methods is None else methods)
 
 
-def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
+def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
     obs_dim, n, run = key
     world = spec.world()
     ss = task_seed(spec, n, run)
@@ -65,10 +69,12 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
     seed = method_seed(spec, n, run)
     opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
     ties = {"ties": spec.ties, "tie_seed": spec.tie_seed(n, run)}
-    rows = []
-    methods = [parse_method(label) for label in spec.methods]
-    fits = MethodFits(ds, methods, seed=seed)
-    for method in methods:
+    # a reg path is fitted over the spec's whole list (estimators/batch.py), so the rows a
+    # grown task adds are those of a run of the grown spec in one go, to the bit
+    fits = MethodFits(ds, [parse_method(label) for label in spec.methods], seed=seed)
+    rows, fingerprint = [], spec.fingerprint
+    for label in methods:
+        method = parse_method(label)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             probs, est, fit_seconds = fits.fit(method)
@@ -101,7 +107,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int]) -> list[dict]:
                 "fit_seconds": fit_seconds,
                 "eval_seconds": t2 - t1,
                 "version": __version__,
-                "spec_fingerprint": spec.fingerprint,
+                "spec_fingerprint": fingerprint,
             }
         )
     return rows
@@ -125,6 +131,8 @@ class SweepReport:
     computed: int
     interrupted: bool = False
     by_others: int = 0  # tasks another orl run on the store computed meanwhile
+    grown: int = 0  # of the computed tasks, those stored before and given new methods
+    rows: int = 0  # rows computed: one per (task, method)
     signal: int | None = None  # what ended an interrupted sweep: SIGINT or SIGTERM
 
 
@@ -181,8 +189,10 @@ def stop_workers() -> None:
             executor.shutdown(wait=True)
 
 
-def _keyed(spec, key):
-    return key, run_task(spec, key)
+def _keyed(spec, item):
+    """A work item (key, the methods it needs or None for all) -> (key, its new rows)."""
+    key, methods = item
+    return key, run_task(spec, key, methods)
 
 
 def check_options(jobs: int, backend: str, scheduler: str | None = None) -> None:
@@ -256,9 +266,9 @@ def run_sweep(
             cluster = None
         elif cluster is None:
             cluster = stack.enter_context(DaskCluster(jobs, scheduler))
-        done = store.open(spec, run_id)  # each task file is read once, here
+        stored = store.open(spec, run_id)  # each task file is read once, here
         keys = spec.tasks()
-        todo = [k for k in keys if k not in done]
+        todo = [k for k in keys if needed(spec, stored.get(k)) != ()]
         report = SweepReport(total=len(keys), skipped=len(keys) - len(todo), computed=0)
         if on_start:
             on_start(report.total, report.skipped)
@@ -277,6 +287,8 @@ def run_sweep(
                     store.write_task(spec, run_id, key, rows)
                     _unclaim(store, spec, run_id, claims, key)
                     report.computed += 1
+                    report.rows += len(rows)
+                    report.grown += int(key in stored)
                     if on_task:
                         on_task(key)
                 todo = _wait_for_others(store, spec, run_id, others, report, on_task)
@@ -317,9 +329,9 @@ def _unclaim(store, spec, run_id, claims: set, key) -> None:
 
 
 def _results(spec, keys: Iterator, n: int, jobs: int, cluster) -> Iterable:
-    """(key, rows) of each task of ``keys`` (a lazy iterator: loky and the single-process
-    path claim a task only when they dispatch it), in the order they finish; on ``cluster``
-    (dask) if there is one."""
+    """(key, rows) of each work item (key, methods) of ``keys`` (a lazy iterator: loky and
+    the single-process path claim a task only when they dispatch it), in the order they
+    finish; on ``cluster`` (dask) if there is one."""
     if cluster is not None:
         return cluster.map(_keyed, spec, keys)
     jobs = workers_for(jobs, n)
@@ -329,22 +341,25 @@ def _results(spec, keys: Iterator, n: int, jobs: int, cluster) -> Iterable:
 
 
 def _claimed(store, spec, run_id, keys, claims: set, others: list, report, on_task) -> Iterator:
-    """The keys this process claims (added to ``claims``), each with its dead writers'
-    temporary files removed; keys another process holds go to ``others``; a key stored
-    meanwhile counts as theirs. Consumed lazily, maybe by a dispatching thread."""
+    """The work items (key, the methods it needs) this process claims (keys added to
+    ``claims``), each with its dead writers' temporary files removed; keys another process
+    holds go to ``others``; a key stored meanwhile counts as theirs. What a task needs is
+    read under its claim, so no row is computed twice. Consumed lazily, maybe by a
+    dispatching thread."""
     for key in keys:
         if not store.claim(spec, run_id, key):
             others.append(key)
             continue
         claims.add(key)
-        if store.task_path(spec, run_id, key).exists():  # stored since open() looked
+        methods = needed(spec, store.methods_in(spec, run_id, key))
+        if methods == ():  # stored since open() looked
             _unclaim(store, spec, run_id, claims, key)
             report.by_others += 1
             if on_task:
                 on_task(key)
             continue
         store.remove_temps(spec, run_id, key)
-        yield key
+        yield key, methods
 
 
 def _wait_for_others(store, spec, run_id, keys, report, on_task) -> list:
@@ -354,7 +369,7 @@ def _wait_for_others(store, spec, run_id, keys, report, on_task) -> list:
     for key in keys:
         store.claim(spec, run_id, key, block=True)
         try:
-            if store.task_path(spec, run_id, key).exists():
+            if needed(spec, store.methods_in(spec, run_id, key)) == ():
                 report.by_others += 1
                 if on_task:
                     on_task(key)

@@ -63,8 +63,9 @@ def test_default_grids_spelled_out_are_the_paper_methods(ds):
 
 
 def test_shipped_specs_keep_their_fingerprints():
-    """Fingerprints of the paper's specs before labels took CV settings (main at 3586902):
-    stores written then resume unchanged."""
+    """Fingerprints of the paper's specs before labels took CV settings (main at 3586902),
+    the legacy ones of manifest schema 1, by which the stores written then are recognised;
+    and their setting fingerprints (schema 2), the same for specs that differ in methods."""
     before = {
         "paper-2d": "166c39344707aa04",
         "paper-10d": "c6d3972deae9fa1a",
@@ -72,7 +73,11 @@ def test_shipped_specs_keep_their_fingerprints():
         "fig3b": "e6c8dc7bc535919c",
     }
     specs = {s.name: s for p in shipped_specs() for s in load_specs(p)}
-    assert {name: specs[name].fingerprint for name in before} == before
+    assert {name: specs[name].legacy_fingerprint() for name in before} == before
+    settings = {name: specs[name].fingerprint for name in before}
+    kl_only = "ef40349ab2eb5c0f"  # the paper world, 2-D, kl only: fig3a and fig3b share it
+    assert settings == {"paper-2d": "12e43b051a7a3f32", "paper-10d": "12e43b051a7a3f32",
+                        "fig3a": kl_only, "fig3b": kl_only}  # fmt: skip
 
 
 def test_a_spec_sets_cv_settings_and_the_report_names_them(tmp_path):
@@ -86,7 +91,9 @@ def test_a_spec_sets_cv_settings_and_the_report_names_them(tmp_path):
     assert spec.methods == (COMP, SIM, "Comp(CV)")
     plain = tmp_path / "plain.toml"
     plain.write_text(spec_file.read_text().replace("m=1..2", "m=1..3"))
-    assert load_spec(plain).fingerprint != spec.fingerprint  # a grid changes what rows mean
+    # a grid changes what rows mean: another label, so the same setting with another method
+    assert load_spec(plain).methods[0] != spec.methods[0]
+    assert load_spec(plain).fingerprint == spec.fingerprint
     run_sweep(spec, ResultStore(tmp_path / "s"))
     df = ResultStore(tmp_path / "s").read()
     assert set(df.method) == {COMP, SIM, "Comp(CV)"}
