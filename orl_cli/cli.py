@@ -863,8 +863,9 @@ def _run_one(sp, store, results, quiet, **options):
         raise typer.Exit(128 + int(r.signal)) from None  # 130 after Ctrl-C, 143 after SIGTERM
     seconds = time.perf_counter() - t0
     others = f", {rep.by_others} by another orl run" if rep.by_others else ""
+    grown = f" ({rep.grown} stored ones given new methods)" if rep.grown else ""
     err.print(
-        f"{sp.name}: {rep.computed} tasks computed, {rep.skipped} already stored{others} "
+        f"{sp.name}: {rep.computed} tasks computed{grown}, {rep.skipped} already stored{others} "
         f"(of {rep.total}) in {seconds:.1f} s -> {results}",
         markup=False,
         highlight=False,
@@ -874,6 +875,8 @@ def _run_one(sp, store, results, quiet, **options):
         "experiment": sp.name,
         "total": rep.total,
         "computed": rep.computed,
+        "grown": rep.grown,
+        "rows": rep.rows,
         "skipped": rep.skipped,
         "by_others": rep.by_others,
         "seconds": seconds,

@@ -409,10 +409,12 @@ class ResultStore:
             done, problems = 0, []
             for p in files:
                 q = self._file_problem(p, verify, kind)
-                if q is None and kind is OFFLINE:  # a task yet to grow by a method is not done
+                if q is None and kind is OFFLINE:
+                    if not _in_spec(kind.key(p.name), spec):
+                        continue  # e.g. N values a later spec leaves out: not of this total
                     q, held = _methods_problem(p)
                     if q is None and not set(spec["methods"]) <= held:
-                        continue
+                        continue  # a task yet to grow by a method is not done
                 if q:
                     problems.append(q)
                 else:
@@ -447,6 +449,12 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
             got = schema.field(i).type
             return f"not an orl result file (column {field.name!r} is {got}, not {field.type})"
     return None
+
+
+def _in_spec(key: tuple[int, ...], spec: dict) -> bool:
+    """Whether an offline task key is one of a manifest entry's spec's tasks."""
+    d, n, r = key
+    return d in spec["obs_dims"] and n in spec["ns"] and r < spec["runs"]
 
 
 def _methods_problem(path: Path) -> tuple[str | None, set]:

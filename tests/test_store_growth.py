@@ -1,0 +1,274 @@
+"""A store that grows with its spec (issue 13): rows per (task, method) under the setting
+fingerprint; more methods, N values or runs compute only what is new; a changed setting or a
+changed method is refused; stores of manifest schema 1 keep working and grow."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from orl_cli import sweep
+from orl_cli.cli import app
+from orl_cli.errors import OrlError
+from orl_cli.experiments import load_spec
+from orl_cli.store import ResultStore
+from orl_cli.sweep import SweepInterrupted, run_sweep, stable_columns
+
+BASE = """
+name = "grow"
+obs_dims = [2]
+ns = [20, 40]
+runs = 2
+methods = METHODS
+metrics = ["kl", "value"]
+base_seed = 7
+"""
+OLD = ["Comp(1)", "Single task"]
+NEW = ["Comp(1)", "Single task", "Comp(2)"]  # Comp(2): EM restarts, seeded per task
+
+
+def _spec(tmp_path, methods, name="grow.toml", **changes):
+    """The base spec with ``methods``, each of ``changes`` replacing or adding a key."""
+    lines = BASE.replace("METHODS", json.dumps(methods)).strip().splitlines()
+    keys = {line.split(" = ")[0]: line for line in lines}
+    keys.update({key: f"{key} = {value}" for key, value in changes.items()})
+    path = tmp_path / name
+    path.write_text("\n".join(keys.values()) + "\n")
+    return path
+
+
+def _rows(store_dir) -> pd.DataFrame:
+    return stable_columns(ResultStore(store_dir).read())
+
+
+def _files(store_dir) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(store_dir.rglob("*.parquet"))}
+
+
+@pytest.fixture
+def fits(monkeypatch):
+    """The labels of every fit run in this process (jobs = 1 fits here)."""
+    seen: list[str] = []
+    real = sweep.fit_dataset
+
+    def counted(ds, method, seed):
+        seen.append(method.label)
+        return real(ds, method, seed=seed)
+
+    monkeypatch.setattr(sweep, "fit_dataset", counted)
+    return seen
+
+
+def _invoke(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+# --- growth computes only what is new -----------------------------------------------------
+def test_a_new_method_computes_only_its_rows_and_equals_a_run_in_one_go(tmp_path, fits):
+    old, new = load_spec(_spec(tmp_path, OLD)), load_spec(_spec(tmp_path, NEW, "new.toml"))
+    assert old.fingerprint == new.fingerprint  # the setting: methods are not in it
+    run_sweep(old, ResultStore(tmp_path / "grown"))
+    before = _rows(tmp_path / "grown")
+    fits.clear()
+    rep = run_sweep(new, ResultStore(tmp_path / "grown"))
+    assert fits == ["Comp(2)"] * 4  # one fit per task, of the new method only
+    assert (rep.computed, rep.grown, rep.rows, rep.skipped) == (4, 4, 4, 0)
+    run_sweep(new, ResultStore(tmp_path / "together"))
+    grown, together = _rows(tmp_path / "grown"), _rows(tmp_path / "together")
+    pd.testing.assert_frame_equal(grown, together)  # the Comp(2) rows to the bit, too
+    kept = grown[grown.method.isin(OLD)].reset_index(drop=True)
+    pd.testing.assert_frame_equal(kept, before)
+    fits.clear()
+    assert run_sweep(new, ResultStore(tmp_path / "grown")).computed == 0 and fits == []
+    entry = ResultStore(tmp_path / "grown").manifest()["experiments"]["grow/main"]
+    assert entry["methods"] == NEW and entry["fingerprint"] == new.fingerprint
+
+
+def test_more_n_and_runs_add_tasks_and_fewer_methods_compute_nothing(tmp_path, fits):
+    run_sweep(load_spec(_spec(tmp_path, NEW)), ResultStore(tmp_path / "s"))
+    more = load_spec(_spec(tmp_path, NEW, "more.toml", ns="[20, 40, 60]", runs="3"))
+    fits.clear()
+    rep = run_sweep(more, ResultStore(tmp_path / "s"))
+    assert (rep.computed, rep.grown, rep.skipped) == (5, 0, 4) and len(fits) == 5 * 3
+    stored = _rows(tmp_path / "s")
+    fewer = load_spec(_spec(tmp_path, ["Single task"], "fewer.toml"))
+    fits.clear()
+    rep = run_sweep(fewer, ResultStore(tmp_path / "s"))
+    assert (rep.computed, rep.skipped) == (0, 4) and fits == []
+    pd.testing.assert_frame_equal(_rows(tmp_path / "s"), stored)  # the report shows them all
+    res = _invoke("results", tmp_path / "s", "--json")
+    (row,) = json.loads(res.stdout)
+    assert row["methods"] == ["Single task"] and row["stored_methods"] == NEW
+    assert (row["done"], row["total"]) == (6, 6)  # its N, and the runs asked for most
+
+
+def test_grown_spec_with_two_jobs_and_after_an_interruption(tmp_path):
+    old, new = load_spec(_spec(tmp_path, OLD)), load_spec(_spec(tmp_path, NEW, "new.toml"))
+    run_sweep(new, ResultStore(tmp_path / "together"))
+    run_sweep(old, ResultStore(tmp_path / "j2"))
+    run_sweep(new, ResultStore(tmp_path / "j2"), jobs=2)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "j2"), _rows(tmp_path / "together"))
+    run_sweep(old, ResultStore(tmp_path / "part"))
+    seen = []
+
+    def stop_after_two(key):
+        seen.append(key)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(SweepInterrupted):
+        run_sweep(new, ResultStore(tmp_path / "part"), on_task=stop_after_two)
+    (row,) = json.loads(_invoke("results", tmp_path / "part", "--json").stdout)
+    assert (row["done"], row["total"]) == (2, 4)  # a task lacking Comp(2) is not done
+    rep = run_sweep(new, ResultStore(tmp_path / "part"))
+    assert (rep.computed, rep.grown, rep.skipped) == (2, 2, 2)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "part"), _rows(tmp_path / "together"))
+    assert not list((tmp_path / "part").rglob("*.tmp"))
+
+
+def test_cli_says_what_grew(tmp_path):
+    store = tmp_path / "s"
+    assert _invoke("run", _spec(tmp_path, OLD), "--results", store, "-q").exit_code == 0
+    res = _invoke("run", _spec(tmp_path, NEW, "new.toml"), "--results", store, "--json", "-q")
+    assert res.exit_code == 0, res.output
+    (done,) = json.loads(res.stdout)["sweeps"]
+    assert (done["computed"], done["grown"], done["rows"]) == (4, 4, 4)
+    res = _invoke("run", _spec(tmp_path, NEW, "new.toml"), "--results", store)
+    assert "0 tasks computed, 4 already stored (of 4)" in res.stderr
+
+
+# --- a change of meaning is refused --------------------------------------------------------
+@pytest.mark.parametrize(
+    "change",
+    [{"base_seed": "8"}, {"fail_slippery": "0.7"}, {"metrics": '["kl"]'}, {"obs_std": "2.0"}],
+)
+def test_a_changed_setting_is_refused(tmp_path, change):
+    store = tmp_path / "s"
+    run_sweep(load_spec(_spec(tmp_path, OLD)), ResultStore(store))
+    manifest, files = (store / "manifest.json").read_bytes(), _files(store)
+    res = _invoke("run", _spec(tmp_path, NEW, "changed.toml", **change), "--results", store, "-q")
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert res.stderr.startswith("error: ") and res.stderr.count("\n") == 1
+    assert "spec fingerprint" in res.stderr and "--run-id NEW" in res.stderr
+    assert (store / "manifest.json").read_bytes() == manifest and _files(store) == files
+
+
+def test_a_changed_method_grid_is_refused(tmp_path):
+    """Sim(CV, sigma=[1, 2]) in place of Sim(CV): a spec that drops stored methods and adds
+    others looks like a changed method, so it is refused; listing both is growth."""
+    store = tmp_path / "s"
+    run_sweep(load_spec(_spec(tmp_path, ["Single task", "Sim(CV)"])), ResultStore(store))
+    manifest, files = (store / "manifest.json").read_bytes(), _files(store)
+    changed = _spec(tmp_path, ["Single task", "Sim(CV, sigma=[1, 2])"], "changed.toml")
+    res = _invoke("run", changed, "--results", store, "-q")
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert "Sim(CV), which this spec leaves out" in res.stderr
+    assert "adds Sim(CV, sigma=[1, 2])" in res.stderr and "--run-id NEW" in res.stderr
+    assert (store / "manifest.json").read_bytes() == manifest and _files(store) == files
+    (store / "manifest.json").unlink()  # the task files alone say what is stored
+    with pytest.raises(OrlError, match="leaves out"):
+        run_sweep(load_spec(changed), ResultStore(store))
+    both = _spec(tmp_path, ["Single task", "Sim(CV)", "Sim(CV, sigma=[1, 2])"], "both.toml")
+    assert run_sweep(load_spec(both), ResultStore(store)).grown == 4
+
+
+# --- stores of manifest schema 1 -------------------------------------------------------------
+def _as_schema_1(store_dir, spec) -> None:
+    """Rewrite a store as orl wrote it before growth: the legacy fingerprint of the spec's
+    methods in the manifest (schema 1, no 'methods') and in every row."""
+    legacy = spec.legacy_fingerprint()
+    for path in store_dir.rglob("*.parquet"):
+        t = pq.read_table(path)
+        i = t.schema.get_field_index("spec_fingerprint")
+        t = t.set_column(i, "spec_fingerprint", pa.array([legacy] * t.num_rows))
+        pq.write_table(t.replace_schema_metadata(pq.read_schema(path).metadata), path)
+    m = json.loads((store_dir / "manifest.json").read_text())
+    m["schema_version"] = 1
+    for entry in m["experiments"].values():
+        entry["fingerprint"] = legacy
+        del entry["methods"]
+    (store_dir / "manifest.json").write_text(json.dumps(m, indent=2))
+
+
+def test_a_schema_1_store_resumes_reports_and_grows(tmp_path, fits):
+    old, new = load_spec(_spec(tmp_path, OLD)), load_spec(_spec(tmp_path, NEW, "new.toml"))
+    store = tmp_path / "s"
+    run_sweep(old, ResultStore(store))
+    _as_schema_1(store, old)
+    report = _invoke("report", store, "--no-paper", "--format", "md").stdout
+    fits.clear()
+    assert run_sweep(old, ResultStore(store)).computed == 0 and fits == []
+    assert _invoke("report", store, "--no-paper", "--format", "md").stdout == report
+    m = json.loads((store / "manifest.json").read_text())
+    assert m["schema_version"] == 2 and m["experiments"]["grow/main"]["methods"] == OLD
+    _as_schema_1(store, old)
+    legacy_rows = _rows(store)
+    assert run_sweep(new, ResultStore(store)).grown == 4 and fits == ["Comp(2)"] * 4
+    grown = _rows(store)
+    pd.testing.assert_frame_equal(grown[grown.method.isin(OLD)].reset_index(drop=True), legacy_rows)
+    assert set(grown.spec_fingerprint) == {old.legacy_fingerprint(), new.fingerprint}
+    (store / "manifest.json").unlink()  # old and new rows in one file, without the manifest
+    fits.clear()
+    assert run_sweep(new, ResultStore(store)).computed == 0 and fits == []
+
+
+def test_a_schema_1_store_of_another_setting_is_refused(tmp_path):
+    store = tmp_path / "s"
+    old = load_spec(_spec(tmp_path, OLD))
+    run_sweep(old, ResultStore(store))
+    _as_schema_1(store, old)
+    reseeded = load_spec(_spec(tmp_path, NEW, "seed8.toml", base_seed="8"))
+    with pytest.raises(OrlError, match="spec fingerprint") as exc:
+        run_sweep(reseeded, ResultStore(store))
+    assert old.legacy_fingerprint() in str(exc.value)
+    (store / "manifest.json").unlink()  # the rows' legacy fingerprints are checked too
+    with pytest.raises(OrlError, match="spec fingerprint"):
+        run_sweep(reseeded, ResultStore(store))
+
+
+# --- crash safety ----------------------------------------------------------------------------
+KILL_WHILE_GROWING = """
+import os, signal, sys
+from orl_cli import datasets
+from orl_cli.experiments import load_spec
+from orl_cli.store import ResultStore
+from orl_cli.sweep import run_sweep
+
+real = datasets._replace_durably
+
+def killed(fd, tmp, path, *args):  # a task's new file is written whole, not yet renamed
+    if str(path).endswith(".parquet"):
+        os.kill(os.getpid(), signal.SIGKILL)
+    real(fd, tmp, path, *args)
+
+datasets._replace_durably = killed
+run_sweep(load_spec(sys.argv[1]), ResultStore(sys.argv[2]))
+"""
+
+
+def test_a_kill_while_a_task_grows_leaves_its_old_rows(tmp_path):
+    store = tmp_path / "s"
+    run_sweep(load_spec(_spec(tmp_path, OLD)).with_runs(1), ResultStore(store))
+    before, rows = _files(store), _rows(store)
+    new = _spec(tmp_path, NEW, "new.toml", runs="1")
+    script = tmp_path / "kill.py"
+    script.write_text(textwrap.dedent(KILL_WHILE_GROWING))
+    proc = subprocess.run(
+        [sys.executable, script, new, store], capture_output=True, timeout=120, env=os.environ
+    )
+    assert proc.returncode == -9, proc.stderr
+    assert _files(store) == before  # every task file as it was, byte for byte
+    assert len([p for p in store.rglob("*.tmp")]) == 1  # the dead writer's new file
+    pd.testing.assert_frame_equal(_rows(store), rows)
+    rep = run_sweep(load_spec(new), ResultStore(store))
+    assert (rep.computed, rep.grown) == (2, 2) and not list(store.rglob("*.tmp"))
+    assert set(_rows(store).method) == set(NEW)
