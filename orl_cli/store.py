@@ -1,10 +1,12 @@
 """The result store: a directory of Parquet files, one per finished task (docs/formats.md).
 
-Layout: ``DIR/manifest.json`` (schema version; per experiment and run id, the spec and its
-fingerprint) and ``DIR/<experiment>/<run_id>/d<obs_dim>-n<N>-r<run>.parquet``, each holding one
-row per method. Files are written to a dot-named temporary file in the same directory, fsynced
-and moved into place with ``os.replace``, so readers (who only look at ``*.parquet``, and take
-no lock) never see a partial file; a task whose file exists is done and is never recomputed.
+Layout: ``DIR/manifest.json`` (schema version; per experiment and run id, the spec, its
+setting fingerprint and the methods stored) and
+``DIR/<experiment>/<run_id>/d<obs_dim>-n<N>-r<run>.parquet``, each holding one row per method.
+Files are written to a dot-named temporary file in the same directory, fsynced and moved into
+place with ``os.replace``, so readers (who only look at ``*.parquet``, and take no lock) never
+see a partial file; a task whose file holds every method of the spec is done and is never
+recomputed, and one that lacks some gains their rows (``growth.py``), its stored rows kept.
 
 Several ``orl run`` processes may share a store (``locking.py``): the manifest is changed under
 its lock, a task is computed only by the process that claimed it, and a temporary file is
@@ -15,7 +17,6 @@ written or deleted through a symbolic link that leads out of the store.
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 from concurrent.futures import ThreadPoolExecutor
@@ -32,7 +33,6 @@ from .experiments import Spec, is_valid_name
 from .growth import (
     check_methods,
     entry_matches,
-    entry_methods,
     foreign_prints,
     grown_entry,
     known_methods,
@@ -383,55 +383,11 @@ class ResultStore:
         return None
 
     def summary(self, verify: bool = False) -> list[dict]:
-        """Per (experiment, run id): tasks done/total, methods (the last spec's, and every
-        method stored), fingerprint, unusable files.
+        """Per (experiment, run id): tasks done/total, methods, fingerprint, unusable files
+        (``store_summary.summary``)."""
+        from .store_summary import summary
 
-        A task counts as done only if its footer reads and has the SCHEMA columns (cheap: the
-        footer only; offline tasks also read their method column, since a task counts as done
-        only once it holds every method of the spec), and with ``verify`` only if its data
-        read too (as ``read`` does); the others are listed under ``unusable`` with what is
-        wrong.
-        """
-        rows = []
-        for key, entry in sorted(self.manifest()["experiments"].items()):
-            name, run_id = key.split("/", 1)
-            spec = entry["spec"]
-            kind = files_of_entry(spec)
-            sizes = [spec[k] for k in ("obs_dims", "ns", "strategies") if k in spec]
-            if kind is not OFFLINE:  # online tasks: obs_dims x methods x strategies x runs
-                sizes.append(spec["methods"])
-            total = spec["runs"] * math.prod(len(x) for x in sizes)
-            files = sorted(
-                p
-                for p in self.task_dir(name, run_id).glob("*.parquet")
-                if kind.pattern.fullmatch(p.name)
-            )
-            done, problems = 0, []
-            for p in files:
-                q = self._file_problem(p, verify, kind)
-                if q is None and kind is OFFLINE:
-                    if not _in_spec(kind.key(p.name), spec):
-                        continue  # e.g. N values a later spec leaves out: not of this total
-                    q, held = _methods_problem(p)
-                    if q is None and not set(spec["methods"]) <= held:
-                        continue  # a task yet to grow by a method is not done
-                if q:
-                    problems.append(q)
-                else:
-                    done += 1
-            rows.append(
-                {
-                    "experiment": name,
-                    "run_id": run_id,
-                    "done": done,
-                    "total": total,
-                    "methods": spec["methods"],
-                    "stored_methods": entry_methods(entry),
-                    "fingerprint": entry["fingerprint"],
-                    "unusable": problems,
-                }
-            )
-        return rows
+        return summary(self, verify)
 
 
 def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
@@ -449,20 +405,6 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
             got = schema.field(i).type
             return f"not an orl result file (column {field.name!r} is {got}, not {field.type})"
     return None
-
-
-def _in_spec(key: tuple[int, ...], spec: dict) -> bool:
-    """Whether an offline task key is one of a manifest entry's spec's tasks."""
-    d, n, r = key
-    return d in spec["obs_dims"] and n in spec["ns"] and r < spec["runs"]
-
-
-def _methods_problem(path: Path) -> tuple[str | None, set]:
-    """(what is wrong, None if nothing; the methods) of a task file's method column."""
-    try:
-        return None, set(pq.read_table(path, columns=["method"]).column(0).to_pylist())
-    except READ_ERRORS:
-        return _bad_file_message(path, "damaged (its data cannot be read)"), set()
 
 
 def _bad_file_message(path: Path, problem: str) -> str:
