@@ -72,6 +72,18 @@ def ok(*args):
     return res
 
 
+def stop_after(k: int):
+    """A sweep's ``on_task`` that raises KeyboardInterrupt (Ctrl-C) at the k-th task."""
+    seen = []
+
+    def on_task(key):
+        seen.append(key)
+        if len(seen) == k:
+            raise KeyboardInterrupt
+
+    return on_task
+
+
 # A small terrain world: ice slides sideways, mud holds, a wall bounces, a cliff teleports to S.
 TINY_TERRAINS = '''schema_version = 2
 name = "tiny-terrains"

@@ -6,7 +6,7 @@ import json
 
 import pandas as pd
 import pytest
-from conftest import ok, run
+from conftest import ok, run, stop_after
 
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec
@@ -75,15 +75,8 @@ def test_sweep_stores_one_file_per_agent_with_its_checkpoints(spec_file, tmp_pat
 
 def test_resume_jobs_and_rerun_give_the_same_rows(spec_file, tmp_path):
     spec = load_spec(spec_file)
-    seen = []
-
-    def stop(key):
-        seen.append(key)
-        if len(seen) == 5:
-            raise KeyboardInterrupt
-
     with pytest.raises(SweepInterrupted):
-        run_sweep(spec, ResultStore(tmp_path / "a"), on_task=stop)
+        run_sweep(spec, ResultStore(tmp_path / "a"), on_task=stop_after(5))
     rep = run_sweep(spec, ResultStore(tmp_path / "a"))
     assert (rep.skipped, rep.computed) == (5, 13)
     run_sweep(spec, ResultStore(tmp_path / "b"), jobs=2)

@@ -14,6 +14,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from conftest import stop_after
 from typer.testing import CliRunner
 
 from orl_cli import sweep
@@ -118,15 +119,8 @@ def test_grown_spec_with_two_jobs_and_after_an_interruption(tmp_path):
     run_sweep(new, ResultStore(tmp_path / "j2"), jobs=2)
     pd.testing.assert_frame_equal(_rows(tmp_path / "j2"), _rows(tmp_path / "together"))
     run_sweep(old, ResultStore(tmp_path / "part"))
-    seen = []
-
-    def stop_after_two(key):
-        seen.append(key)
-        if len(seen) == 2:
-            raise KeyboardInterrupt
-
     with pytest.raises(SweepInterrupted):
-        run_sweep(new, ResultStore(tmp_path / "part"), on_task=stop_after_two)
+        run_sweep(new, ResultStore(tmp_path / "part"), on_task=stop_after(2))
     (row,) = json.loads(_invoke("results", tmp_path / "part", "--json").stdout)
     assert (row["done"], row["total"]) == (2, 4)  # a task lacking Comp(2) is not done
     rep = run_sweep(new, ResultStore(tmp_path / "part"))

@@ -15,6 +15,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from conftest import stop_after
 from typer.testing import CliRunner
 
 from orl_cli.cli import app
@@ -106,15 +107,8 @@ def test_rerun_skips_everything_and_changes_nothing(spec_file, tmp_path):
 def test_interrupted_sweep_resumes_to_the_same_store(spec_file, tmp_path):
     spec = load_spec(spec_file)
     run_sweep(spec, ResultStore(tmp_path / "full"))
-    seen = []
-
-    def stop_after_five(key):
-        seen.append(key)
-        if len(seen) == 5:
-            raise KeyboardInterrupt
-
     with pytest.raises(SweepInterrupted) as exc:
-        run_sweep(spec, ResultStore(tmp_path / "part"), on_task=stop_after_five)
+        run_sweep(spec, ResultStore(tmp_path / "part"), on_task=stop_after(5))
     assert exc.value.report.computed == 5
     assert len(ResultStore(tmp_path / "part").read()) == 5 * 4
     rep = run_sweep(spec, ResultStore(tmp_path / "part"))
