@@ -17,9 +17,9 @@ import pytest
 from conftest import stop_after
 from typer.testing import CliRunner
 
-from orl_cli import sweep
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
+from orl_cli.estimators import MethodFits
 from orl_cli.experiments import load_spec
 from orl_cli.store import ResultStore
 from orl_cli.sweep import SweepInterrupted, run_sweep, stable_columns
@@ -51,21 +51,26 @@ def _rows(store_dir) -> pd.DataFrame:
     return stable_columns(ResultStore(store_dir).read())
 
 
+def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Equal frames, floats to the bit (pandas compares them to 1e-5 unless told)."""
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
 def _files(store_dir) -> dict:
     return {p.name: p.read_bytes() for p in sorted(store_dir.rglob("*.parquet"))}
 
 
 @pytest.fixture
 def fits(monkeypatch):
-    """The labels of every fit run in this process (jobs = 1 fits here)."""
+    """The labels of every method fitted in this process (jobs = 1 fits here)."""
     seen: list[str] = []
-    real = sweep.fit_dataset
+    real = MethodFits.fit
 
-    def counted(ds, method, seed):
+    def counted(self, method):
         seen.append(method.label)
-        return real(ds, method, seed=seed)
+        return real(self, method)
 
-    monkeypatch.setattr(sweep, "fit_dataset", counted)
+    monkeypatch.setattr(MethodFits, "fit", counted)
     return seen
 
 
@@ -85,13 +90,34 @@ def test_a_new_method_computes_only_its_rows_and_equals_a_run_in_one_go(tmp_path
     assert (rep.computed, rep.grown, rep.rows, rep.skipped) == (4, 4, 4, 0)
     run_sweep(new, ResultStore(tmp_path / "together"))
     grown, together = _rows(tmp_path / "grown"), _rows(tmp_path / "together")
-    pd.testing.assert_frame_equal(grown, together)  # the Comp(2) rows to the bit, too
+    _same(grown, together)  # the Comp(2) rows to the bit, too
     kept = grown[grown.method.isin(OLD)].reset_index(drop=True)
-    pd.testing.assert_frame_equal(kept, before)
+    _same(kept, before)
     fits.clear()
     assert run_sweep(new, ResultStore(tmp_path / "grown")).computed == 0 and fits == []
     entry = ResultStore(tmp_path / "grown").manifest()["experiments"]["grow/main"]
     assert entry["methods"] == NEW and entry["fingerprint"] == new.fingerprint
+
+
+def test_a_reg_path_grown_by_a_reg_gives_the_rows_of_a_run_in_one_go(tmp_path, fits):
+    """Comp(M) fits differing only in reg share one EM loop over the spec's list (equal to
+    rounding to fits alone): a grown task fits the path of the grown spec, so its new rows
+    are those of the grown spec run in one go, to the bit; the stored rows stay as they were."""
+    path = ["Comp(M=2, reg=0.01)", "Single task"]
+    one = {"ns": "[100]", "runs": "1"}  # a task whose KL of reg = 1 alone differs by 3e-17
+    old = load_spec(_spec(tmp_path, path, **one))
+    new = load_spec(_spec(tmp_path, [*path, "Comp(M=2, reg=1)"], "new.toml", **one))
+    run_sweep(old, ResultStore(tmp_path / "grown"))
+    before = _rows(tmp_path / "grown")
+    fits.clear()
+    assert run_sweep(new, ResultStore(tmp_path / "grown")).rows == 1
+    assert fits == ["Comp(M=2, reg=1)"]
+    run_sweep(new, ResultStore(tmp_path / "together"))
+    grown, together = _rows(tmp_path / "grown"), _rows(tmp_path / "together")
+    added = grown.method == "Comp(M=2, reg=1)"
+    _same(grown[added], together[added])
+    _same(grown[~added].reset_index(drop=True), before)
+    pd.testing.assert_frame_equal(grown, together, rtol=0, atol=1e-10)  # the stored: rounding
 
 
 def test_more_n_and_runs_add_tasks_and_fewer_methods_compute_nothing(tmp_path, fits):
@@ -105,7 +131,7 @@ def test_more_n_and_runs_add_tasks_and_fewer_methods_compute_nothing(tmp_path, f
     fits.clear()
     rep = run_sweep(fewer, ResultStore(tmp_path / "s"))
     assert (rep.computed, rep.skipped) == (0, 4) and fits == []
-    pd.testing.assert_frame_equal(_rows(tmp_path / "s"), stored)  # the report shows them all
+    _same(_rows(tmp_path / "s"), stored)  # the report shows them all
     res = _invoke("results", tmp_path / "s", "--json")
     (row,) = json.loads(res.stdout)
     assert row["methods"] == ["Single task"] and row["stored_methods"] == NEW
@@ -117,7 +143,7 @@ def test_grown_spec_with_two_jobs_and_after_an_interruption(tmp_path):
     run_sweep(new, ResultStore(tmp_path / "together"))
     run_sweep(old, ResultStore(tmp_path / "j2"))
     run_sweep(new, ResultStore(tmp_path / "j2"), jobs=2)
-    pd.testing.assert_frame_equal(_rows(tmp_path / "j2"), _rows(tmp_path / "together"))
+    _same(_rows(tmp_path / "j2"), _rows(tmp_path / "together"))
     run_sweep(old, ResultStore(tmp_path / "part"))
     with pytest.raises(SweepInterrupted):
         run_sweep(new, ResultStore(tmp_path / "part"), on_task=stop_after(2))
@@ -125,7 +151,7 @@ def test_grown_spec_with_two_jobs_and_after_an_interruption(tmp_path):
     assert (row["done"], row["total"]) == (2, 4)  # a task lacking Comp(2) is not done
     rep = run_sweep(new, ResultStore(tmp_path / "part"))
     assert (rep.computed, rep.grown, rep.skipped) == (2, 2, 2)
-    pd.testing.assert_frame_equal(_rows(tmp_path / "part"), _rows(tmp_path / "together"))
+    _same(_rows(tmp_path / "part"), _rows(tmp_path / "together"))
     assert not list((tmp_path / "part").rglob("*.tmp"))
 
 
@@ -208,7 +234,7 @@ def test_a_schema_1_store_resumes_reports_and_grows(tmp_path, fits):
     legacy_rows = _rows(store)
     assert run_sweep(new, ResultStore(store)).grown == 4 and fits == ["Comp(2)"] * 4
     grown = _rows(store)
-    pd.testing.assert_frame_equal(grown[grown.method.isin(OLD)].reset_index(drop=True), legacy_rows)
+    _same(grown[grown.method.isin(OLD)].reset_index(drop=True), legacy_rows)
     assert set(grown.spec_fingerprint) == {old.legacy_fingerprint(), new.fingerprint}
     (store / "manifest.json").unlink()  # old and new rows in one file, without the manifest
     fits.clear()
@@ -262,7 +288,7 @@ def test_a_kill_while_a_task_grows_leaves_its_old_rows(tmp_path):
     assert proc.returncode == -9, proc.stderr
     assert _files(store) == before  # every task file as it was, byte for byte
     assert len([p for p in store.rglob("*.tmp")]) == 1  # the dead writer's new file
-    pd.testing.assert_frame_equal(_rows(store), rows)
+    _same(_rows(store), rows)
     rep = run_sweep(load_spec(new), ResultStore(store))
     assert (rep.computed, rep.grown) == (2, 2) and not list(store.rglob("*.tmp"))
     assert set(_rows(store).method) == set(NEW)
