@@ -79,8 +79,10 @@ def _invoke(*args):
 
 
 # --- growth computes only what is new -----------------------------------------------------
-def test_a_new_method_computes_only_its_rows_and_equals_a_run_in_one_go(tmp_path, fits):
-    old, new = load_spec(_spec(tmp_path, OLD)), load_spec(_spec(tmp_path, NEW, "new.toml"))
+@pytest.mark.parametrize("ties", ['"first"', '"random"'])  # random: one tie seed per task
+def test_a_new_method_computes_only_its_rows_and_equals_a_run_in_one_go(tmp_path, fits, ties):
+    old = load_spec(_spec(tmp_path, OLD, ties=ties))
+    new = load_spec(_spec(tmp_path, NEW, "new.toml", ties=ties))
     assert old.fingerprint == new.fingerprint  # the setting: methods are not in it
     run_sweep(old, ResultStore(tmp_path / "grown"))
     before = _rows(tmp_path / "grown")
