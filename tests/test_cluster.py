@@ -192,8 +192,8 @@ def test_rows_computed_with_another_orl_or_world_are_not_stored(tmp_path, monkey
 
     real = sweep.run_task
 
-    def elsewhere(spec, key):  # what a worker with other files at the spec's paths returns
-        return [{**row, "spec_fingerprint": "0123abcd"} for row in real(spec, key)]
+    def elsewhere(spec, key, methods=None):  # a worker with other files at the spec's paths
+        return [{**row, "spec_fingerprint": "0123abcd"} for row in real(spec, key, methods)]
 
     monkeypatch.setattr(sweep, "run_task", elsewhere)
     spec = load_spec(_specs(tmp_path)[1])

@@ -157,6 +157,17 @@ def test_grown_spec_with_two_jobs_and_after_an_interruption(tmp_path):
     assert not list((tmp_path / "part").rglob("*.tmp"))
 
 
+def test_grown_on_a_dask_cluster_gives_the_same_rows(tmp_path):
+    pytest.importorskip("dask.distributed")
+    old = load_spec(_spec(tmp_path, OLD, runs="1"))
+    new = load_spec(_spec(tmp_path, NEW, "new.toml", runs="1"))
+    run_sweep(new, ResultStore(tmp_path / "together"))
+    run_sweep(old, ResultStore(tmp_path / "dask"))
+    rep = run_sweep(new, ResultStore(tmp_path / "dask"), backend="dask", jobs=2)
+    assert (rep.computed, rep.grown, rep.rows) == (2, 2, 2)
+    _same(_rows(tmp_path / "dask"), _rows(tmp_path / "together"))
+
+
 def test_cli_says_what_grew(tmp_path):
     store = tmp_path / "s"
     assert _invoke("run", _spec(tmp_path, OLD), "--results", store, "-q").exit_code == 0
