@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-import orl_cli.cli as cli
+import orl_cli.cli_sweeps as cli_sweeps
 import orl_cli.cluster as cluster_module
 from orl_cli.cli import app
 from orl_cli.cluster import DaskCluster
@@ -108,7 +108,7 @@ def test_the_cluster_is_closed_after_ctrl_c(tmp_path, started, monkeypatch):
     def interrupt(*args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "_tick", interrupt)  # Ctrl-C as the first task is stored
+    monkeypatch.setattr(cli_sweeps, "_tick", interrupt)  # Ctrl-C as the first task is stored
     specs = _specs(tmp_path)
     res = _run(*specs, "--results", tmp_path / "s", "--backend", "dask", "--jobs", "2")
     assert res.exit_code == 130 and "resume" in res.output
