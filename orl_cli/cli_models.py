@@ -31,6 +31,10 @@ from .errors import OrlError
 from .labels import VALID_FORMS, params_text
 from .limits import check_seed
 
+# the options several commands share (Typer reads them as metadata: one object serves all)
+DATASET_DIR = typer.Argument(..., help="Dataset directory (from 'orl data').", metavar="DIR")
+PLANNED_MODEL = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'.")
+
 
 def _classes(obs_means: str | None, obs_std: float | None):
     """The Gaussian observation classes the options ask for, or None for the default."""
@@ -153,9 +157,7 @@ def data(
 @app.command("fit")
 @user_errors
 def fit(
-    directory: Path = typer.Argument(
-        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
-    ),
+    directory: Path = DATASET_DIR,
     methods: list[str] = typer.Option(
         ["Comp(CV)"], "--method", "-m", metavar="METHOD", help=f"Method: {VALID_FORMS}."
     ),
@@ -226,9 +228,7 @@ def _dataset_and_model(directory: Path, model: str, truth: str | None):
 @app.command("eval")
 @user_errors
 def evaluate(
-    directory: Path = typer.Argument(
-        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
-    ),
+    directory: Path = DATASET_DIR,
     model: str = typer.Option("true", help="'true' or a model file from 'orl fit'."),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
@@ -289,10 +289,8 @@ def evaluate(
 @app.command("plan")
 @user_errors
 def plan_cmd(
-    directory: Path = typer.Argument(
-        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
-    ),
-    model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
+    directory: Path = DATASET_DIR,
+    model: str = PLANNED_MODEL,
     out_file: Path = typer.Option(..., "--out", help="Policy file to write (Parquet)."),
     png: Path | None = typer.Option(
         None, "--png", help="Also draw the policy: arrows, value as colour (.png or .pdf)."
@@ -349,10 +347,8 @@ def plan_cmd(
 @app.command("export")
 @user_errors
 def export_cmd(
-    directory: Path = typer.Argument(
-        ..., help="Dataset directory (from 'orl data').", metavar="DIR"
-    ),
-    model: str = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'."),
+    directory: Path = DATASET_DIR,
+    model: str = PLANNED_MODEL,
     to: str = typer.Option(..., "--to", help="quantecon, mdptoolbox or npz."),
     out_file: Path = typer.Option(..., "--out", help="File to write (.npz)."),
     max_bytes: int | None = typer.Option(
