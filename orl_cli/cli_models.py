@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import json
 import time
-import warnings
 from pathlib import Path
 
 import typer
 from rich.markup import escape
 from rich.text import Text
 
+from .caught import recorded_warnings
 from .cli import (
     FAIL_N_HELP,
     FAIL_S_HELP,
@@ -187,8 +187,7 @@ def fit(
     m = parse_method(methods[0])
     ds = load_dataset(directory)
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught, busy(err, ds.world, f"fitting {m.label}"):
-        warnings.simplefilter("always")
+    with recorded_warnings() as caught, busy(err, ds.world, f"fitting {m.label}"):
         probs, est = fit_dataset(ds, m, seed=seed)
     seconds = time.perf_counter() - t0
     params = est.chosen_params()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .caught import recorded_warnings
 from .errors import OrlError
 from .metrics import evaluate_model, model_value
 from .rewards import estimate_rewards
@@ -83,8 +84,7 @@ def compare(
     fits = MethodFits(dataset, labels, seed=seed)
     rows = []
     for label in labels:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with recorded_warnings() as caught:
             probs, est, seconds = fits.fit(label)
         row = {
             "method": label,

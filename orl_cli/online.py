@@ -25,12 +25,12 @@ method; method ``true`` plugs in the true model (a reference: its value is optim
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .caught import recorded_warnings
 from .datasets import draw_observations
 from .environment import MAX_EPISODE_STEPS, Environment
 from .errors import OrlError
@@ -407,8 +407,7 @@ def run_agent(
     ``on_checkpoint`` is called with each checkpoint as it is recorded (a progress display). A
     KeyboardInterrupt stops the run and returns the checkpoints so far (``interrupted``).
     """
-    with one_thread(), warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with one_thread(), recorded_warnings() as caught:
         agent = make_agent(world, config, seed, **where)
         interrupted = agent.run(on_checkpoint)
     return agent.result(sorted({str(w.message) for w in caught}), interrupted)

@@ -24,11 +24,11 @@ import re
 import signal
 import threading
 import time
-import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 from . import __version__
+from .caught import recorded_warnings
 from .cluster import DaskCluster
 from .errors import OrlError
 from .estimators import MethodFits, parse_method
@@ -75,8 +75,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
     rows, fingerprint = [], spec.fingerprint
     for label in methods:
         method = parse_method(label)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with recorded_warnings() as caught:
             probs, est, fit_seconds = fits.fit(method)
         t1 = time.perf_counter()
         kl = kl_divergence(truth, probs) if "kl" in spec.metrics else None
