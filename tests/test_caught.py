@@ -19,7 +19,8 @@ def test_other_threads_and_finalisers_warnings_go_to_the_handler_before(monkeypa
     shown = []
     monkeypatch.setattr(warnings, "showwarning", lambda m, c, *a, **k: shown.append(str(m)))
     with recorded_warnings() as caught:
-        t = threading.Thread(target=lambda: warnings.warn("event loop", RuntimeWarning))
+        loop = lambda: warnings.warn("event loop", RuntimeWarning, stacklevel=1)  # noqa: E731
+        t = threading.Thread(target=loop)
         t.start()
         t.join()
         warnings.warn("unclosed socket", ResourceWarning, stacklevel=1)
