@@ -24,6 +24,7 @@ from .cli import (
     out,
     user_errors,
 )
+from .cli_ties import tie_rule
 from .errors import OrlError
 from .labels import VALID_FORMS
 from .limits import check_seed
@@ -60,6 +61,13 @@ def learn(
     as_json: bool = typer.Option(False, "--json", help="Print the summary and checkpoints."),
     out_file: Path | None = typer.Option(None, "--out", help="Write the checkpoints (Parquet)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    ties: str = typer.Option(
+        "first",
+        "--ties",
+        metavar="first|random",
+        help="How the agent's plans break near-ties of Q: first (the lowest action index, "
+        "'up') or random (uniform among the tied actions, seeded by --seed).",
+    ),
 ):
     """Run one agent that collects its own data, refits its model and replans (online ORL).
 
@@ -86,6 +94,7 @@ def learn(
         epsilon=EpsilonSchedule(epsilon, epsilon_end, epsilon_decay),
         warm_start=warm_start,
         cold_every=cold_every,
+        ties=tie_rule(ties, None)[0],  # the agent's tie stream comes from --seed
     )
     check_seed(seed, "--seed")
     w = _world(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)

@@ -12,7 +12,9 @@
   of the (shared) counts, Dir(c + lambda) per task and action, and the policy planned on it;
   a new draw at the start of every episode and after every refit (the posterior changed).
 
-Every strategy plans with policy iteration, warm-started from its own previous plan.
+Every strategy plans with policy iteration, warm-started from its own previous plan, with the
+agent's tie rule (``ties``: near-ties to the lowest action index, or, ``random``, to a tied
+action drawn from the agent's own tie stream, one draw per plan).
 """
 
 from __future__ import annotations
@@ -53,17 +55,20 @@ class EpsilonSchedule:
 
 
 class Planner:
-    """Policy iteration on models of one world, each kind warm-started from its last plan."""
+    """Policy iteration on models of one world, each kind warm-started from its last plan;
+    near-ties broken by ``ties`` (``planning.tie_priority``; ``rng``, a Generator, for
+    ``random``)."""
 
-    def __init__(self, world: World):
-        self.world = world
+    def __init__(self, world: World, ties: str = "first", rng: np.random.Generator | None = None):
+        self.world, self.ties, self.rng = world, ties, rng
         self._last: dict[str, np.ndarray] = {}
 
     def model(self, probs: np.ndarray) -> SparseModel:
         return sparse_model(self.world, probs)
 
     def plan(self, model: SparseModel, kind: str) -> np.ndarray:
-        _, policy = policy_iteration(model, start=self._last.get(kind))
+        start = self._last.get(kind)
+        _, policy = policy_iteration(model, start=start, ties=self.ties, rng=self.rng)
         self._last[kind] = policy
         return policy
 

@@ -38,7 +38,7 @@ from .estimators import parse_method
 from .estimators.base import SMOOTHING, smooth
 from .exploration import KNOWN_COUNT, STRATEGIES, EpsilonSchedule, Planner, make_strategy
 from .metrics import kl_divergence
-from .planning import evaluate_policy, policy_iteration, sparse_model
+from .planning import check_ties, evaluate_policy, policy_iteration, sparse_model
 from .regions import RegionMap
 from .threads import one_thread
 from .worlds import N_ACTIONS, N_OUTCOMES, World
@@ -74,6 +74,10 @@ class AgentConfig:
         With ``warm_start``, every ``cold_every``-th refit is cold (random restarts): a warm
         start cannot revive a component that died while the data was scarce (its gate is
         ~0 everywhere), so early degenerate fits would otherwise stick.
+    ties : {'first', 'random'}
+        How the agent's plans break near-ties of Q: the lowest action index ("up"), or a tied
+        action at random from the agent's tie stream (a fifth child of its seed). Early on
+        every unseen pair ties, so the rule steers a greedy agent's first episodes.
     """
 
     method: str = "Comp(CV)"
@@ -86,8 +90,10 @@ class AgentConfig:
     epsilon: EpsilonSchedule = field(default_factory=EpsilonSchedule)
     warm_start: bool = True
     cold_every: int = COLD_EVERY
+    ties: str = "first"
 
     def __post_init__(self):
+        check_ties(self.ties)
         if self.strategy not in STRATEGIES:
             raise OrlError(
                 f"unknown strategy {self.strategy!r}: use one of {', '.join(STRATEGIES)}"
@@ -249,12 +255,13 @@ class Agent:
     """
 
     def __init__(self, world, config, observations, regions, seeds):
-        env_ss, agent_ss, method_seed = seeds
+        env_ss, agent_ss, method_seed, tie_ss = seeds
         self.world, self.config = world, config
         self.learner = Learner(
             world, observations, regions, config.method, method_seed, config.warm_start
         )
-        self.planner = Planner(world)
+        ties_rng = np.random.default_rng(tie_ss) if config.ties == "random" else None
+        self.planner = Planner(world, config.ties, ties_rng)
         self.true = sparse_model(world, world.true_outcome_probs)
         self.optimal = float(policy_iteration(self.true)[0][self.true.start])
         rng = np.random.default_rng(agent_ss)
@@ -381,12 +388,14 @@ def make_agent(
     ``classes``: the Gaussian observation classes of the paper's world (default: its own)."""
     regions = regions if regions is not None else RegionMap.per_state(world)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    obs_ss, env_ss, agent_ss, method_ss = ss.spawn(4)
+    # the first four children as before a fifth existed (spawn keys 0-3): the same agents
+    obs_ss, env_ss, agent_ss, method_ss, tie_ss = ss.spawn(5)
     if observations is None:
         rng = np.random.default_rng(obs_ss)
         observations = draw_observations(world, regions, obs_dim, obs_kind, rng, classes)
     method_seed = int(method_ss.generate_state(1)[0])
-    return Agent(world, config, observations, regions, (env_ss, agent_ss, method_seed))
+    seeds = (env_ss, agent_ss, method_seed, tie_ss)
+    return Agent(world, config, observations, regions, seeds)
 
 
 def run_agent(

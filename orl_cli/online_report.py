@@ -42,6 +42,8 @@ class OnlineTable(Table):
         where = f"{self.experiment}, {self.obs_dim}-D observations"
         if self.run_id != "main":
             where += f", run id {self.run_id}"
+        if self.ties != "first":
+            where += f", ties: {self.ties}"
         return (
             "Online learning: value from S of the greedy policy after t steps (higher is "
             "better), steps until it stays within 5 % / 1 % of the optimum and cumulative "
@@ -54,7 +56,8 @@ class OnlineTable(Table):
 
     @property
     def label(self) -> str:
-        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-online"
+        ties = "" if self.ties == "first" else f"-ties-{self.ties}"
+        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-online{ties}"
 
     def column_label(self, col, latex: bool = False) -> str:
         kind, x = col
@@ -140,6 +143,7 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     t = OnlineTable(exp, run_id, obs_dim, "online", None, labels, cols, cells)
     t.optimal = {c: opt for c in cols if c[0] == "value"}
     t.budget, t.censored = int(runs["budget"].max()), censored
+    t.ties = str(spec.get("ties", "first"))
     t.notes = _notes(t, test, alpha, runs, spec)
     return t
 

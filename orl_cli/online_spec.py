@@ -28,6 +28,7 @@ from .experiments import (
     _int_list,
     _number,
     _seed,
+    _ties,
     check_world,
     is_valid_name,
     world_keys,
@@ -35,6 +36,7 @@ from .experiments import (
 from .exploration import STRATEGIES, EpsilonSchedule
 from .online import AgentConfig, method_label, run_agent
 from .online_store import ONLINE_FILES, online_rows
+from .planning import check_ties
 
 ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
 ONLINE_OPTIONAL = {
@@ -49,6 +51,7 @@ ONLINE_OPTIONAL = {
     "warm_start": True,
     "cold_every": AgentConfig.cold_every,
     "report_steps": [],
+    "ties": "first",
 }
 # presentation and the task list, not a task's numbers: left out of the fingerprint
 NOT_FINGERPRINTED = ("runs", "obs_dims", "description", "source", "name", "report_steps")
@@ -73,6 +76,7 @@ class OnlineSpec(WorldKeys):
     warm_start: bool = True
     cold_every: int = AgentConfig.cold_every
     report_steps: tuple[int, ...] = ()
+    ties: str = "first"  # the agents' tie rule (AgentConfig.ties)
 
     kind = "online"
     task_files = ONLINE_FILES
@@ -96,13 +100,10 @@ class OnlineSpec(WorldKeys):
         return OnlineSpec(**{**asdict(self), "runs": runs})
 
     def with_ties(self, ties: str | None) -> OnlineSpec:
-        """``orl run --ties`` is for offline specs: an agent's plans keep the lowest index."""
+        """The spec with another tie rule for its agents (``orl run --ties``)."""
         if ties is None:
             return self
-        raise OrlError(
-            f"{self.name}: --ties applies to offline specs; an online agent's plans break ties "
-            "by the lowest action index: drop --ties for this spec"
-        )
+        return OnlineSpec(**{**asdict(self), "ties": check_ties(ties)})
 
     def config(self, method: int, strategy: int) -> AgentConfig:
         return AgentConfig(
@@ -116,6 +117,7 @@ class OnlineSpec(WorldKeys):
             epsilon=EpsilonSchedule(self.epsilon_start, self.epsilon_end, self.epsilon_decay_steps),
             warm_start=self.warm_start,
             cold_every=self.cold_every,
+            ties=self.ties,
         )
 
     @property
@@ -124,6 +126,8 @@ class OnlineSpec(WorldKeys):
         content = asdict(self)
         for key in NOT_FINGERPRINTED:
             content.pop(key)
+        if content["ties"] == "first":  # the rule of every online store before the key
+            del content["ties"]
         world = self.world()
         content["kind"] = self.kind
         content["world"] = world.fingerprint
@@ -228,6 +232,7 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
         ),
         warm_start=_bool(d["warm_start"], "warm_start", path),
         report_steps=tuple(sorted(report)),
+        ties=_ties(d["ties"], path),
         **ints,
     )
     bad = [s for s in spec.report_steps if s > spec.steps or s % spec.checkpoint_every]

@@ -286,12 +286,6 @@ def test_cli_run_ties_override_needs_its_own_store(tmp_path):
     assert "2-D observations, ties: random)" in md
 
 
-def test_cli_run_ties_refused_for_online_specs(tmp_path):
-    res = run("run", "online-2d", "--results", tmp_path / "s", "-q", "--ties", "random")
-    assert res.exit_code == 2 and "--ties applies to offline specs" in res.stderr
-    assert not (tmp_path / "s").exists()
-
-
 def test_random_ties_give_the_same_store_with_one_or_two_workers(tmp_path):
     from orl_cli.store import ResultStore
     from orl_cli.sweep import run_sweep
