@@ -12,6 +12,7 @@ from .worlds import World
 
 KEPT_PLANS = 2  # a model's and the truth's: what eval and compare ask for again
 _plans: OrderedDict = OrderedDict()
+_true_models: OrderedDict = OrderedDict()
 
 
 def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
@@ -87,8 +88,23 @@ def policy_value(
     by ``ties``/``tie_seed`` as in ``planned``), evaluate the greedy policy exactly on the true
     model (the world's, or ``truth``) with the true rewards."""
     _, _, policy = planned(world, outcome_probs, planner, rewards, ties, tie_seed)
-    true = sparse_model(world, world.true_outcome_probs if truth is None else truth)
+    true = true_model(world, truth)
     return float(evaluate_policy(true, policy)[true.start])
+
+
+def true_model(world: World, truth=None) -> SparseModel:
+    """The sparse model of the true dynamics (the world's, or ``truth``) with the true
+    rewards; the last KEPT_PLANS are kept by content, since a sweep task evaluates the
+    policy of every method on one truth (the same arrays: the same numbers)."""
+    probs = world.true_outcome_probs if truth is None else truth
+    key = (world.fingerprint, _digest(probs))
+    if key in _true_models:
+        _true_models.move_to_end(key)
+        return _true_models[key]
+    _true_models[key] = sparse_model(world, probs)
+    while len(_true_models) > KEPT_PLANS:
+        _true_models.popitem(last=False)
+    return _true_models[key]
 
 
 def model_value(

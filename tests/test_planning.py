@@ -245,3 +245,15 @@ def test_kl_is_infinite_when_estimate_misses_support(p, k):
     q[k] = 0.0
     q /= q.sum()
     assert kl_divergence(np.stack([p, p]), np.stack([p, q])) == np.inf
+
+
+def test_the_true_model_is_built_once_per_truth(default_world):
+    from orl_cli.metrics import true_model
+
+    p = default_world.true_outcome_probs
+    a, b = true_model(default_world), true_model(default_world, p.copy())
+    assert a is b  # by content, not by identity of the array
+    other = p.copy()
+    other[0, 0] = np.roll(other[0, 0], 1)
+    c = true_model(default_world, other)
+    assert c is not a and (c.P != a.P).nnz > 0
