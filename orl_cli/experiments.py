@@ -200,6 +200,14 @@ class Spec(WorldKeys):
         """What decides a row's numbers but its method (``fingerprints.setting_content``)."""
         return setting_content(self)
 
+    def __getstate__(self) -> dict:
+        """A pickled spec (sent to a worker) leaves its cached ``setting`` behind: the worker
+        computes its own from the files it reads, so rows computed with other world or data
+        files carry another fingerprint and are refused before they are stored."""
+        state = dict(self.__dict__)
+        state.pop("setting", None)
+        return state
+
     @property
     def fingerprint(self) -> str:
         """The setting fingerprint: of everything that decides a row's numbers but its

@@ -80,10 +80,12 @@ def _names(methods: list[str]) -> str:
 
 
 def known_methods(entry: dict | None, stored: dict, spec) -> list[str]:
-    """The methods of a manifest entry and of its task files (``stored``: key -> methods in
-    the file), in that order (a file's in ``spec``'s order, then sorted)."""
-    known = entry_methods(entry)
+    """The methods with rows in the entry's task files (``stored``: key -> methods in the
+    file, every file of the run id), in the entry's order, then the spec's, then sorted. A
+    method the entry names but no file holds (a growth interrupted before its first task was
+    stored) is not known: it holds no result a spec could leave out."""
     in_files = set().union(*stored.values()) if stored else set()
+    known = [m for m in entry_methods(entry) if m in in_files]
     order = {m: i for i, m in enumerate(spec.methods)}
     for m in sorted(in_files - set(known), key=lambda m: (order.get(m, len(order)), m)):
         known.append(m)

@@ -305,3 +305,40 @@ def test_a_kill_while_a_task_grows_leaves_its_old_rows(tmp_path):
     rep = run_sweep(load_spec(new), ResultStore(store))
     assert (rep.computed, rep.grown) == (2, 2) and not list(store.rglob("*.tmp"))
     assert set(_rows(store).method) == set(NEW)
+
+
+def test_an_interrupted_growth_blocks_no_corrected_spec(tmp_path):
+    """A growth stopped before any row of its new method was stored leaves that method named
+    in the manifest, but no result of it: a spec with another method instead is a growth."""
+    store = ResultStore(tmp_path / "s")
+    run_sweep(load_spec(_spec(tmp_path, OLD)), store)
+    store.open(load_spec(_spec(tmp_path, [*OLD, "Comp(2)"])))  # a run stopped right after
+    entry = store.manifest()["experiments"]["grow/main"]
+    assert "Comp(2)" in entry["methods"] and "Comp(2)" not in set(store.read()["method"])
+    fixed = load_spec(_spec(tmp_path, [*OLD, "Comp(3)"]))
+    run_sweep(fixed, store)  # accepted: Comp(2) holds no result to leave out
+    assert set(store.read()["method"]) == {*OLD, "Comp(3)"}
+    with pytest.raises(OrlError, match="holds results of Comp\\(3\\), which this spec leaves"):
+        store.check(load_spec(_spec(tmp_path, [*OLD, "Comp(2)"])))
+
+
+def test_a_pickled_spec_takes_the_fingerprint_of_the_files_where_it_is_read(tmp_path):
+    """What a dask worker gets: the spec without its cached setting, so a worker whose world
+    file differs stamps its rows with another fingerprint (refused by the client)."""
+    import pickle
+
+    from orl_cli.sweep import run_task
+
+    world = tmp_path / "w.toml"
+    from orl_cli.resources import data_path
+
+    world.write_text(data_path("worlds", "frozenlake-8x8.toml").read_text())
+    path = _spec(tmp_path, ["Comp(1)"], world='"w.toml"', ns="[20]", runs="1")
+    spec = load_spec(path)
+    print_here = spec.fingerprint  # orl run takes it (store.open) before it sends the spec
+    sent = pickle.dumps(spec)
+    world.write_text(world.read_text().replace("gamma = 0.99", "gamma = 0.9"))
+    there = pickle.loads(sent)
+    assert there.fingerprint != print_here
+    (row,) = run_task(there, (2, 20, 0))
+    assert row["spec_fingerprint"] != print_here
