@@ -147,8 +147,11 @@ def check_dataset(n: int, n_regions: int, obs_dim: int) -> None:
     check_memory(dataset_bytes(n, n_regions, obs_dim), what)
 
 
-def fit_bytes(method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels: int = 3):
-    """Peak bytes of fitting ``method`` (a parsed ``Method``) on n transitions.
+def fit_bytes(
+    method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels: int = 3, path: int = 1
+):
+    """Peak bytes of fitting ``method`` (a parsed ``Method``) on n transitions; ``path``: the
+    Comp(M) methods of its reg path, fitted in one EM loop (``estimators/batch.py``).
 
     n_regions observed regions of obs_dim features (integer levels 0..levels-1 when the
     observations are discrete), n_tasks tasks in all (regions plus pairs in no region). CV
@@ -175,7 +178,7 @@ def fit_bytes(method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels
             em_bytes(int(m), n_regions, obs_dim, k * len(regs) * n_init, levels) for m in ms
         )
     elif cls is ComponentModel:
-        total += em_bytes(int(p["n_components"]), n_regions, obs_dim, 10, levels)
+        total += em_bytes(int(p["n_components"]), n_regions, obs_dim, 10 * path, levels)
     return total
 
 
@@ -190,15 +193,25 @@ def em_bytes(m: int, n_regions: int, obs_dim: int, problems: int, levels: int) -
     return total
 
 
-def check_fit(dataset, method) -> None:
-    """Refuse a fit whose estimate exceeds the memory limit (before it allocates)."""
+def check_fit(dataset, method, path: int = 1) -> None:
+    """Refuse a fit whose estimate exceeds the memory limit (before it allocates); ``path``
+    as in ``fit_bytes``."""
     obs = dataset.observations
     discrete = obs.dtype.kind in "iu"
     levels = int(obs.max()) + 1 if discrete and obs.size else 0
     need = fit_bytes(
-        method, dataset.regions.n_regions, dataset.regions.n_tasks, obs.shape[1], dataset.n, levels
+        method,
+        dataset.regions.n_regions,
+        dataset.regions.n_tasks,
+        obs.shape[1],
+        dataset.n,
+        levels,
+        path,
     )
-    check_memory(need, f"fitting {method.label} on {dataset.n} transitions")
+    what = f"fitting {method.label} on {dataset.n} transitions"
+    if path > 1:
+        what += f" (with the {path - 1} other Comp(M) of its reg path, in one EM loop)"
+    check_memory(need, what)
 
 
 def spec_sizes(spec) -> tuple[int, int, str]:
@@ -216,6 +229,7 @@ def check_spec(spec, jobs: int = 1) -> None:
     """Everything of a sweep that could not fit: its task list, and one task (the world, the
     largest dataset, every method's fit) times the workers that run tasks at once."""
     from .estimators import parse_method
+    from .estimators.batch import reg_paths
 
     n_tasks, n, how = spec_sizes(spec)
     if n_tasks > MAX_TASKS:
@@ -229,7 +243,8 @@ def check_spec(spec, jobs: int = 1) -> None:
     world = spec.world()
     u, d = world.n_learnable, max(spec.obs_dims)
     levels = 3 if spec.obs_kind == "discrete" else 0
-    fits = max(fit_bytes(parse_method(m), u, u, d, n, levels) for m in spec.methods)
+    paths, methods = reg_paths(spec.methods), [parse_method(label) for label in spec.methods]
+    fits = max(fit_bytes(m, u, u, d, n, levels, len(paths.get(m.label, ())) or 1) for m in methods)
     one = world_bytes(world.n_states) + dataset_bytes(n, u, d) + fits
     workers = max(1, min(jobs, n_tasks))
     what = f"{spec.name}: one task ({n} transitions, {d}-D observations, its methods)"

@@ -64,3 +64,46 @@ def test_a_path_members_warning_comes_with_that_member(data):
             warnings.simplefilter("always")
             fits.fit(m)
         assert [w.category.__name__ for w in caught] == ["ConvergenceWarning"]
+
+
+def test_the_memory_guard_prices_a_path_as_one_em_loop(data, monkeypatch):
+    """A path of G regs holds G x 10 EM problems at once: priced so, refused in one line."""
+    from orl_cli.errors import OrlError
+    from orl_cli.limits import fit_bytes
+
+    labels = [f"Comp(M=3, reg={r})" for r in (0.001, 0.01, 0.1, 1, 10, 100)]
+    one = parse_method(labels[0])
+    u, t, d = data.regions.n_regions, data.regions.n_tasks, data.observations.shape[1]
+    alone, in_path = fit_bytes(one, u, t, d, data.n), fit_bytes(one, u, t, d, data.n, path=6)
+    assert in_path > alone
+    monkeypatch.setenv("ORL_MEMORY_LIMIT", str(int((alone + in_path) / 2)))
+    fit_dataset(data, labels[0])  # alone it fits under the limit
+    with pytest.raises(OrlError, match="with the 5 other Comp\\(M\\) of its reg path"):
+        MethodFits(data, labels, seed=0).fit(labels[0])
+
+
+def test_another_threads_warnings_stay_out_of_a_path_members_record(data):
+    import threading
+
+    from orl_cli.caught import recorded_warnings
+
+    stop = threading.Event()
+
+    def noisy():
+        while not stop.is_set():
+            warnings.warn("not a fit's warning", RuntimeWarning, stacklevel=1)
+            stop.wait(0.001)
+
+    labels = ["Comp(M=2, reg=0.01)", "Comp(M=2, reg=1)"]
+    fits, t = MethodFits(data, labels, seed=0), threading.Thread(target=noisy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the noisy thread's, once they are not recorded
+        t.start()
+        try:
+            for label in labels:
+                with recorded_warnings() as caught:
+                    fits.fit(label)
+                assert [str(w.message) for w in caught] == []
+        finally:
+            stop.set()
+            t.join()

@@ -14,6 +14,7 @@ import warnings
 
 import numpy as np
 
+from ..caught import recorded_warnings
 from ..errors import OrlError
 from ..limits import check_fit
 from ..worlds import N_ACTIONS, N_OUTCOMES
@@ -28,15 +29,27 @@ def _path_key(m: Method):
     return tuple(sorted((k, repr(v)) for k, v in m.params.items() if k != "reg"))
 
 
-def check_dataset(dataset, m: Method) -> None:
-    """What ``fit_dataset`` refuses before it allocates anything."""
+def reg_paths(methods) -> dict[str, list[Method]]:
+    """label -> the methods of its reg path (two or more Comp(M) differing only in reg, in
+    the given order), for every method on one; the others are fitted alone."""
+    groups: dict = {}
+    for m in methods:
+        m = parse_method(m) if isinstance(m, str) else m
+        if (key := _path_key(m)) is not None:
+            groups.setdefault(key, {})[m.label] = m
+    return {label: list(g.values()) for g in groups.values() if len(g) > 1 for label in g}
+
+
+def check_dataset(dataset, m: Method, path: int = 1) -> None:
+    """What ``fit_dataset`` refuses before it allocates anything (``path``: the methods of
+    its reg path, whose EM problems are held at once)."""
     n_obs, n_regions = len(dataset.observations), dataset.regions.n_regions
     if n_obs != n_regions:
         raise OrlError(
             f"the dataset has {n_regions} regions but {n_obs} observation rows: "
             "give exactly one observation vector per region"
         )
-    check_fit(dataset, m)
+    check_fit(dataset, m, path)
 
 
 def probabilities(dataset, m: Method, est) -> np.ndarray:
@@ -58,20 +71,13 @@ class MethodFits:
 
     def __init__(self, dataset, methods, seed=None):
         self.dataset, self.seed = dataset, seed
-        groups: dict = {}
-        for m in methods:
-            m = parse_method(m) if isinstance(m, str) else m
-            if (key := _path_key(m)) is not None:
-                groups.setdefault(key, {})[m.label] = m
-        self._groups = {
-            label: list(g.values()) for g in groups.values() if len(g) > 1 for label in g
-        }
+        self._groups = reg_paths(methods)
         self._made: dict = {}  # label -> (estimator, seconds, warnings) of path members
 
     def fit(self, method) -> tuple[np.ndarray, object, float]:
         """(probabilities, fitted estimator, fit seconds) of one method."""
         m = parse_method(method) if isinstance(method, str) else method
-        check_dataset(self.dataset, m)
+        check_dataset(self.dataset, m, len(self._groups.get(m.label, ())) or 1)
         if m.label in self._groups:
             if m.label not in self._made:
                 self._fit_path(self._groups[m.label])
@@ -98,8 +104,7 @@ class MethodFits:
         )
         fitted = []
         for m in group:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
+            with recorded_warnings() as caught:  # this thread's, as the sweep records them
                 fitted.append((m.label, next(path), list(caught)))
         share = (time.perf_counter() - t0) / len(group)
         for label, est, caught in fitted:

@@ -520,8 +520,9 @@ class ComponentModel(TransitionEstimator):
     def fit_path(self, X, y, regs):
         """Fit this model for every reg in ``regs`` in one EM loop (one problem per reg and
         restart on a shared axis, as Comp(CV) fits its grid), yielding one fitted copy per
-        reg, in order; each is the fit ``set_params(reg=r).fit(X, y)`` makes alone (the same
-        restarts and stopping, equal to rounding). The loop runs at the first ``next``; each
+        reg, in order; each is the fit ``set_params(reg=r).fit(X, y)`` makes alone from random
+        restarts (the same restarts and stopping, equal to rounding): a path always starts
+        cold, ``warm_start`` does not apply to it. The loop runs at the first ``next``; each
         copy's ConvergenceWarning, if any, comes as it is yielded."""
         obs, X, y = self._prepare(X, y)
         for r in regs:
@@ -530,15 +531,12 @@ class ComponentModel(TransitionEstimator):
         U = len(obs)
         if U == 0:
             raise OrlError("Comp(M) needs observations of at least one region")
-        warm = getattr(self, "em_solution_", None) if self.warm_start else None
-        init = usable_init(warm, 1, len(regs), self, obs)
         with one_thread():
             res = em_fit(
                 counts[None, :U].reshape(1, U, N_CELLS),
                 obs,
                 self.n_components,
                 list(regs),
-                init=init,
                 **em_options(self),
             )
         for g, r in enumerate(regs):
