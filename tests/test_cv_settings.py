@@ -12,7 +12,7 @@ from conftest import ok
 from sklearn.model_selection import KFold
 
 from orl_cli.datasets import sample_dataset
-from orl_cli.estimators import ComponentModel, Similarity, fit_dataset
+from orl_cli.estimators import ComponentModel, Similarity, fit_dataset, parse_method
 from orl_cli.experiments import load_spec, load_specs, shipped_specs
 from orl_cli.store import ResultStore
 from orl_cli.sweep import run_sweep
@@ -100,3 +100,14 @@ def test_a_spec_sets_cv_settings_and_the_report_names_them(tmp_path):
     assert df[df.method == SIM].params.map(lambda p: json.loads(p)["sigma"] in (1, 2, 4)).all()
     report = ok("report", tmp_path / "s", "--format", "md", "--no-paper").stdout
     assert f"| {COMP} |" in report and f"| {SIM} |" in report
+
+
+def test_labels_never_merge_different_values():
+    """%g keeps 6 digits: values it cannot give back are written exactly, so a row stored
+    for one is never taken for the other's (the store keys rows by label)."""
+    a, b = parse_method("Comp(M=2, reg=0.1234561)"), parse_method("Comp(M=2, reg=0.1234564)")
+    assert a.label != b.label and a.params["reg"] != b.params["reg"]
+    assert parse_method("Sim(sigma=2.0000001)").label == "Sim(sigma=2.0000001)"
+    assert parse_method(a.label) == a  # the label reads back as the same method
+    for label in ("Comp(M=2, reg=0.0001)", "Comp(M=2, reg=10000)", "Sim(sigma=0.75)"):
+        assert parse_method(label).label == label  # the shipped labels as they were

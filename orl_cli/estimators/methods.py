@@ -129,7 +129,11 @@ def _grid(text: str, key: str, name: str, ranges: bool = False) -> tuple[float, 
 
 
 def _fmt(x: float) -> str:
-    return f"{x:g}"
+    """A number of a canonical label: ``%g`` (0.001, 10000, 1e-05) where that gives x back,
+    else its shortest exact form, so two different values never share a label (and a stored
+    row of one is never taken for the other)."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(float(x))
 
 
 def _fmt_grid(values, key: str) -> str:
