@@ -97,7 +97,7 @@ def test_another_threads_warnings_stay_out_of_a_path_members_record(data):
     labels = ["Comp(M=2, reg=0.01)", "Comp(M=2, reg=1)"]
     fits, t = MethodFits(data, labels, seed=0), threading.Thread(target=noisy)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the noisy thread's, once they are not recorded
+        warnings.showwarning = lambda *a, **k: None  # where the noisy thread's go instead
         t.start()
         try:
             for label in labels:
