@@ -475,8 +475,9 @@ def make_figures(
         from .store import ResultStore
         from .store_figures import store_figures
 
-        rep.written += store_figures(ResultStore(store_dir), out, fmt, rep.notes, world)
-        rep.written += online_figures(ResultStore(store_dir), out, fmt, rep.notes)
+        store = ResultStore(store_dir)
+        rep.written += store_figures(store, out, fmt, rep.notes, world, df=store_df)
+        rep.written += online_figures(store, out, fmt, rep.notes)
     return rep
 
 

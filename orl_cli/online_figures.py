@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .figures import N_COLOURS, _save, plt
-from .report import order_methods
+from .labels import order_methods
 
 CURVES = {
     "value": ("value from S of the greedy policy (exact, on the true model)", "learning"),

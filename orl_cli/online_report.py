@@ -20,8 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .labels import order_methods
 from .online import steps_to_within
-from .report import Cell, Table, order_methods
+from .report import Cell, Table
 from .significance import bootstrap_ci, mark_column
 
 WITHIN_PCT = (5, 1)

@@ -42,7 +42,7 @@ def versus_n_figure(rows: pd.DataFrame, metric: str, title: str):
     """One line per method of ``metric`` against N, mean ± std over runs."""
     import matplotlib.pyplot as plt
 
-    from .report import order_methods
+    from .labels import order_methods
 
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     methods = order_methods(rows["method"].unique())
@@ -64,15 +64,19 @@ def versus_n_figure(rows: pd.DataFrame, metric: str, title: str):
     return fig
 
 
-def store_figures(store, out: Path, fmt: str, notes: list[str], paper_world) -> list[Path]:
+def store_figures(
+    store, out: Path, fmt: str, notes: list[str], paper_world, df: pd.DataFrame | None = None
+) -> list[Path]:
     """Per experiment of ``store``: its world and observations where its world is not the
-    paper's, and KL / value against N; what is skipped is said in ``notes``."""
+    paper's, and KL / value against N; what is skipped is said in ``notes``. ``df``: the
+    store's rows, if the caller has read them already."""
     from .figures import _save
 
-    try:
-        df = store.read()
-    except OrlError:
-        return []
+    if df is None:
+        try:
+            df = store.read()
+        except OrlError:
+            return []
     written = []
     for key, entry in sorted(store.manifest().get("experiments", {}).items()):
         spec = spec_of(entry)

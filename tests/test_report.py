@@ -17,9 +17,10 @@ from typer.testing import CliRunner
 from orl_cli.cli import app
 from orl_cli.errors import OrlError
 from orl_cli.experiments import load_spec
+from orl_cli.labels import natural_key
 from orl_cli.published import DEFAULT_PAPER_CSV, load_published
 from orl_cli.render import latex_escape, render
-from orl_cli.report import TABLE1_ORDER, build_tables, natural_key, report
+from orl_cli.report import TABLE1_ORDER, build_tables, report
 from orl_cli.significance import bootstrap_ci, mark_column, p_value
 from orl_cli.store import ResultStore
 from orl_cli.sweep import run_sweep

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from conftest import ok
 
-from orl_cli.report import _few_runs_note, order_methods, sweep_order
+from orl_cli.labels import order_methods, sweep_order
+from orl_cli.report import _few_runs_note
 
 
 def test_sweeps_keep_parameter_order():
