@@ -118,14 +118,14 @@ def learn(
             ),
         )
     if out_file is not None:
-        _write_checkpoints(run, out_file, obs_dim, obs_kind, seed)
-    _learn_summary(run, as_json)
+        _write_checkpoints(run, out_file, obs_dim, obs_kind, seed, config.ties)
+    _learn_summary(run, as_json, config.ties)
     if run.interrupted:
         err.print(f"interrupted after {run.checkpoints[-1].step} steps: the summary is partial")
         raise typer.Exit(130)
 
 
-def _write_checkpoints(run, path: Path, obs_dim: int, obs_kind: str, seed: int) -> None:
+def _write_checkpoints(run, path: Path, obs_dim: int, obs_kind: str, seed: int, ties: str):
     from .datasets import write_parquet_atomic
     from .online_store import online_rows, online_table
 
@@ -140,7 +140,8 @@ def _write_checkpoints(run, path: Path, obs_dim: int, obs_kind: str, seed: int) 
         print_="",
     )
     try:
-        write_parquet_atomic(online_table(rows), path, "online-checkpoints")
+        meta = {b"orl.ties": ties.encode()}  # the tie rule of the agent's plans
+        write_parquet_atomic(online_table(rows), path, "online-checkpoints", meta)
     except OSError as exc:
         raise OrlError(f"cannot write {path}: {exc.strerror}") from None
     err.print(f"wrote {len(rows)} checkpoints to {path}", highlight=False)
@@ -151,10 +152,10 @@ def _finite(x):
     return None if isinstance(x, float) and x != x else x
 
 
-def _learn_summary(run, as_json: bool) -> None:
+def _learn_summary(run, as_json: bool, ties: str = "first") -> None:
     from dataclasses import asdict
 
-    s = run.summary()
+    s = {**run.summary(), "ties": ties}
     if as_json:
         s["checkpoints"] = [{k: _finite(v) for k, v in asdict(c).items()} for c in run.checkpoints]
         print(json.dumps({k: _finite(v) for k, v in s.items()}, indent=2))
@@ -167,7 +168,7 @@ def _learn_summary(run, as_json: bool) -> None:
     last = run.checkpoints[-1]
     lines = (
         f"{s['method']}, {s['strategy']}: {s['steps']} steps, {s['episodes']} episodes, "
-        f"{s['refits']} refits",
+        f"{s['refits']} refits" + ("" if ties == "first" else f", ties: {ties}"),
         f"greedy value {s['final_value'] + 0.0:.4f} (optimal {s['optimal_value']:.4f}), "
         f"within 5 % {when_short(5)}, 1 % {when_short(1)}",
         f"regret {s['regret']:.1f} (value x steps), return collected "

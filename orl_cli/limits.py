@@ -20,6 +20,7 @@ from .errors import OrlError
 
 SEED_MAX = 2**32 - 1  # what every seeded step accepts (scikit-learn's folds: MT19937)
 MEMORY_ENV = "ORL_MEMORY_LIMIT"
+TRUE_MODEL = "True model"  # an online agent that knows the dynamics (online.py): no fit
 AVAILABLE_SHARE = 0.8
 JOBS_PER_CPU = 4  # a few more workers than CPUs can hide I/O; thousands only thrash
 MAX_TASKS = 10_000_000  # a task list beyond this is a typo (runs = 1e12), whatever the memory
@@ -243,8 +244,10 @@ def check_spec(spec, jobs: int = 1) -> None:
     world = spec.world()
     u, d = world.n_learnable, max(spec.obs_dims)
     levels = 3 if spec.obs_kind == "discrete" else 0
-    paths, methods = reg_paths(spec.methods), [parse_method(label) for label in spec.methods]
-    fits = max(fit_bytes(m, u, u, d, n, levels, len(paths.get(m.label, ())) or 1) for m in methods)
+    fitted = [label for label in spec.methods if label != TRUE_MODEL]  # an online agent's
+    paths, methods = reg_paths(fitted), [parse_method(label) for label in fitted]  # 'true'
+    sizes = [fit_bytes(m, u, u, d, n, levels, len(paths.get(m.label, ())) or 1) for m in methods]
+    fits = max(sizes, default=0)
     one = world_bytes(world.n_states) + dataset_bytes(n, u, d) + fits
     workers = max(1, min(jobs, n_tasks))
     what = f"{spec.name}: one task ({n} transitions, {d}-D observations, its methods)"

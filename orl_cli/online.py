@@ -37,13 +37,13 @@ from .errors import OrlError
 from .estimators import parse_method
 from .estimators.base import SMOOTHING, smooth
 from .exploration import KNOWN_COUNT, STRATEGIES, EpsilonSchedule, Planner, make_strategy
+from .limits import TRUE_MODEL
 from .metrics import kl_divergence
 from .planning import check_ties, evaluate_policy, policy_iteration, sparse_model
 from .regions import RegionMap
 from .threads import one_thread
 from .worlds import N_ACTIONS, N_OUTCOMES, World
 
-TRUE_MODEL = "True model"
 WITHIN = (0.01, 0.05)  # steps-to-within fractions of |V*| reported
 VALUE_TOL = 1e-9  # exact values of one policy agree to rounding
 COLD_EVERY = 5

@@ -111,3 +111,7 @@ def test_labels_never_merge_different_values():
     assert parse_method(a.label) == a  # the label reads back as the same method
     for label in ("Comp(M=2, reg=0.0001)", "Comp(M=2, reg=10000)", "Sim(sigma=0.75)"):
         assert parse_method(label).label == label  # the shipped labels as they were
+
+
+def test_minus_zero_is_zero_in_a_label():
+    assert parse_method("Comp(M=2, reg=-0)").label == parse_method("Comp(M=2, reg=0)").label

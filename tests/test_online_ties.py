@@ -84,3 +84,27 @@ def test_orl_run_ties_random_on_an_online_spec(tmp_path):
     assert "ties: random" in table.title and table.label.endswith("-online-ties-random")
     (plain,) = report(tmp_path / "s", paper=False)
     assert "ties" not in plain.title
+
+
+def test_learn_records_its_tie_rule(tmp_path):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "c.parquet"
+    args = ["learn", "--method", "Single task", "--strategy", "greedy", "--steps", "100"]
+    args += ["--refit-every", "50", "-q", "--ties", "random", "--out", str(out)]
+    res = runner.invoke(app, [*args, "--json"])
+    assert json.loads(res.stdout)["ties"] == "random"
+    assert pq.read_schema(out).metadata[b"orl.ties"] == b"random"
+    text = runner.invoke(app, args).stdout
+    assert "refits, ties: random" in text
+
+
+def test_an_online_spec_with_the_true_model_runs(tmp_path):
+    spec = tmp_path / "t.toml"
+    spec.write_text(
+        'kind = "online"\nname = "t"\nobs_dims = [2]\nruns = 1\n'
+        'methods = ["Single task", "true"]\nstrategies = ["greedy"]\nsteps = 100\n'
+        "refit_every = 50\nbase_seed = 1\n"
+    )
+    res = runner.invoke(app, ["run", str(spec), "--results", str(tmp_path / "s"), "-q"])
+    assert res.exit_code == 0, res.output

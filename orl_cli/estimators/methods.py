@@ -132,8 +132,9 @@ def _fmt(x: float) -> str:
     """A number of a canonical label: ``%g`` (0.001, 10000, 1e-05) where that gives x back,
     else its shortest exact form, so two different values never share a label (and a stored
     row of one is never taken for the other)."""
+    x = float(x) + 0.0  # -0 is 0: one label
     short = f"{x:g}"
-    return short if float(short) == x else repr(float(x))
+    return short if float(short) == x else repr(x)
 
 
 def _fmt_grid(values, key: str) -> str:
