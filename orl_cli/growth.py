@@ -66,6 +66,7 @@ def check_methods(where: str, spec, known: list[str]) -> None:
         return
     added = [m for m in spec.methods if m not in known]
     dropped = [m for m in known if m not in spec.methods]
+    _check_label_change(where, added, dropped)
     if added and dropped:
         raise OrlError(
             f"{where} holds results of {_names(dropped)}, which this spec leaves out, and this "
@@ -73,6 +74,22 @@ def check_methods(where: str, spec, known: list[str]) -> None:
             "(a changed grid or parameter is another method); list both to keep the stored "
             "rows beside the new ones, or use --run-id NEW to keep both apart"
         )
+
+
+def _check_label_change(where: str, added: list[str], dropped: list[str]) -> None:
+    """Name the cause when a stored label is how older orl wrote an added one (numbers as
+    %g): the same spec, refused only because labels now write numbers exactly."""
+    from .estimators.methods import label_before_exact_numbers
+
+    for new in added:
+        old = label_before_exact_numbers(new)
+        if old != new and old in dropped:
+            raise OrlError(
+                f"{where} holds results of {old}, the label orl wrote before it wrote label "
+                f"numbers exactly; this spec's {new} may be that method or another one of the "
+                f"same six digits: use --run-id NEW (or another --results) to compute {new} "
+                "under its exact label"
+            )
 
 
 def _names(methods: list[str]) -> str:

@@ -342,3 +342,19 @@ def test_a_pickled_spec_takes_the_fingerprint_of_the_files_where_it_is_read(tmp_
     assert there.fingerprint != print_here
     (row,) = run_task(there, (2, 20, 0))
     assert row["spec_fingerprint"] != print_here
+
+
+def test_a_store_of_the_six_digit_labels_names_the_cause(tmp_path, monkeypatch):
+    """Before labels wrote numbers exactly, Sim(sigma=0.3333333) was stored as
+    Sim(sigma=0.333333); the same spec is then refused with the cause named."""
+    import orl_cli.estimators.methods as methods
+
+    store = ResultStore(tmp_path / "s")
+    spec_file = _spec(tmp_path, ["Single task", "Sim(sigma=0.3333333)"], ns="[20]", runs="1")
+    with monkeypatch.context() as m:
+        m.setattr(methods, "_fmt", lambda x: f"{x:g}")  # the old labels
+        old = load_spec(spec_file)
+        assert "Sim(sigma=0.333333)" in old.methods
+        run_sweep(old, store)
+    with pytest.raises(OrlError, match="the label orl wrote before it wrote label numbers exactly"):
+        store.check(load_spec(spec_file))

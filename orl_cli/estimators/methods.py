@@ -137,6 +137,12 @@ def _fmt(x: float) -> str:
     return short if float(short) == x else repr(x)
 
 
+def label_before_exact_numbers(label: str) -> str:
+    """The label an orl before exact label numbers wrote for ``label`` (every number as %g,
+    six significant digits): how a stored row of this method may be named."""
+    return re.sub(r"\d+\.\d+(?:[eE][-+]?\d+)?", lambda m: f"{float(m.group(0)):g}", label)
+
+
 def _fmt_grid(values, key: str) -> str:
     """``key=v`` for one value, ``key=a..b`` for consecutive integers (M), else a list."""
     if len(values) == 1:
