@@ -181,4 +181,8 @@ def test_ctrl_c_on_the_dask_backend_prints_one_message(tmp_path):
         return
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-    assert err.strip().startswith("interrupted:") and "resume" in err, err
+    # one message; a sweep that finished just before the signal (caught while the shared
+    # cluster closes) has its summary line above it
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("interrupted:") and "resume" in lines[-1], err
+    assert all(" tasks computed, " in line for line in lines[:-1]), err
