@@ -11,6 +11,7 @@ Comp(1) and Single task figures of Tables 1-2).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import tomllib
@@ -127,6 +128,22 @@ class WorldKeys:
         path = _layout_path(self.world_file or self.layout, self.source)
         return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
 
+    # --- what orl run may override; for the specs (offline, online) that have the fields
+    def with_runs(self, runs: int | None):
+        """The spec with another run count (``orl run --runs``; None: the spec's own)."""
+        if runs is None:
+            return self
+        if runs < 1:
+            raise OrlError(f"--runs {runs}: give at least 1 run")
+        return dataclasses.replace(self, runs=runs)
+
+    def with_ties(self, ties: str | None):
+        """The spec with another tie rule for its plans (``orl run --ties``; None: the
+        spec's own)."""
+        if ties is None:
+            return self
+        return dataclasses.replace(self, ties=check_ties(ties))
+
 
 @dataclass(frozen=True)
 class Spec(WorldKeys):
@@ -175,19 +192,6 @@ class Spec(WorldKeys):
         """Task keys (obs_dim, N, run), in a fixed order."""
         r = self.runs if runs is None else runs
         return [(d, n, k) for d in self.obs_dims for n in self.ns for k in range(r)]
-
-    def with_runs(self, runs: int | None) -> Spec:
-        if runs is None:
-            return self
-        if runs < 1:
-            raise OrlError(f"--runs {runs}: give at least 1 run")
-        return Spec(**{**asdict(self), "runs": runs})
-
-    def with_ties(self, ties: str | None) -> Spec:
-        """The spec with another tie rule (``orl run --ties``; None: the spec's own)."""
-        if ties is None:
-            return self
-        return Spec(**{**asdict(self), "ties": check_ties(ties)})
 
     def tie_seed(self, n: int, run: int) -> int | None:
         """The seed of a task's random tie-break (None with ``ties = "first"``)."""

@@ -40,15 +40,10 @@ class OnlineTable(Table):
 
     @property
     def description(self) -> str:
-        where = f"{self.experiment}, {self.obs_dim}-D observations"
-        if self.run_id != "main":
-            where += f", run id {self.run_id}"
-        if self.ties != "first":
-            where += f", ties: {self.ties}"
         return (
             "Online learning: value from S of the greedy policy after t steps (higher is "
             "better), steps until it stays within 5 % / 1 % of the optimum and cumulative "
-            f"regret (lower is better) ({where})"
+            f"regret (lower is better) ({self.where})"
         )
 
     @property
@@ -57,8 +52,7 @@ class OnlineTable(Table):
 
     @property
     def label(self) -> str:
-        ties = "" if self.ties == "first" else f"-ties-{self.ties}"
-        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-online{ties}"
+        return self.label_of("online")
 
     def column_label(self, col, latex: bool = False) -> str:
         kind, x = col

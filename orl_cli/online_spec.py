@@ -36,7 +36,6 @@ from .experiments import (
 from .exploration import STRATEGIES, EpsilonSchedule
 from .online import AgentConfig, method_label, run_agent
 from .online_store import ONLINE_FILES, online_rows
-from .planning import check_ties
 
 ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
 ONLINE_OPTIONAL = {
@@ -91,19 +90,6 @@ class OnlineSpec(WorldKeys):
             for j in range(len(self.strategies))
             for k in range(r)
         ]
-
-    def with_runs(self, runs: int | None) -> OnlineSpec:
-        if runs is None:
-            return self
-        if runs < 1:
-            raise OrlError(f"--runs {runs}: give at least 1 run")
-        return OnlineSpec(**{**asdict(self), "runs": runs})
-
-    def with_ties(self, ties: str | None) -> OnlineSpec:
-        """The spec with another tie rule for its agents (``orl run --ties``)."""
-        if ties is None:
-            return self
-        return OnlineSpec(**{**asdict(self), "ties": check_ties(ties)})
 
     def config(self, method: int, strategy: int) -> AgentConfig:
         return AgentConfig(

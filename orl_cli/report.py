@@ -94,14 +94,20 @@ class Table:
     ties: str = "first"  # the tie rule of the planned policies (value tables of a spec's key)
 
     @property
-    def description(self) -> str:
+    def where(self) -> str:
+        """What the rows are of: experiment, observations, and the run id and tie rule where
+        they are not the default (the end of every caption)."""
         where = f"{self.experiment}, {self.obs_dim}-D observations"
         if self.run_id != "main":
             where += f", run id {self.run_id}"
         if self.ties != "first":
             where += f", ties: {self.ties}"
+        return where
+
+    @property
+    def description(self) -> str:
         text = METRIC_TEXT[self.metric]
-        return f"{text[0].upper()}{text[1:]} ({where})"
+        return f"{text[0].upper()}{text[1:]} ({self.where})"
 
     @property
     def title(self) -> str:
@@ -110,8 +116,12 @@ class Table:
 
     @property
     def label(self) -> str:
+        return self.label_of(self.metric)
+
+    def label_of(self, kind: str) -> str:
+        """The LaTeX label of a table of ``kind`` (its metric, or 'online')."""
         ties = "" if self.ties == "first" else f"-ties-{self.ties}"
-        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{self.metric}{ties}"
+        return f"tab:orl-{self.experiment}-{self.run_id}-d{self.obs_dim}-{kind}{ties}"
 
     def column_label(self, col, latex: bool = False) -> str:
         """The header of column ``col`` (an N here; online tables have other columns)."""
