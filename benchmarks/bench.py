@@ -54,16 +54,10 @@ sys.path.insert(0, str(HERE.parent))
 
 import naive  # noqa: E402
 
-from orl_cli.datasets import sample_dataset  # noqa: E402
-from orl_cli.estimators import (  # noqa: E402
-    ComponentCV,
-    ComponentModel,
-    Pooled,
-    SimilarityCV,
-    SingleTask,
-)
-from orl_cli.metrics import kl_divergence, policy_value  # noqa: E402
-from orl_cli.worlds import load_world  # noqa: E402
+from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
+from orl_cli.estimators import ComponentCV, ComponentModel, Pooled, SimilarityCV, SingleTask  # noqa: E402
+from orl_cli.planning.metrics import kl_divergence, policy_value  # noqa: E402
+from orl_cli.world.files import load_world  # noqa: E402
 
 TARGETS_MS = {"Comp(2)": 20.0, "Comp(CV)": 250.0}
 KL_AGREE = 1e-3

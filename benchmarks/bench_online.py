@@ -37,12 +37,12 @@ sys.path.insert(0, str(HERE))
 
 from bench import git_state  # noqa: E402
 
-from orl_cli.datasets import sample_dataset  # noqa: E402
+from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
 from orl_cli.estimators import ComponentCV  # noqa: E402
-from orl_cli.online import AgentConfig, make_agent, run_agent  # noqa: E402
-from orl_cli.planning import plan, sparse_model  # noqa: E402
-from orl_cli.threads import one_thread  # noqa: E402
-from orl_cli.worlds import load_world  # noqa: E402
+from orl_cli.online.agent import AgentConfig, make_agent, run_agent  # noqa: E402
+from orl_cli.planning.solve import plan, sparse_model  # noqa: E402
+from orl_cli.utils.threads import one_thread  # noqa: E402
+from orl_cli.world.files import load_world  # noqa: E402
 
 TARGETS = {"refit_replan_ms": 100.0, "run_5000_s": 10.0}
 RESULTS = HERE / "online_results.json"

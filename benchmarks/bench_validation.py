@@ -12,10 +12,11 @@ import timeit
 
 import numpy as np
 
-from orl_cli.datasets import sample_dataset
+from orl_cli.datasets.dataset import sample_dataset
 from orl_cli.estimators import SingleTask
 from orl_cli.estimators.validation import check_X, check_y
-from orl_cli.worlds import N_ACTIONS, N_OUTCOMES, load_world
+from orl_cli.world.files import load_world
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 
 def reference(X, y):

@@ -38,10 +38,10 @@ sys.path.insert(0, str(HERE))
 
 from results_file import save_entry  # noqa: E402
 
-from orl_cli.datasets import sample_dataset  # noqa: E402
+from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
 from orl_cli.estimators import ComponentCV, ComponentModel  # noqa: E402
 from orl_cli.estimators import components as C  # noqa: E402
-from orl_cli.worlds import load_world  # noqa: E402
+from orl_cli.world.files import load_world  # noqa: E402
 
 
 class Work:

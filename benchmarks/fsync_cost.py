@@ -25,9 +25,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from orl_cli.experiments import load_spec  # noqa: E402
-from orl_cli.store import ResultStore  # noqa: E402
-from orl_cli.sweep import run_sweep, run_task  # noqa: E402
+from orl_cli.experiments.specs import load_spec  # noqa: E402
+from orl_cli.experiments.sweep import run_sweep, run_task  # noqa: E402
+from orl_cli.store.results import ResultStore  # noqa: E402
 
 REAL_FSYNC = os.fsync
 

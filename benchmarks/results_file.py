@@ -15,7 +15,7 @@ RESULTS = HERE / "results.json"
 PAPER_SPECS = ("paper-2d", "paper-10d", "fig3a", "fig3b")  # what make reproduce runs
 sys.path.insert(0, str(ROOT))
 
-from orl_cli.datasets import write_text_atomic  # noqa: E402
+from orl_cli.utils.atomic import write_text_atomic  # noqa: E402
 
 
 def save_entry(key: str, entry: dict) -> None:

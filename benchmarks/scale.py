@@ -40,8 +40,11 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-from orl_cli.datasets import sample_dataset, save_dataset, write_text_atomic  # noqa: E402
-from orl_cli.worlds import World, load_world, random_layout  # noqa: E402
+from orl_cli.datasets.dataset import sample_dataset, save_dataset  # noqa: E402
+from orl_cli.utils.atomic import write_text_atomic  # noqa: E402
+from orl_cli.world.files import load_world
+from orl_cli.world.layouts import random_layout  # noqa: E402
+from orl_cli.world.worlds import World
 
 RESULTS = HERE / "results.json"
 N_OF_SIZE = {15: 200, 100: 50_000, 200: 200_000}
@@ -79,7 +82,7 @@ def quantecon_ddp(model):
 
 
 def bench_planning(size: int, repeats: int) -> dict:
-    from orl_cli.planning import SparseModel, policy_iteration, sparse_model, value_iteration
+    from orl_cli.planning.solve import SparseModel, policy_iteration, sparse_model, value_iteration
 
     w = world_of(size)
     model = sparse_model(w, w.true_outcome_probs)
@@ -268,11 +271,15 @@ def bench_startup(tmp: Path, repeats: int) -> dict:
     probes = {
         "orl fit": (
             ["fit", str(d), "-m", "Comp(CV)", "--out", str(tmp / "m.parquet")],
-            "orl_cli.datasets",
+            "orl_cli.datasets.dataset",
             "load_dataset",
         ),
-        "orl eval": (["eval", str(d)], "orl_cli.datasets", "load_dataset"),
-        "orl data": (["data", "--out", str(tmp / "new")], "orl_cli.datasets", "sample_dataset"),
+        "orl eval": (["eval", str(d)], "orl_cli.datasets.dataset", "load_dataset"),
+        "orl data": (
+            ["data", "--out", str(tmp / "new")],
+            "orl_cli.datasets.dataset",
+            "sample_dataset",
+        ),
     }
     cmds = {"orl --help": [ORL, "--help"]}
     for name, (args, module, func) in probes.items():

@@ -1,3 +1,3 @@
-from .cli import main
+from orl_cli.cli import main
 
 main()

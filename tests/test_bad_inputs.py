@@ -14,15 +14,15 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import SMALL
+from helpers import SMALL
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from orl_cli.cli import app
-from orl_cli.datasets import sample_dataset, save_dataset
-from orl_cli.limits import MEMORY_ENV, SEED_MAX, max_jobs
-from orl_cli.worlds import World
+from orl_cli.cli.app import app
+from orl_cli.datasets.dataset import sample_dataset, save_dataset
+from orl_cli.utils.limits import MEMORY_ENV, SEED_MAX, max_jobs
+from orl_cli.world.worlds import World
 
 runner = CliRunner()
 SEED_RULE = f"a seed must be a whole number from 0 to {SEED_MAX}"
@@ -285,7 +285,7 @@ def test_class3_long_steps_on_big_worlds_show_a_spinner():
     from rich.console import Console
     from rich.progress import Progress
 
-    from orl_cli.cli_io import busy
+    from orl_cli.cli.io import busy
 
     big, small = World(_rows(150)), World(SMALL)
     tty, file = Console(force_terminal=True, stderr=True), Console(force_terminal=False)
@@ -348,7 +348,7 @@ def test_class4_sigma_outside_the_computable_range_is_refused(sigma):
 def test_class4_a_nan_result_is_an_error_never_stored(tmp_path, monkeypatch):
     """A NaN shows only once a task ran (the store is open by then): the sweep stops with the
     one-line error naming task and method, and no task file holds it."""
-    from orl_cli import sweep
+    from orl_cli.experiments import sweep
 
     monkeypatch.setattr(sweep, "kl_divergence", lambda p, q: float("nan"))
     res = runner.invoke(app, ["run", str(_spec(tmp_path)), "--results", str(tmp_path / "s")])

@@ -13,19 +13,19 @@ import textwrap
 import numpy as np
 import pytest
 
-from orl_cli.datasets import sample_dataset, save_dataset
+from orl_cli.datasets.dataset import sample_dataset, save_dataset
 from orl_cli.errors import OrlError
 from orl_cli.estimators import ComponentModel, Similarity, SimilarityCV
 from orl_cli.estimators.crossval import fold_indices
 from orl_cli.estimators.params import Params
-from orl_cli.worlds import load_world
+from orl_cli.world.files import load_world
 
 # what each command may not have loaded when its work begins: the call that reads or draws
 # its data (and, for fit, also when the fit begins)
 COMMANDS = {
     "fit": (
         ["fit", "{ds}", "--method", "Comp(CV)", "--out", "{tmp}/m.parquet"],
-        "orl_cli.datasets",
+        "orl_cli.datasets.dataset",
         "load_dataset",
         ("sklearn", "scipy", "pandas", "matplotlib"),
     ),
@@ -37,19 +37,19 @@ COMMANDS = {
     ),
     "eval": (
         ["eval", "{ds}"],
-        "orl_cli.datasets",
+        "orl_cli.datasets.dataset",
         "load_dataset",
         ("sklearn", "scipy.special", "scipy.stats", "pandas", "matplotlib"),
     ),
     "eval, at the metrics": (
         ["eval", "{ds}"],
-        "orl_cli.metrics",
+        "orl_cli.planning.metrics",
         "evaluate_model",
         ("sklearn", "scipy.stats", "pandas", "matplotlib"),
     ),
     "data": (
         ["data", "--n", "50", "--out", "{tmp}/new"],
-        "orl_cli.datasets",
+        "orl_cli.datasets.dataset",
         "sample_dataset",
         ("sklearn", "scipy", "pandas", "matplotlib"),
     ),

@@ -13,8 +13,9 @@ import orl_cli.estimators.crossval as CV
 from orl_cli.estimators import fit_dataset, parse_method
 from orl_cli.estimators.base import N_CELLS, single_task_rows
 from orl_cli.estimators.components import EMInit, em_fit, em_options
-from orl_cli.experiments import load_spec, method_seed
-from orl_cli.threads import one_thread
+from orl_cli.experiments.offline import method_seed
+from orl_cli.experiments.specs import load_spec
+from orl_cli.utils.threads import one_thread
 
 orig_tables = CV.ComponentCV._tables
 

@@ -12,9 +12,10 @@ import pandas as pd
 from joblib import Parallel, delayed
 
 from orl_cli.estimators import fit_dataset, parse_method
-from orl_cli.experiments import load_spec, method_seed
-from orl_cli.metrics import kl_divergence
-from orl_cli.threads import one_thread
+from orl_cli.experiments.offline import method_seed
+from orl_cli.experiments.specs import load_spec
+from orl_cli.planning.metrics import kl_divergence
+from orl_cli.utils.threads import one_thread
 
 
 def job(name, n, r, tols):

@@ -11,7 +11,8 @@ import numpy as np
 from orl_cli.estimators.base import task_counts
 from orl_cli.estimators.components import em_fit
 from orl_cli.estimators.crossval import fold_indices
-from orl_cli.experiments import load_spec, method_seed
+from orl_cli.experiments.offline import method_seed
+from orl_cli.experiments.specs import load_spec
 
 name = sys.argv[1]
 n = int(sys.argv[2])

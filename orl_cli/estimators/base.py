@@ -13,9 +13,10 @@ import copy
 
 import numpy as np
 
-from ..errors import OrlError
-from ..threads import single_threaded
-from ..worlds import N_ACTIONS, N_OUTCOMES
+from orl_cli.errors import OrlError
+from orl_cli.utils.threads import single_threaded
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
+
 from .params import Params
 from .validation import ArraySummary, check_fitted, check_X, check_y, require_y
 
@@ -148,7 +149,7 @@ class TransitionEstimator(Params):
         region's own counts plus what it borrows from the others (by similarity, pooling or
         the component mixture). Their totals are the effective sample sizes of an optimistic
         explorer, and they are the Dirichlet posterior of posterior sampling
-        (``orl_cli/online.py``)."""
+        (``orl_cli/online/agent.py``)."""
         raise NotImplementedError
 
     def chosen_params(self) -> dict:

@@ -14,11 +14,12 @@ import warnings
 
 import numpy as np
 
-from ..caught import recorded_warnings
-from ..errors import OrlError
-from ..limits import check_fit
-from ..worlds import N_ACTIONS, N_OUTCOMES
+from orl_cli.errors import OrlError
+from orl_cli.utils.caught import recorded_warnings
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
+
 from .components import ComponentModel
+from .memory import check_fit
 from .methods import Method, parse_method
 
 
@@ -109,3 +110,21 @@ class MethodFits:
         share = (time.perf_counter() - t0) / len(group)
         for label, est, caught in fitted:
             self._made[label] = (est, share, caught)
+
+
+def fit_dataset(dataset, method: str | Method, seed=None):
+    """Fit a method on a dataset; returns ((n_learnable, 4, 9) probabilities, estimator).
+    Several methods on one dataset: ``MethodFits`` (it fits a reg path in one EM loop)."""
+    probs, est, _ = MethodFits(dataset, [method], seed=seed).fit(method)
+    return probs, est
+
+
+def fit_summary(est) -> dict:
+    """JSON-ready EM status of a fitted estimator: ``converged``, ``n_iter`` and
+    ``lower_bound`` (the penalised log-likelihood EM climbs); None for the closed-form ones."""
+    keys = {"converged": ("converged_", bool), "n_iter": ("n_iter_", int)}
+    keys["lower_bound"] = ("lower_bound_", float)
+    return {
+        k: (None if getattr(est, attr, None) is None else cast(getattr(est, attr)))
+        for k, (attr, cast) in keys.items()
+    }

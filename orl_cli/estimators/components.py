@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OrlError
-from ..threads import one_thread
-from ..worlds import N_ACTIONS, N_OUTCOMES
+from orl_cli.errors import OrlError
+from orl_cli.utils.threads import one_thread
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
+
 from .base import (
     N_CELLS,
     SMOOTHING,

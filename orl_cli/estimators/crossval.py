@@ -18,8 +18,9 @@ import numbers
 
 import numpy as np
 
-from ..errors import OrlError
-from ..threads import single_threaded
+from orl_cli.errors import OrlError
+from orl_cli.utils.threads import single_threaded
+
 from .base import (
     N_ACTIONS,
     N_CELLS,

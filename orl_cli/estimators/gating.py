@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ..errors import OrlError
+from orl_cli.errors import OrlError
 
 
 def mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -17,9 +17,10 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from ..errors import OrlError
-from ..labels import VALID_FORMS
-from ..limits import check_seed
+from orl_cli.errors import OrlError
+from orl_cli.labels import VALID_FORMS
+from orl_cli.utils.limits import check_seed
+
 from .components import ComponentModel
 from .crossval import M_GRID, N_FOLDS, REG_GRID, SIGMA_GRID, ComponentCV, SimilarityCV
 from .gating import check_gating

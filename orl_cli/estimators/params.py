@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import inspect
 
-from ..errors import OrlError
+from orl_cli.errors import OrlError
 
 
 class Params:

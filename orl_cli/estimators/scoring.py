@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.metrics import log_loss, make_scorer
 
-from ..worlds import N_OUTCOMES
+from orl_cli.world.terrains import N_OUTCOMES
 
 neg_log_loss = make_scorer(
     log_loss,

@@ -18,8 +18,8 @@ import warnings
 
 import numpy as np
 
-from ..errors import OrlError
-from ..worlds import N_ACTIONS, N_OUTCOMES
+from orl_cli.errors import OrlError
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 X_COLUMNS = ("task", "action")
 

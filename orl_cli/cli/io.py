@@ -1,0 +1,103 @@
+"""The CLI's side of the terminal: what a user's input and output channels need besides the
+commands (issue 10): path options checked before a command runs, a console that takes a
+closed pipe calmly, a spinner for long steps on big worlds, and the end of the process.
+
+Data read from files is printed as plain text everywhere (``plaintext.printable``); these
+helpers keep the commands in ``app.py`` free of such plumbing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+from pathlib import Path
+
+from rich.console import Console
+
+from orl_cli.errors import OrlError
+from orl_cli.utils.plaintext import is_utf8, printable
+
+BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
+
+
+class PipeSafeConsole(Console):
+    """rich's Console, but a reader that closes the pipe early is not a failure: rich's
+    default exits 1 (``orl run --list | head -1``), this exits 0."""
+
+    def on_broken_pipe(self) -> None:
+        self.quiet = True
+        quiet_stdout()
+
+
+def check_paths(kwargs: dict) -> None:
+    """Refuse a path option whose name is not valid UTF-8 (e.g. a byte 0xff in --out)."""
+    for name, value in kwargs.items():
+        for path in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(path, Path) and not is_utf8(str(path)):
+                option = "--" + name.removesuffix("_file").removesuffix("_dir").replace("_", "-")
+                raise OrlError(
+                    f"{option} {printable(path)}: the path is not valid UTF-8; rename it or "
+                    "choose another"
+                )
+
+
+def path_option(text: str, option: str) -> Path:
+    """A path given as a string option, with the checks ``check_paths`` gives Path options."""
+    check_paths({option.lstrip("-"): Path(text)})
+    return Path(text)
+
+
+def busy(console: Console, world, what: str):
+    """A spinner with the elapsed time on ``console`` while a long step runs on a big world
+    (on a terminal only; nothing otherwise)."""
+    if world.n_states < BUSY_STATES or not console.is_terminal:
+        return contextlib.nullcontext()
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    progress = Progress(
+        SpinnerColumn(),
+        TextColumn("{task.description}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+    progress.add_task(f"{what} ({world.n_states:,} states)", total=None)
+    return progress
+
+
+def run_console_script(app) -> None:
+    """Run the Typer app as the ``orl`` script: a reader that closes the pipe early ends the
+    command quietly with status 0, and a SIGTERM outside a sweep (which stops as on Ctrl-C)
+    ends the process at once with 143: the baseline handler is set before the command runs,
+    so no moment is left in which the default handler kills the process with -15."""
+    exit_on_sigterm()
+    try:
+        app()
+    except BrokenPipeError:
+        quiet_stdout()
+    except SystemExit as exc:
+        exit_on_sigterm()
+        if exc.code not in (None, 0):
+            raise
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            quiet_stdout()
+        raise
+
+
+def exit_on_sigterm() -> None:
+    """The command is over (results stored): a SIGTERM now ends the process at once, 143,
+    rather than killing it in the middle of the interpreter's clean-up."""
+    signal.signal(signal.SIGTERM, lambda signum, frame: os._exit(128 + signum))
+
+
+def quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's own flush at exit cannot fail again,
+    and exit 0."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    sys.exit(0)

@@ -1,0 +1,96 @@
+"""Learning and regret curves of online experiments (``orl figures`` draws them when a store
+holds online rows).
+
+- ``<experiment>_learning.EXT``: the exact value from S of the greedy policy against the
+  interaction steps (log axis), mean over runs with a ± 1 standard-error band, one line per
+  method, one panel per strategy, the optimum dashed;
+- ``<experiment>_regret.EXT``: the cumulative regret, drawn the same way.
+
+With several observation dimensions the names get ``_d<dim>``; with several run ids ``main``
+(or else the first) is drawn, with a note.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from orl_cli.report.ordering import order_methods
+
+from .common import N_COLOURS, plt, save
+
+CURVES = {
+    "value": ("value from S of the greedy policy (exact, on the true model)", "learning"),
+    "regret": ("cumulative regret: sum of (optimal value - value) over steps", "regret"),
+}
+
+
+def curve_stats(df: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Mean, standard error and count over runs of ``column`` per (strategy, method, step)."""
+    g = df.groupby(["strategy", "method", "step"])[column].agg(["mean", "std", "count"])
+    g["se"] = (g["std"] / np.sqrt(g["count"])).fillna(0.0)
+    return g.reset_index()
+
+
+def curve_figure(df: pd.DataFrame, column: str, title: str, order=None):
+    """One panel per strategy, one line (mean, ± 1 s.e. band) per method, against steps."""
+    stats = curve_stats(df[df["step"] > 0], column)  # a log axis: from the first checkpoint
+    strategies = list(dict.fromkeys([*(order or {}).get("strategies", []), *df["strategy"]]))
+    strategies = [s for s in strategies if s in set(stats["strategy"])]
+    methods = [m for m in (order or {}).get("methods", []) if m in set(df["method"])]
+    methods += [m for m in order_methods(df["method"].unique()) if m not in methods]
+    fig, axes = plt.subplots(
+        1, len(strategies), figsize=(5.2 * len(strategies), 4.2), sharey=True, squeeze=False
+    )
+    runs = int(df.groupby(["strategy", "method"])["run"].nunique().min())
+    for ax, strategy in zip(axes[0], strategies, strict=True):
+        for i, method in enumerate(methods):
+            g = stats[(stats["strategy"] == strategy) & (stats["method"] == method)]
+            if g.empty:
+                continue
+            colour = N_COLOURS[i % len(N_COLOURS)]
+            x, m, se = g["step"].to_numpy(), g["mean"].to_numpy(), g["se"].to_numpy()
+            # the model changes only at refits: a step function, as the agent saw it
+            ax.plot(x, m, color=colour, label=method, linewidth=1.6, drawstyle="steps-post")
+            ax.fill_between(x, m - se, m + se, color=colour, alpha=0.2, lw=0, step="post")
+        if column == "value":
+            opt = float(df["optimal_value"].iloc[0])
+            ax.axhline(opt, color="black", linestyle="--", linewidth=1, label=f"optimal {opt:.3f}")
+        ax.set_xscale("log")
+        ax.set_title(strategy, fontsize=10)
+        ax.set_xlabel("interaction steps (log scale)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel(CURVES[column][0], fontsize=8)
+    axes[0][-1].legend(fontsize=8, loc="best")
+    fig.suptitle(f"{title}\nmean ± 1 standard error over {runs} runs", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def online_figures(store, out: Path, fmt: str, notes: list[str]) -> list[Path]:
+    """Write the learning and regret figures of every online experiment in ``store``."""
+    from orl_cli.store.taskfiles import ONLINE_FILES
+
+    df = store.read(kind=ONLINE_FILES, empty_ok=True)
+    written = []
+    specs = store.manifest()["experiments"] if not df.empty else {}
+    for exp, d in df.groupby("experiment", sort=True):
+        ids = sorted(d["run_id"].unique(), key=lambda r: (r != "main", r))
+        if len(ids) > 1:
+            notes.append(f"{exp}: the store holds run ids {', '.join(ids)}; plotted {ids[0]}")
+        d = d[d["run_id"] == ids[0]]
+        order = specs.get(f"{exp}/{ids[0]}", {}).get("spec", {})
+        dims = sorted(d["obs_dim"].unique())
+        for dim in dims:
+            rows = d[d["obs_dim"] == dim]
+            stem = exp if len(dims) == 1 else f"{exp}_d{dim}"
+            for column, (_, name) in CURVES.items():
+                title = f"{exp}: {name} curves, {dim}-D observations"
+                fig = curve_figure(rows, column, title, order)
+                written.append(save(fig, out / f"{stem}_{name}.{fmt}"))
+    return written
+
+
+__all__ = ["curve_figure", "curve_stats", "online_figures"]

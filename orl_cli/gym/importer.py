@@ -1,0 +1,189 @@
+"""Gymnasium grid environments as orl terrain worlds, and data collected from them.
+
+``world_from_gym("FrozenLake-v1", map_name="8x8")`` builds the terrain world whose true model
+is the environment's own ``env.unwrapped.P``: every learnable state, action, next state,
+probability, reward and end flag (tests/test_gym_import.py checks all of them, and that orl's
+optimal value is value iteration on ``P``). Supported: FrozenLake (any map, slippery or not,
+``success_rate``, ``reward_schedule``) and CliffWalking (slippery or not). Gymnasium is the
+optional extra ``orl[gym]``.
+
+Actions: orl's are (up, down, left, right); the world's ``source`` records the Gymnasium action
+of each (``actions``), so that data from the environment is translated exactly.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from orl_cli.errors import OrlError
+from orl_cli.world.terrains import Terrain
+from orl_cli.world.worlds import World
+
+SUPPORTED = ("FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalking-v0")
+FROZEN_ACTIONS = (3, 1, 0, 2)  # gym: LEFT 0, DOWN 1, RIGHT 2, UP 3
+CLIFF_ACTIONS = (0, 2, 3, 1)  # gym: UP 0, RIGHT 1, DOWN 2, LEFT 3
+CLASSES = ("frozen", "cliff")
+
+
+def _gymnasium():
+    try:
+        import gymnasium
+    except ImportError:
+        raise OrlError("the Gymnasium adapters need gymnasium: pip install 'orl[gym]'") from None
+    return gymnasium
+
+
+def make_env(env_id: str, **kwargs):
+    """The unwrapped environment (no time limit or checker), or a one-line OrlError."""
+    gym = _gymnasium()
+    family = _family(env_id)
+    try:
+        env = gym.make(env_id, **kwargs)
+    except (gym.error.Error, TypeError, ValueError, KeyError) as exc:
+        raise OrlError(f"cannot make {env_id} with {kwargs}: {exc}") from None
+    return env.unwrapped, family
+
+
+def _family(env_id: str) -> str:
+    if env_id not in SUPPORTED:
+        raise OrlError(
+            f"{env_id!r} is not a grid environment orl can import: use one of "
+            f"{', '.join(SUPPORTED)}"
+        )
+    return "frozen" if env_id.startswith("FrozenLake") else "cliff"
+
+
+def _kwargs(env) -> dict:
+    """The keyword arguments that decide the environment's dynamics (kept in the world)."""
+    spec_kwargs = dict(getattr(env.spec, "kwargs", {}) or {})
+    spec_kwargs.pop("render_mode", None)
+    return json.loads(json.dumps(spec_kwargs, default=list))
+
+
+def world_from_gym(env_id: str, gamma: float = 0.99, **kwargs) -> World:
+    """The orl terrain world of a Gymnasium grid environment (see the module docstring)."""
+    env, family = make_env(env_id, **kwargs)
+    if family == "frozen":
+        layout, terrains, actions = _frozen_lake(env)
+    else:
+        layout, terrains, actions = _cliff_walking(env)
+    source = {"gym": env_id, "kwargs": _kwargs(env), "actions": list(actions)}
+    name = env_id.split("-")[0].lower()
+    if family == "frozen":
+        name += f"-{env.nrow}x{env.ncol}"
+    return World(
+        tuple(layout),
+        gamma=gamma,
+        terrains=terrains,
+        source=json.dumps(source, sort_keys=True),
+        name=name,
+    )
+
+
+def _side_moves(slippery: bool, success: float, fail: float) -> dict:
+    """Moves relative to the action: Gymnasium's slips go to the two perpendicular sides."""
+    return {"forward": success, "left": fail, "right": fail} if slippery else {"forward": 1.0}
+
+
+def _moves_table(rel: dict):
+    from orl_cli.world.terrains import parse_moves
+
+    return parse_moves({"moves": rel}, "gym")
+
+
+def _frozen_lake(env):
+    desc = [bytes(row).decode() for row in env.desc]
+    spec = _kwargs(env)
+    slippery = bool(spec.get("is_slippery", True))
+    success = float(spec.get("success_rate", 1.0 / 3.0))
+    fail = (1.0 - success) / 2.0
+    goal_r, hole_r, frozen_r = (float(x) for x in spec.get("reward_schedule", (1, 0, 0)))
+    moves = _moves_table(_side_moves(slippery, success, fail))
+    terrains = (
+        Terrain("frozen", "F", reward=frozen_r, moves=moves, colour="#dff1fb"),
+        Terrain("start", "S", reward=frozen_r, moves=moves, start=True, colour="#8fd18f"),
+        Terrain("hole", "H", terminal=True, reward=hole_r, colour="#27408b"),
+        Terrain("goal", "G", terminal=True, reward=goal_r, colour="#f3d36b"),
+    )
+    return desc, terrains, FROZEN_ACTIONS
+
+
+def _cliff_walking(env):
+    height, width = env.shape
+    cliff = np.asarray(env._cliff)
+    rows = []
+    for r in range(height):
+        row = "".join("C" if cliff[r, c] else "." for c in range(width))
+        rows.append(row)
+    start = np.unravel_index(env.start_state_index, env.shape)
+    goal = (height - 1, width - 1)  # Gymnasium's terminal_state
+    for (r, c), ch in ((start, "S"), (goal, "G")):
+        rows[r] = rows[r][:c] + ch + rows[r][c + 1 :]
+    slippery = bool(getattr(env, "is_slippery", False))
+    moves = _moves_table(_side_moves(slippery, 1 / 3, 1 / 3))
+    terrains = (
+        Terrain("floor", ".", reward=-1.0, moves=moves, colour="#eeeeee"),
+        Terrain("start", "S", reward=-1.0, moves=moves, start=True, colour="#8fd18f"),
+        Terrain("cliff", "C", reward=-100.0, teleport="S", colour="#8b2323"),
+        Terrain("goal", "G", terminal=True, reward=-1.0, colour="#f3d36b"),
+    )
+    return rows, terrains, CLIFF_ACTIONS
+
+
+def gym_source(world: World) -> dict:
+    """The Gymnasium provenance of an imported world, or a one-line OrlError."""
+    src = json.loads(world.source) if world.source else {}
+    if "gym" not in src:
+        raise OrlError("this world was not imported from Gymnasium ('orl gym import')")
+    return src
+
+
+def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
+    """n transitions from the imported world's own environment, uniform over learnable pairs
+    (the paper's collection): the environment is put in the pair's state and stepped.
+
+    Returns (states, actions, next_states, rewards) in orl's state and action ids.
+    """
+    src = gym_source(world)
+    env, _ = make_env(src["gym"], **src["kwargs"])
+    gym_action = np.asarray(src["actions"])
+    rng = np.random.default_rng(seed)
+    env.reset(seed=int(rng.integers(2**31)))
+    if not hasattr(env, "s"):
+        raise OrlError(f"{src['gym']} does not expose its state (env.unwrapped.s)")
+    pair = rng.integers(0, world.n_learnable * 4, size=n)
+    li, a = np.divmod(pair, 4)
+    states = world.learnable_states[li]
+    nxt, rew = np.empty(n, dtype=np.int64), np.empty(n)
+    for i in range(n):
+        env.s = int(states[i])
+        s2, r, *_ = env.step(int(gym_action[a[i]]))
+        nxt[i], rew[i] = s2, r
+    return states, a, nxt, rew
+
+
+def gym_dataset(
+    env_id: str,
+    n: int,
+    seed: int,
+    obs_dim: int = 2,
+    obs_kind: str = "gaussian",
+    gamma: float = 0.99,
+    regions=None,
+    **kwargs,
+):
+    """A dataset collected from a Gymnasium environment: its imported world, n transitions
+    with their rewards from the environment itself, and the regions' observations (seeded:
+    observations and transitions from independent streams, as ``sample_dataset``, which
+    ``regions`` takes as well)."""
+    from orl_cli.datasets.dataset import Dataset, draw_observations, region_map
+
+    world = world_from_gym(env_id, gamma=gamma, **kwargs)
+    ss = np.random.SeedSequence(seed)
+    obs_seed, trans_seed = ss.spawn(2)
+    regions = region_map(world, regions, ss)
+    obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
+    s, a, s2, r = collect(world, n, trans_seed)
+    return Dataset(world, s, a, s2, obs, regions, r)

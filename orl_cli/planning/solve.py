@@ -1,0 +1,276 @@
+"""Planning on a (true or estimated) model: value iteration, policy iteration, exact evaluation.
+
+The model of a world is kept sparse: ``P`` has one row per learnable pair (state-major,
+``l * 4 + a``) and one column per learnable state; probability mass that enters a terminal cell
+leaves the chain (the episode ends there), and its reward is folded into the expected reward
+``r[l * 4 + a] = sum_s' P(s'|s,a) R(s')``. Terminal values are 0.
+
+Speed (``benchmarks/scale.py``): a Bellman sweep works on the rows of ``P`` reordered
+action-major, so that the maximum over actions is three element-wise maxima of contiguous
+vectors (not a reduction over an axis of length 4); each row's product, hence every value, is
+the same as with the state-major rows. Policy iteration starts from the greedy policy of a few
+Bellman sweeps on small worlds (the paper's 15x15) and of value iteration to ``START_TOL`` on
+larger ones, where a fixed number of sweeps leaves the far side of the grid unplanned and costs
+about one exact solve per cell of distance (145 solves, 7 s on a 200x200 world; 1-3 from the
+value-iteration start). On large worlds the exact solve eliminates the cells in nested
+dissection order (``dissection.py``); small worlds keep SuperLU's own, value for value.
+
+Ties: actions whose Q is within ``TIE_TOL`` of a state's best are tied. ``ties="first"`` (the
+default, and the rule of every stored result) takes the lowest action index ("up");
+``ties="random"`` takes one of them uniformly at random, deterministically given a seed. Unseen
+pairs of a sparse dataset all have the same estimate, hence exactly tied Q, so the rule decides
+much of such a policy (the Single task row of Table 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from orl_cli.errors import OrlError
+from orl_cli.world.terrains import N_ACTIONS
+from orl_cli.world.worlds import World
+
+from .dissection import nested_dissection
+
+if TYPE_CHECKING:  # SciPy is imported where a plan is built (~0.2 s a command needs only then)
+    import scipy.sparse as sp
+
+TIE_TOL = 1e-9
+WARM_SWEEPS = 50  # the start of policy iteration on small worlds
+SMALL_WORLD_STATES = 1000  # up to this many learnable states a world is small (15x15: 168)
+START_TOL = 1e-3  # value iteration's sup-norm change at the start of PI on larger worlds
+TIE_RULES = ("first", "random")
+
+
+@dataclass(frozen=True)
+class SparseModel:
+    """Sub-stochastic transition matrix among learnable states and expected rewards."""
+
+    P: sp.csr_matrix  # (n_learnable * 4, n_learnable)
+    r: np.ndarray  # (n_learnable * 4,)
+    gamma: float
+    start: int  # index of S among learnable states
+    order: np.ndarray | None = None  # elimination order of exact evaluation (large worlds)
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[1]
+
+    @cached_property
+    def by_action(self) -> tuple[sp.csr_matrix, np.ndarray]:
+        """``P`` and ``r`` with their rows action-major (``a * n_states + l``)."""
+        order = np.arange(self.P.shape[0]).reshape(-1, N_ACTIONS).T.ravel()
+        return self.P[order], self.r[order]
+
+
+def sparse_model(
+    world: World, outcome_probs: np.ndarray, rewards: np.ndarray | None = None
+) -> SparseModel:
+    """Build the sparse model from (n_learnable, 4, 9) displacement probabilities and the
+    rewards of the outcomes (default: the world's, known rewards; else an estimate of the
+    same shape, orl_cli/rewards.py)."""
+    n = world.n_learnable
+    probs = np.asarray(outcome_probs, dtype=float).reshape(n * N_ACTIONS, -1)
+    nxt = np.repeat(world.outcome_next_state, N_ACTIONS, axis=0)  # (n*4, 9)
+    rew = world.outcome_rewards if rewards is None else np.asarray(rewards, dtype=float)
+    r = (probs * rew.reshape(n * N_ACTIONS, -1)).sum(axis=1)
+    col = np.where(
+        np.repeat(world.outcome_terminal, N_ACTIONS, axis=0), -1, world.learnable_index[nxt]
+    )
+    keep = (col >= 0) & (probs > 0)
+    rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
+    import scipy.sparse as sp
+
+    P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))
+    order = elimination_order(world) if n > SMALL_WORLD_STATES else None
+    return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]), order)
+
+
+_ORDERS: dict[str, np.ndarray] = {}
+
+
+def elimination_order(world: World) -> np.ndarray:
+    """Nested dissection of the world's learnable cells (``dissection.py``), kept per world."""
+    key = world.fingerprint
+    if key not in _ORDERS:
+        if len(_ORDERS) >= 8:
+            _ORDERS.clear()
+        _ORDERS[key] = nested_dissection(*np.divmod(world.learnable_states, world.width))
+    return _ORDERS[key]
+
+
+def q_values(model: SparseModel, V: np.ndarray) -> np.ndarray:
+    """(n_states, 4) action values of V."""
+    return (model.r + model.gamma * (model.P @ V)).reshape(-1, N_ACTIONS)
+
+
+def check_ties(ties: str) -> str:
+    """``ties`` if it is a tie rule, else a one-line OrlError naming the valid ones."""
+    if ties not in TIE_RULES:
+        raise OrlError(
+            f"unknown tie rule {ties!r}: use first (the lowest action index) or random "
+            "(uniform among the tied actions, seeded)"
+        )
+    return ties
+
+
+def tie_priority(
+    n_states: int, ties: str = "first", rng: np.random.Generator | int | None = None
+) -> np.ndarray | None:
+    """The ranks that break near-ties of one plan: None for ``first`` (the lowest index wins);
+    for ``random`` a uniform number per (state, action), drawn once from ``rng``.
+
+    Among any set of tied actions the one of highest rank is then uniform, and every greedy
+    step of the plan (value iteration's, each of policy iteration's) breaks a state's ties
+    the same way, so the two planners still agree and the draw does not depend on how many
+    steps a plan takes.
+    """
+    if check_ties(ties) == "first":
+        return None
+    if rng is None:
+        raise OrlError("ties='random' needs a seed or a numpy Generator (rng=...)")
+    return np.random.default_rng(rng).random((n_states, N_ACTIONS))
+
+
+def greedy_policy(Q: np.ndarray, priority: np.ndarray | None = None) -> np.ndarray:
+    """Greedy action per state; near-ties (within TIE_TOL) go to the lowest action index, or
+    with ``priority`` (``tie_priority``) to the tied action of highest priority."""
+    best = Q >= Q.max(axis=1, keepdims=True) - TIE_TOL
+    if priority is None:
+        return np.argmax(best, axis=1)
+    return np.argmax(np.where(best, priority, -1.0), axis=1)
+
+
+def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
+    """Exact value of a deterministic policy: solve (I - gamma P_pi) V = r_pi (by SuperLU's
+    own ordering, or by LU in ``model.order``)."""
+    n = model.n_states
+    rows = np.arange(n) * N_ACTIONS + np.asarray(policy)
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
+    if model.order is None:
+        return np.asarray(spsolve(A, model.r[rows]))
+    return _solve_in_order(A, model.r[rows], model.order)
+
+
+def _solve_in_order(A: sp.csc_matrix, b: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Solve A x = b by LU with the unknowns eliminated in ``order`` and no pivoting: A = I -
+    gamma P_pi is strictly diagonally dominant by rows (by 1 - gamma at least, gamma < 1),
+    so elimination needs no pivots and stays stable, and a pivot would undo the order."""
+    from scipy.sparse.linalg import splu
+
+    lu = splu(
+        A[order][:, order].tocsc(),
+        permc_spec="NATURAL",
+        diag_pivot_thresh=0.0,
+        options={"SymmetricMode": True},
+    )
+    x = np.empty(len(b))
+    x[order] = lu.solve(b[order])
+    return x
+
+
+def bellman_sweeps(model: SparseModel, V: np.ndarray, tol: float, max_sweeps: int):
+    """Apply the Bellman optimality operator to V until the sup-norm change is below ``tol``
+    (``tol <= 0``: exactly ``max_sweeps`` times); returns (V, number of sweeps).
+
+    Each sweep is ``q_values(model, V).max(axis=1)``, value for value.
+    """
+    P, r = model.by_action
+    V, new, diff = np.array(V, dtype=float), np.empty(model.n_states), np.empty(model.n_states)
+    sweeps = 0
+    while sweeps < max_sweeps:
+        q = P @ V
+        q *= model.gamma
+        q += r
+        q = q.reshape(N_ACTIONS, model.n_states)
+        np.maximum(q[0], q[1], out=new)
+        for a in range(2, N_ACTIONS):
+            np.maximum(new, q[a], out=new)
+        np.subtract(new, V, out=diff)
+        V, new = new, V
+        sweeps += 1
+        if max(diff.max(), -diff.min()) < tol:  # the sup norm, without an |.| pass
+            break
+    return V, sweeps
+
+
+def value_iteration(
+    model: SparseModel,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+):
+    """Bellman optimality iteration from 0 until the sup-norm change is below ``tol``.
+
+    ``ties``/``rng``: the tie rule of the greedy policy (``tie_priority``). Returns
+    (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
+    """
+    priority = tie_priority(model.n_states, ties, rng)
+    V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, max_iter)
+    return V, greedy_policy(q_values(model, V), priority)
+
+
+def initial_policy(model: SparseModel, priority: np.ndarray | None = None) -> np.ndarray:
+    """The start of policy iteration: the greedy policy of Bellman sweeps from 0 (on a small
+    world WARM_SWEEPS of them, on a larger one value iteration to START_TOL)."""
+    small = model.n_states <= SMALL_WORLD_STATES
+    tol, sweeps = (0.0, WARM_SWEEPS) if small else (START_TOL, 100_000)
+    V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, sweeps)
+    return greedy_policy(q_values(model, V), priority)
+
+
+def policy_iteration(
+    model: SparseModel,
+    max_iter: int = 1000,
+    start: np.ndarray | None = None,
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+):
+    """Howard's policy iteration: exact evaluation then greedy improvement until stable.
+
+    ``start``: the first policy (e.g. the previous plan of a slightly changed model, as an
+    agent replans); by default ``initial_policy``, from which PI needs 1-3 exact evaluations
+    instead of about 10 from the all-"up" policy, and ends at the same policy (the final
+    greedy step below fixes ties whatever the start). ``ties``/``rng``: the tie rule
+    (``tie_priority``). Returns (V, policy) with V the exact value of the returned policy.
+
+    No tie rule makes PI cycle: a state changes its action only when another is better by
+    more than TIE_TOL, and the rule then picks among the actions within TIE_TOL of the best,
+    each strictly better than the current one, so every step is an improvement; a state whose
+    action is tied-best keeps it until the final greedy step applies the rule once.
+    """
+    priority = tie_priority(model.n_states, ties, rng)
+    policy = initial_policy(model, priority) if start is None else np.asarray(start)
+    for _ in range(max_iter):
+        V = evaluate_policy(model, policy)
+        Q = q_values(model, V)
+        # keep the current action unless another is better by more than the tie tolerance
+        current = Q[np.arange(model.n_states), policy]
+        better = Q.max(axis=1) > current + TIE_TOL
+        if not better.any():
+            # the same tie rule as value iteration, so both planners return one policy
+            final = greedy_policy(Q, priority)
+            return (V if np.array_equal(final, policy) else evaluate_policy(model, final)), final
+        policy = np.where(better, greedy_policy(Q, priority), policy)
+    return evaluate_policy(model, policy), policy
+
+
+PLANNERS = {"policy-iteration": policy_iteration, "value-iteration": value_iteration}
+
+
+def plan(
+    model: SparseModel,
+    planner: str = "policy-iteration",
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+) -> np.ndarray:
+    """Optimal (greedy) policy of a model, near-ties broken by ``ties`` (``tie_priority``)."""
+    return PLANNERS[planner](model, ties=ties, rng=rng)[1]

@@ -1,0 +1,196 @@
+"""Tables of online experiments (``kind = "online"``) from a result store.
+
+One table per (experiment, run id, observation dimension); a row per method and strategy; the
+columns are the exact value from S of the greedy policy at chosen step counts (the spec's
+``report_steps``), the steps until that value stays within 5 % and 1 % of the optimum, and the
+cumulative regret at the end of the budget. Cells are mean ± std over runs and bold follows
+the offline tables' rule (``report.mark_column``: the best row of each column and every row not
+significantly different from it, paired t-test over runs by default); every agent of a run
+shares its seed, so rows are paired by run. A run whose value never stays within the band
+counts as the whole budget (censored), and a note lists how many runs of each row are.
+
+The tables are ``report.Table`` objects, rendered by ``report.render`` like the others.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from orl_cli.online.agent import steps_to_within
+
+from .cells import Cell, Table
+from .ordering import order_methods
+from .significance import bootstrap_ci, mark_column
+
+WITHIN_PCT = (5, 1)
+HIGHER = {"value": True, "steps_to": False, "regret": False}
+DECIMALS = {"value": 3, "steps_to": 0, "regret": 1}
+
+
+@dataclass
+class OnlineTable(Table):
+    """A report.Table whose columns are (kind, x): ('value', step), ('steps_to', pct),
+    ('regret', None); its rows are 'method, strategy'."""
+
+    budget: int = 0
+    censored: dict | None = None  # (row, pct) -> runs that never stayed within
+
+    @property
+    def description(self) -> str:
+        return (
+            "Online learning: value from S of the greedy policy after t steps (higher is "
+            "better), steps until it stays within 5 % / 1 % of the optimum and cumulative "
+            f"regret (lower is better) ({self.where})"
+        )
+
+    @property
+    def title(self) -> str:
+        return self.description
+
+    @property
+    def label(self) -> str:
+        return self.label_of("online")
+
+    def column_label(self, col, latex: bool = False) -> str:
+        kind, x = col
+        if kind == "value":
+            return f"value @ {x}"
+        if kind == "steps_to":
+            return f"steps to {x}\\%" if latex else f"steps to {x}%"
+        return f"regret @ {self.budget}"
+
+
+def run_summaries(df: pd.DataFrame, steps: list[int]) -> pd.DataFrame:
+    """One row per agent run: its value at ``steps``, steps to 5 % / 1 %, final regret."""
+    keys = ["experiment", "run_id", "obs_dim", "method", "strategy", "run"]
+    out = []
+    for key, g in df.sort_values(keys + ["step"], kind="stable").groupby(keys, sort=True):
+        g = g.drop_duplicates("step")
+        st, val = g["step"].to_numpy(), g["value"].to_numpy(dtype=float)
+        opt, budget = float(g["optimal_value"].iloc[0]), int(st[-1])
+        row = dict(zip(keys, key, strict=True), budget=budget, optimal=opt)
+        row[("regret", None)] = float(g["regret"].iloc[-1])
+        for s in steps:  # the value in force at step s: the last checkpoint at or before it
+            i = np.searchsorted(st, s, side="right") - 1
+            row[("value", s)] = float(val[i]) if i >= 0 and s <= budget else math.nan
+        for pct in WITHIN_PCT:
+            reached = steps_to_within(st, val, opt, pct / 100)
+            row[("reached", pct)] = reached is not None
+            row[("steps_to", pct)] = float(budget if reached is None else reached)
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _rows(runs: pd.DataFrame, spec: dict) -> list[tuple[str, str]]:
+    """(method, strategy) in the spec's order (else the paper's method order)."""
+    have = set(zip(runs["method"], runs["strategy"], strict=True))
+    methods = list(spec.get("methods") or order_methods(runs["method"].unique()))
+    strategies = list(spec.get("strategies") or sorted(runs["strategy"].unique()))
+    methods += [m for m in order_methods(runs["method"].unique()) if m not in methods]
+    strategies += sorted(set(runs["strategy"]) - set(strategies))
+    return [(m, s) for s in strategies for m in methods if (m, s) in have]
+
+
+def _report_steps(spec: dict, df: pd.DataFrame) -> list[int]:
+    from orl_cli.experiments.online import report_steps
+
+    budget = int(df["step"].max())
+    every = spec.get("checkpoint_every") or int(np.diff(np.unique(df["step"]))[:1].max())
+    return list(report_steps(int(spec.get("steps", budget)), int(every), spec.get("report_steps")))
+
+
+def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> OnlineTable:
+    """The table of one (experiment, run id, obs_dim) group of online rows."""
+    first = df.iloc[0]
+    exp, run_id, obs_dim = str(first["experiment"]), str(first["run_id"]), int(first["obs_dim"])
+    steps = _report_steps(spec, df)
+    runs = run_summaries(df, steps)
+    rows = _rows(runs, spec)
+    labels = [f"{m}, {s}" for m, s in rows]
+    cols = [("value", s) for s in steps] + [("steps_to", p) for p in WITHIN_PCT]
+    cols.append(("regret", None))
+    per_row = {
+        f"{m}, {s}": g.set_index("run").sort_index()
+        for (m, s), g in runs.groupby(["method", "strategy"], sort=True)
+    }
+    cells, censored = {}, {}
+    for col in cols:
+        samples = {r: per_row[r][col].dropna() for r in labels}
+        marks = mark_column(samples, HIGHER[col[0]], test, alpha)
+        for r, x in samples.items():
+            if not len(x):
+                continue
+            c = Cell(float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else math.nan, len(x))
+            c.decimals = DECIMALS[col[0]]
+            c.bold, c.best = r in marks.bold, r == marks.best
+            c.p_value, c.tested = marks.p_values.get(r), r not in marks.untested
+            if bootstrap:
+                c.ci = bootstrap_ci(x, f"{exp}|{run_id}|{obs_dim}|online|{r}|{col}")
+            cells[(r, col)] = c
+            if col[0] == "steps_to":
+                miss = int((~per_row[r][("reached", col[1])]).sum())
+                if miss:
+                    censored[(r, col[1])] = (miss, len(x))
+    opt = float(runs["optimal"].iloc[0])
+    t = OnlineTable(exp, run_id, obs_dim, "online", None, labels, cols, cells)
+    t.optimal = {c: opt for c in cols if c[0] == "value"}
+    t.budget, t.censored = int(runs["budget"].max()), censored
+    t.ties = str(spec.get("ties", "first"))
+    t.notes = _notes(t, test, alpha, runs, spec)
+    return t
+
+
+def _notes(t: OnlineTable, test: str, alpha: float, runs: pd.DataFrame, spec: dict) -> list[str]:
+    how = (
+        "a two-sided paired t-test over runs (scipy.stats.ttest_rel; the agents of a run share "
+        "its seed: observations, and the world's answers to the same tries)"
+        if test == "paired"
+        else "a two-sided Welch t-test (scipy.stats.ttest_ind, equal_var=False)"
+    )
+    every = spec.get("checkpoint_every", "k")
+    notes = [
+        "Cells: mean ± sample standard deviation (ddof = 1) over runs.",
+        f"Bold: the best row in each column (highest value; fewest steps; lowest regret) and "
+        f"every row whose difference from it is not significant at alpha = {alpha:g} by {how}; "
+        "no correction for multiple comparisons.",
+        "value @ t: the exact value from S, on the true model, of the policy planned on the "
+        "agent's model after t steps; steps to x%: the first checkpoint (every "
+        f"{every} steps) from which that value stays within x% of the optimum; regret: "
+        "sum over the steps of (optimal value - that value), in value x steps.",
+    ]
+    if t.censored:
+        parts = []
+        for pct in WITHIN_PCT:
+            items = [f"{r} {m}/{n}" for (r, p), (m, n) in t.censored.items() if p == pct]
+            if items:
+                parts.append(f"to {pct}%: " + "; ".join(items))
+        notes.append(
+            f"Runs that never stayed within by the end count as the whole budget, {t.budget} "
+            f"steps (censored runs / runs): {' | '.join(parts)}."
+        )
+    counts = sorted(set(runs.groupby(["method", "strategy"]).size()))
+    span = f"{counts[0]}-{counts[-1]}" if len(counts) > 1 else f"{counts[0]}"
+    notes.append(f"Runs per row: {span}.")
+    return notes
+
+
+def online_tables(store, *, test="paired", alpha=0.001, bootstrap=False) -> list[OnlineTable]:
+    """The online tables of a ``ResultStore`` (none if it holds no online rows)."""
+    from orl_cli.store.taskfiles import ONLINE_FILES
+
+    df = store.read(kind=ONLINE_FILES, empty_ok=True)
+    if df.empty:
+        return []
+    specs = store.manifest()["experiments"]
+    tables = []
+    for (exp, run_id, _), g in df.groupby(["experiment", "run_id", "obs_dim"], sort=True):
+        spec = specs.get(f"{exp}/{run_id}", {}).get("spec", {})
+        tables.append(online_table(g, spec, test, alpha, bootstrap))
+    return tables
+
+
+__all__ = ["OnlineTable", "online_table", "online_tables", "run_summaries"]

@@ -1,0 +1,128 @@
+"""Significance of differences between methods: the bolding test of the report's tables.
+
+Two-sided t-tests over runs (``paired``: ``scipy.stats.ttest_rel`` over runs matched by run
+index, the default, since all methods of a run share one dataset; ``welch``:
+``scipy.stats.ttest_ind(equal_var=False)``), the bolding of a column (the best method and
+every method not significantly different from it at ``alpha``; no correction for multiple
+comparisons), and percentile-bootstrap confidence intervals of a mean, seeded per cell.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from orl_cli.errors import OrlError
+
+TESTS = ("paired", "welch")
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20140101
+
+
+def check_test(test: str) -> None:
+    if test not in TESTS:
+        raise OrlError(f"unknown test {test!r}: use one of {', '.join(TESTS)}")
+
+
+def check_alpha(alpha: float) -> None:
+    if not (isinstance(alpha, int | float) and 0.0 < float(alpha) < 1.0):
+        raise OrlError(f"alpha = {alpha} must lie strictly between 0 and 1")
+
+
+def p_value(a: pd.Series, b: pd.Series, test: str = "paired") -> float | None:
+    """Two-sided p-value of the difference between two samples of runs (index = run).
+
+    ``paired``: ``scipy.stats.ttest_rel`` on the runs present (non-NaN) in both;
+    ``welch``: ``scipy.stats.ttest_ind(equal_var=False)``. Returns None when the test is not
+    possible (fewer than 2 values, or 2 shared runs for the paired test) and 1.0 for identical
+    samples (no evidence of a difference).
+    """
+    check_test(test)
+    a = pd.Series(a, dtype=float).dropna()
+    b = pd.Series(b, dtype=float).dropna()
+    if test == "paired":
+        common = a.index.intersection(b.index).sort_values()
+        if len(common) < 2:
+            return None
+        x, y = a.loc[common].to_numpy(), b.loc[common].to_numpy()
+        if np.array_equal(x, y):
+            return 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = stats.ttest_rel(x, y).pvalue
+    else:
+        if len(a) < 2 or len(b) < 2:
+            return None
+        x, y = a.sort_index().to_numpy(), b.sort_index().to_numpy()
+        if np.array_equal(np.sort(x), np.sort(y)):
+            return 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = stats.ttest_ind(x, y, equal_var=False).pvalue
+    p = float(p)
+    return 1.0 if math.isnan(p) else p  # NaN only when both samples are constant and equal
+
+
+@dataclass
+class ColumnMarks:
+    """Bolding of one column: the best method, the bold ones, the p-values against the best."""
+
+    best: str | None
+    bold: set[str]
+    p_values: dict[str, float]
+    untested: list[str]
+    single_run: bool
+
+
+def mark_column(
+    samples: dict[str, pd.Series],
+    higher_is_better: bool,
+    test: str = "paired",
+    alpha: float = 0.001,
+) -> ColumnMarks:
+    """Bold the best method and every method not significantly different from it at alpha.
+
+    ``samples`` maps method -> values indexed by run, in row order (ties on the mean go to
+    the earlier method).
+    """
+    check_test(test)
+    check_alpha(alpha)
+    clean = {m: pd.Series(s, dtype=float).dropna() for m, s in samples.items()}
+    means = {m: float(s.mean()) for m, s in clean.items() if len(s)}
+    if not means:
+        return ColumnMarks(None, set(), {}, [], False)
+    sign = -1.0 if higher_is_better else 1.0
+    best = min(means, key=lambda m: (sign * means[m], list(clean).index(m)))
+    single = max(len(s) for s in clean.values()) <= 1
+    bold, pvals, untested = {best}, {}, []
+    for m in means:
+        if m == best:
+            continue
+        p = p_value(clean[m], clean[best], test)
+        if p is None:
+            untested.append(m)
+            continue
+        pvals[m] = p
+        if p >= alpha:
+            bold.add(m)
+    return ColumnMarks(best, bold, pvals, untested, single)
+
+
+def bootstrap_ci(
+    values, key: str = "", resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95
+) -> tuple[float, float] | None:
+    """Percentile bootstrap CI of the mean; the generator is seeded from ``key``."""
+    x = np.asarray(pd.Series(values, dtype=float).dropna(), dtype=float)
+    if len(x) < 2:
+        return None
+    seed = np.random.SeedSequence([BOOTSTRAP_SEED, zlib.crc32(key.encode())])
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)

@@ -1,0 +1,172 @@
+"""Limits checked before any work starts: seeds, memory estimates of a request, worker counts.
+
+Every check raises a one-line ``OrlError`` that names the value, the limit and how to change
+it, before anything is allocated or written. Memory estimates are deliberately generous upper
+bounds, measured on the arrays the code allocates (about 1.6 kB per learnable state for a
+world and its planning, 170 B per sampled transition and 160 B per transition for a fit);
+the limit is 80% of the memory available now (``MemAvailable``, capped by ``ulimit -v``), or
+``ORL_MEMORY_LIMIT`` (e.g. ``ORL_MEMORY_LIMIT=64G``) when the user sets it.
+"""
+
+from __future__ import annotations
+
+import operator
+import os
+import re
+import resource
+
+from orl_cli.errors import OrlError
+
+SEED_MAX = 2**32 - 1  # what every seeded step accepts (scikit-learn's folds: MT19937)
+MEMORY_ENV = "ORL_MEMORY_LIMIT"
+AVAILABLE_SHARE = 0.8
+JOBS_PER_CPU = 4  # a few more workers than CPUs can hide I/O; thousands only thrash
+
+# bytes per unit of the arrays the code allocates (measured, then rounded up)
+BYTES_PER_STATE = 2048  # World arrays, the sparse model and policy iteration
+BYTES_PER_CELL = 128  # reading and validating a layout (the reachability search)
+BYTES_PER_TRANSITION = 256  # sampling a dataset (170 B) or holding one
+FIT_BYTES_PER_TRANSITION = 256  # X, y, folds and counts of a fit (160 B measured)
+FLOAT = 8
+
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+_SIZE = re.compile(r"([0-9]+(?:\.[0-9]+)?)\s*([KMGT]?)I?B?", re.IGNORECASE)
+
+
+# --- seeds ---------------------------------------------------------------------------------
+def check_seed(value, name: str = "--seed", maximum: int | None = SEED_MAX) -> int:
+    """``value`` as a seed, or the one message every command and spec key gives.
+
+    ``maximum`` None: any non-negative integer (what NumPy's SeedSequence takes; library
+    functions that only seed one, such as ``sample_dataset``, accept 128-bit seeds).
+    """
+    try:  # Python and NumPy integers; not bool, not floats
+        seed = operator.index(value) if not isinstance(value, bool) else None
+    except TypeError:
+        seed = None
+    if seed is None or seed < 0 or (maximum is not None and seed > maximum):
+        rule = (
+            "a non-negative whole number"
+            if maximum is None
+            else (f"a whole number from 0 to {SEED_MAX} (2**32 - 1)")
+        )
+        raise OrlError(f"{name} {value!r}: a seed must be {rule}")
+    return seed
+
+
+# --- memory --------------------------------------------------------------------------------
+def parse_size(text: str) -> int:
+    """Bytes of a size such as ``512M``, ``8G``, ``1.5T`` or ``1000000`` (binary units)."""
+    m = _SIZE.fullmatch(text.strip())
+    if not m:
+        raise OrlError(
+            f"{MEMORY_ENV}={text!r} is not a size: give bytes or a number with K, M, G or T "
+            f"(e.g. {MEMORY_ENV}=16G)"
+        )
+    return int(float(m.group(1)) * _UNITS[m.group(2).upper()])
+
+
+def _available() -> int:
+    """Memory available to this process now: MemAvailable (or physical memory), capped by
+    the address-space limit (``ulimit -v``)."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (OSError, ValueError, AttributeError):
+            avail = 2**63 - 1
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return avail if soft == resource.RLIM_INFINITY else min(avail, soft)
+
+
+def memory_limit() -> int:
+    """The limit of every memory check: ``ORL_MEMORY_LIMIT`` if set, else AVAILABLE_SHARE of
+    what is available (the rest for the system and for what the estimates leave out)."""
+    text = os.environ.get(MEMORY_ENV)
+    return parse_size(text) if text else int(AVAILABLE_SHARE * _available())
+
+
+def format_bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1024 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} PB"  # pragma: no cover
+
+
+def check_memory(nbytes: float, what: str) -> None:
+    """Refuse a request whose estimate exceeds the memory limit, naming both and the fix."""
+    limit = memory_limit()
+    if nbytes > limit:
+        source = MEMORY_ENV if os.environ.get(MEMORY_ENV) else "80% of the memory available"
+        raise OrlError(
+            f"{what} needs about {format_bytes(nbytes)} of memory, more than {source} "
+            f"({format_bytes(limit)}): ask for less, or set {MEMORY_ENV} (e.g. "
+            f"{MEMORY_ENV}=64G) if the machine has more"
+        )
+
+
+def layout_bytes(n_cells: int) -> int:
+    return BYTES_PER_CELL * n_cells
+
+
+def world_bytes(n_states: int) -> int:
+    return BYTES_PER_STATE * n_states
+
+
+def check_world(height: int, width: int, what: str = "the world") -> None:
+    """A world of height x width cells: its arrays, its planning and its layout checks."""
+    cells = height * width
+    check_memory(world_bytes(cells) + layout_bytes(cells), f"{what} ({height}x{width} cells)")
+
+
+def check_layout_file(n_bytes: int, what: str) -> None:
+    """A layout file of n_bytes (one byte per cell at least), before it is read."""
+    check_memory(layout_bytes(n_bytes) + world_bytes(n_bytes), what)
+
+
+def dataset_bytes(n: int, n_regions: int, obs_dim: int) -> int:
+    """Sampling (or loading) n transitions and n_regions observation vectors of obs_dim."""
+    return BYTES_PER_TRANSITION * n + 4 * FLOAT * n_regions * obs_dim
+
+
+def check_dataset(n: int, n_regions: int, obs_dim: int) -> None:
+    """Refuse sampling a dataset that could not fit."""
+    what = f"a dataset of {n} transitions and {n_regions} regions x {obs_dim} observations"
+    check_memory(dataset_bytes(n, n_regions, obs_dim), what)
+
+
+# --- workers -------------------------------------------------------------------------------
+def max_jobs() -> int:
+    return JOBS_PER_CPU * (os.cpu_count() or 1)
+
+
+def check_jobs(jobs: int) -> int:
+    """``--jobs`` within 1 .. JOBS_PER_CPU x the CPU count (more only thrashes the machine)."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise OrlError(f"--jobs {jobs}: give at least 1")
+    cap = max_jobs()
+    if jobs > cap:
+        raise OrlError(
+            f"--jobs {jobs}: at most {cap} ({JOBS_PER_CPU} per CPU, {os.cpu_count() or 1} "
+            f"CPUs here); more workers only slow the machine down"
+        )
+    return jobs
+
+
+def workers_for(jobs: int, n_todo: int) -> int:
+    """Workers worth starting: never more than the tasks left to run."""
+    return max(1, min(jobs, n_todo))
+
+
+def is_int(v) -> bool:
+    """A whole number, not a bool (bool is an int subclass: TOML ``runs = true`` is not 1)."""
+    return isinstance(v, int) and not isinstance(v, bool)

@@ -1,0 +1,45 @@
+"""Text from files made safe to print: no control characters, no undecodable bytes.
+
+Method names, paths and other strings read from a manifest, a task file or a CSV reach the
+terminal; an ESC or OSC sequence in them would be run by the terminal (colours, titles,
+hyperlinks, worse). ``printable`` removes every C0/C1 control character (tab and newline
+included: every value printed is one line) and turns the lone surrogates that stand for
+undecodable bytes in file names (``os.fsdecode``) into ``\\xNN``; rich's markup is never
+applied to such text (the CLI prints it as ``rich.text.Text`` or escaped).
+"""
+
+from __future__ import annotations
+
+import re
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def printable(text) -> str:
+    """``str(text)`` without control characters, undecodable bytes as ``\\xNN``."""
+    s = str(text)
+    if not s.isprintable():
+        try:  # bytes of a file name that did not decode: shown as they were
+            raw = s.encode("utf-8", "surrogateescape")
+        except UnicodeEncodeError:  # other lone surrogates (e.g. from JSON "\\ud800")
+            raw = s.encode("utf-8", "surrogatepass")
+        s = raw.decode("utf-8", "backslashreplace")
+        s = _CONTROL.sub("", s)
+    return s
+
+
+def is_utf8(text: str) -> bool:
+    """Whether a path string is valid UTF-8 (pyarrow and rich need it)."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def is_valid_name(name) -> bool:
+    """An experiment name: a letter or digit, then letters, digits, '-', '_' or '.' (it names
+    a directory of the store)."""
+    if not isinstance(name, str) or not name or not name[0].isalnum():
+        return False
+    return name.replace("-", "").replace("_", "").replace(".", "").isalnum()

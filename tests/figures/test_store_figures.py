@@ -1,0 +1,38 @@
+"""orl figures on any store: each experiment's own world and observations, KL/value vs N."""
+
+from __future__ import annotations
+
+from helpers import ok
+
+
+def _spec(tmp_path, name, world_line):
+    f = tmp_path / f"{name}.toml"
+    f.write_text(
+        f'name = "{name}"\n{world_line}\nobs_dims = [2]\nns = [20, 40]\nruns = 2\n'
+        'methods = ["Comp(1)", "Sim(fixed)", "Single task"]\nbase_seed = 5\n'
+    )
+    return f
+
+
+def test_figures_of_a_users_store(tmp_path):
+    store = tmp_path / "store"
+    ok("run", _spec(tmp_path, "mine", 'world = "terrains-3"'), "--results", store, "-q")
+    res = ok("figures", store, "--out", tmp_path / "figs")
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == [
+        "mine_d2_kl_vs_n.png",
+        "mine_d2_value_vs_n.png",
+        "mine_observations.png",
+        "mine_world.png",
+    ]
+    assert "Figures 1-2 (the paper's world) skipped" in res.stderr
+    assert "fig3a_comp_reg skipped" in res.stderr
+
+
+def test_paper_world_experiments_keep_figures_1_and_2(tmp_path):
+    store = tmp_path / "store"
+    ok("run", _spec(tmp_path, "p", 'layout = "default"'), "--results", store, "-q")
+    ok("figures", store, "--out", tmp_path / "figs")
+    names = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert {"fig1_world.png", "fig2_observations.png", "p_d2_kl_vs_n.png"} <= names
+    assert "p_world.png" not in names  # the paper's world: Figure 1 shows it

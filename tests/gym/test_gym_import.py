@@ -1,0 +1,140 @@
+"""Worlds imported from Gymnasium reproduce the environment's own P exactly."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from helpers import ok, run
+
+gym = pytest.importorskip("gymnasium")
+
+from orl_cli.datasets.dataset import load_dataset  # noqa: E402
+from orl_cli.gym.importer import collect, world_from_gym  # noqa: E402
+from orl_cli.planning.metrics import optimal_value  # noqa: E402
+from orl_cli.world.files import load_world  # noqa: E402
+
+ENVS = [
+    ("FrozenLake-v1", {"map_name": "8x8"}),
+    ("FrozenLake-v1", {"map_name": "4x4"}),
+    ("FrozenLake-v1", {"map_name": "4x4", "is_slippery": False}),
+    ("FrozenLake-v1", {"map_name": "8x8", "success_rate": 0.6, "reward_schedule": (2, -1, 0)}),
+    ("CliffWalking-v1", {}),
+    ("CliffWalking-v1", {"is_slippery": True}),
+]
+
+
+def _gym_table(P, s, a):
+    """{next state: [probability, probability * reward, done]} of P[s][a]."""
+    out = defaultdict(lambda: [0.0, 0.0, None])
+    for p, s2, r, done in P[s][a]:
+        if p == 0:
+            continue
+        cell = out[int(s2)]
+        cell[0] += p
+        cell[1] += p * r
+        assert cell[2] in (None, bool(done))
+        cell[2] = bool(done)
+    return dict(out)
+
+
+def _orl_table(world, li, a):
+    out = defaultdict(lambda: [0.0, 0.0, None])
+    probs, rew = world.true_outcome_probs[li, a], world.outcome_rewards[li, a]
+    for o in np.flatnonzero(probs > 0):
+        cell = out[int(world.outcome_next_state[li, o])]
+        cell[0] += probs[o]
+        cell[1] += probs[o] * rew[o]
+        cell[2] = bool(world.outcome_terminal[li, o])
+    return dict(out)
+
+
+def _value_iteration(P, n_states, n_actions, gamma, start, tol=1e-13):
+    V = np.zeros(n_states)
+    while True:
+        Q = np.array(
+            [
+                [
+                    sum(p * (r + (0 if d else gamma * V[s2])) for p, s2, r, d in P[s][a])
+                    for a in range(n_actions)
+                ]
+                for s in range(n_states)
+            ]
+        )
+        V_new = Q.max(axis=1)
+        if np.max(np.abs(V_new - V)) < tol:
+            return V_new[start]
+        V = V_new
+
+
+@pytest.mark.parametrize(("env_id", "kwargs"), ENVS)
+def test_imported_world_is_the_environments_P(env_id, kwargs):
+    env = gym.make(env_id, **kwargs).unwrapped
+    world = world_from_gym(env_id, **kwargs)
+    actions = json.loads(world.source)["actions"]
+    P = env.P
+    assert world.n_states == len(P)
+    reachable = set()
+    for li, s in enumerate(world.learnable_states):
+        for a in range(4):
+            mine, theirs = _orl_table(world, li, a), _gym_table(P, int(s), actions[a])
+            assert mine.keys() == theirs.keys(), (s, a)
+            for s2, (p, pr, done) in theirs.items():
+                assert mine[s2][0] == pytest.approx(p, abs=1e-15), (s, a, s2)
+                assert mine[s2][1] == pytest.approx(pr, abs=1e-12), (s, a, s2)
+                assert mine[s2][2] == done, (s, a, s2)
+                reachable.add(s2)
+    for s in set(range(world.n_states)) - set(world.learnable_states.tolist()):
+        ends = all(d for a in range(4) for _, s2, _, d in P[s][a] if s2 == s)
+        assert world.terminal[s] or s not in reachable, s  # terminal, or never entered
+        assert not world.terminal[s] or ends or s not in reachable or env_id.startswith("Cliff")
+    start = int(np.argmax(env.initial_state_distrib))
+    assert world.start == start
+    assert optimal_value(world) == pytest.approx(
+        _value_iteration(P, len(P), 4, world.gamma, start), abs=1e-9
+    )
+
+
+def test_collected_data_follows_the_environment():
+    world = world_from_gym("FrozenLake-v1", map_name="4x4")
+    s, a, s2, r = collect(world, 6000, seed=3)
+    o = world.outcome_of(s, s2)
+    assert (o >= 0).all()
+    li = world.learnable_index[s]
+    counts = np.zeros_like(world.true_outcome_probs)
+    np.add.at(counts, (li, a, o), 1.0)
+    freq = counts.sum(axis=0) / counts.sum(axis=(0, 2))[:, None]
+    expected = world.true_outcome_probs.mean(axis=0)
+    np.testing.assert_allclose(freq, expected, atol=0.03)
+    np.testing.assert_array_equal(r, world.outcome_rewards[li, a, o])
+    again = collect(world, 6000, seed=3)
+    np.testing.assert_array_equal(again[2], s2)
+
+
+def test_cli_gym_import_and_data_from_gym(tmp_path):
+    f = tmp_path / "fl8.toml"
+    ok("gym", "import", "FrozenLake-v1", "--map-name", "8x8", "--out", f)
+    w = load_world(f)
+    assert w.fingerprint == world_from_gym("FrozenLake-v1", map_name="8x8").fingerprint
+    shown = json.loads(ok("world", "show", f, "--json").stdout)
+    assert shown["optimal_value"] == pytest.approx(optimal_value(w))
+    ok(
+        "data",
+        "--from-gym",
+        "FrozenLake-v1",
+        "--map-name",
+        "8x8",
+        "-n",
+        "300",
+        "--out",
+        tmp_path / "d",
+    )
+    ds = load_dataset(tmp_path / "d")
+    assert ds.n == 300 and ds.world.fingerprint == w.fingerprint
+    assert ds.rewards is not None and set(np.unique(ds.rewards)) <= {0.0, 1.0}
+    ok("fit", tmp_path / "d", "-m", "Sim(CV)", "--out", tmp_path / "m.parquet")
+    bad = run("gym", "import", "Taxi-v3", "--out", tmp_path / "t.toml")
+    assert bad.exit_code == 2 and "not a grid environment" in bad.stderr
+    assert not (tmp_path / "t.toml").exists()
