@@ -1,4 +1,4 @@
-"""The README's online-learning tables are the ones `make online` wrote."""
+"""The guide's online-learning tables (docs/online.md) are the ones `make online` wrote."""
 
 from __future__ import annotations
 
@@ -6,29 +6,47 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+ONLINE = ROOT / "docs" / "online.md"
 REPORT = ROOT / "results" / "online" / "report.md"
 
 
 def _block() -> str:
-    text = README.read_text(encoding="utf-8")
+    text = ONLINE.read_text(encoding="utf-8")
     m = re.search(r"<!-- ONLINE[^>]*-->(.*)<!-- /ONLINE -->", text, re.S)
-    assert m, "README.md lost its <!-- ONLINE ... --> ... <!-- /ONLINE --> block"
+    assert m, "docs/online.md lost its <!-- ONLINE ... --> ... <!-- /ONLINE --> block"
     return m.group(1)
 
 
-def test_readme_online_tables_are_the_committed_report():
+def _tables(text: str) -> list[list[str]]:
+    out, current = [], []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            current.append(line)
+        elif current:
+            out.append(current)
+            current = []
+    return out + ([current] if current else [])
+
+
+def test_online_tables_are_the_committed_report():
     rows = [ln for ln in _block().splitlines() if ln.startswith("| ")]
     report = {ln for ln in REPORT.read_text(encoding="utf-8").splitlines() if ln.startswith("| ")}
-    assert len(rows) >= 8 + 2, "the README should show the online-2d and online-2d-single rows"
+    assert len(rows) >= 8 + 2, "docs/online.md should show the online-2d and online-2d-single rows"
     stale = [r for r in rows if r not in report]
-    assert not stale, f"README rows not in {REPORT.name} (rerun make online, recopy): {stale}"
+    assert not stale, (
+        f"docs/online.md rows not in {REPORT.name} (rerun make online, recopy): {stale}"
+    )
+    sources = _tables(REPORT.read_text(encoding="utf-8"))
+    for table in _tables(_block()):
+        n = len(table)
+        assert any(s[i : i + n] == table for s in sources for i in range(len(s) - n + 1)), (
+            f"a table of docs/online.md is not one of the report's: {table}"
+        )
 
 
-def test_readme_online_figure_exists():
-    text = README.read_text(encoding="utf-8")
-    section = text[text.index("## Learning online") : text.index("<!-- RESULTS -->")]
-    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", section)
+def test_online_figure_exists():
+    text = ONLINE.read_text(encoding="utf-8")
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert images
     for rel in images:
-        assert (ROOT / rel).stat().st_size > 5000, rel
+        assert (ONLINE.parent / rel).stat().st_size > 5000, rel
