@@ -1,14 +1,21 @@
 """The README is the front door and the user guide (docs/) holds the numbers.
 
 Every table the guide copies from a committed store is the one `make reproduce` (or
-`make ties`, `make calibrate`, `make beyond`) wrote; the README is at most 300 lines and links
-every page of the guide.
+`make ties`, `make calibrate`, `make beyond`) wrote; the README's tour runs verbatim in a fresh
+copy of the checkout; every relative link in README.md and docs/*.md points to an existing file
+and heading.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -173,3 +180,137 @@ def test_readme_is_a_front_door():
     assert text.index("## Two commands") < first.start()
     for page in sorted(DOCS.glob("*.md")):
         assert f"docs/{page.name}" in text, f"the README links no docs/{page.name}"
+
+
+def tour_commands() -> list[str]:
+    """The shell commands of the README's tour (its first ```sh block), as a user types them."""
+    section = README.read_text(encoding="utf-8").split("## A short tour", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```sh\n(.*?)```", section, re.S)
+    assert block, "the README's tour lost its ```sh block"
+    commands, current = [], ""
+    for line in block.group(1).splitlines():
+        current += line
+        if current.endswith("\\"):
+            current = current[:-1] + " "
+            continue
+        if current.strip() and not current.lstrip().startswith("#"):
+            commands.append(current)
+        current = ""
+    return commands
+
+
+def fresh_clone(dest: Path) -> Path:
+    """A copy of what a clone of this checkout holds: every file git tracks, as it is now."""
+    try:
+        listed = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout: no way to tell what a fresh clone holds")
+    for name in filter(None, listed.decode().split("\0")):
+        src, dst = ROOT / name, dest / name
+        if not src.is_symlink() and not src.is_file():
+            continue  # deleted in the working tree, not committed yet
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():
+            os.symlink(os.readlink(src), dst)
+        else:
+            shutil.copy2(src, dst)
+    return dest
+
+
+def test_readme_tour_runs_verbatim_in_a_fresh_clone(tmp_path):
+    """Each command of the tour, as written, exits 0 from the top of a fresh clone.
+
+    `orl` is this interpreter's: its venv's console script, else `python -m orl_cli`.
+    """
+    commands = tour_commands()
+    assert 10 <= len(commands) <= 20, "about 15 lines"
+    clone = fresh_clone(tmp_path / "orl")
+    assert not (clone / "runs").exists()
+    bin_dir = Path(sys.executable).parent
+    if not (bin_dir / "orl").is_file():
+        bin_dir = tmp_path / "bin"
+        bin_dir.mkdir()
+        shim = bin_dir / "orl"
+        shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m orl_cli "$@"\n')
+        shim.chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ORL_")}
+    env["PATH"] = f"{bin_dir}{os.pathsep}{env.get('PATH', '')}"
+    shell = shutil.which("bash") or "sh"
+    for command in commands:
+        done = subprocess.run(
+            [shell, "-c", command], cwd=clone, env=env, capture_output=True, text=True, timeout=120
+        )
+        assert done.returncode == 0, (command, done.stdout[-2000:], done.stderr[-2000:])
+
+
+def test_readme_library_example_runs():
+    """The README's Python example, verbatim (it uses the names orl_cli lifts)."""
+    import orl_cli
+
+    if not hasattr(orl_cli, "load_world"):
+        pytest.skip("orl_cli does not lift load_world & co. yet (issue 18, the public surface)")
+    text = README.read_text(encoding="utf-8").split("## As a library", 1)[1]
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    exec(compile(code, "README.md", "exec"), {})
+
+
+# ---------------------------------------------------------------- links
+
+LINK = re.compile(r"!?\[(?:[^\]\\]|\\.)*\]\(([^)\s]+)\)")
+
+
+def prose_lines(path: Path) -> list[str]:
+    """The lines of a Markdown page outside fenced code blocks."""
+    out, fence = [], False
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.lstrip().startswith("```"):
+            fence = not fence
+        elif not fence:
+            out.append(line)
+    return out
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    count: dict[str, int] = {}
+    out = set()
+    for line in prose_lines(path):
+        m = re.match(r"#{1,6}\s+(.*?)\s*$", line)
+        if m:
+            s = slug(m.group(1))
+            n = count.get(s, 0)
+            out.add(s if n == 0 else f"{s}-{n}")  # GitHub numbers a repeated heading
+            count[s] = n + 1
+    return out
+
+
+def test_slug_is_githubs():
+    assert slug("Tie rule (`--ties`, spec key `ties`)") == "tie-rule---ties-spec-key-ties"
+    assert slug("Online task files (`d<obs_dim>-m<i>-s<j>-r<run>.parquet`)") == (
+        "online-task-files-dobs_dim-mi-sj-rrunparquet"
+    )
+    assert slug("Scale: 200×200 worlds") == "scale-200200-worlds"
+
+
+def test_every_relative_link_and_anchor_exists():
+    pages = [README, *sorted(DOCS.glob("*.md"))]
+    assert len(pages) >= 10
+    bad = []
+    for page in pages:
+        for line in prose_lines(page):
+            for target in LINK.findall(re.sub(r"`[^`]*`", "", line)):
+                if re.match(r"[a-z][a-z0-9+.-]*:", target):
+                    continue  # https:, mailto:
+                path, _, anchor = target.partition("#")
+                dest = (page.parent / path) if path else page
+                if not dest.exists():
+                    bad.append(f"{page.relative_to(ROOT)}: {target}: no such file")
+                elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+                    bad.append(f"{page.relative_to(ROOT)}: {target}: no such heading")
+    assert not bad, "\n".join(bad)
