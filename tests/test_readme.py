@@ -314,3 +314,43 @@ def test_every_relative_link_and_anchor_exists():
                 elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
                     bad.append(f"{page.relative_to(ROOT)}: {target}: no such heading")
     assert not bad, "\n".join(bad)
+
+
+def code_references(text: str):
+    """The package's files, imports and dotted names a page of prose names."""
+    for path in re.findall(r"orl_cli/[\w/]+\.py", text):
+        yield "file", path
+    for module, names in re.findall(r"from (orl_cli[\w.]*) import ([\w, ]+)", text):
+        for name in filter(None, (n.strip() for n in names.split(","))):
+            yield "name", f"{module}.{name}"
+    for dotted in re.findall(r"`(orl_cli(?:\.\w+)+)`", text):
+        yield "name", dotted
+
+
+def resolves(dotted: str) -> bool:
+    import importlib
+
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+def test_every_module_and_name_the_docs_give_exists():
+    pages = [README, *sorted(DOCS.glob("*.md"))]
+    refs = [(p.name, kind, ref) for p in pages for kind, ref in code_references(p.read_text())]
+    assert len(refs) > 30  # the paper-to-module map alone names more
+    stale = [
+        (page, ref)
+        for page, kind, ref in refs
+        if not ((ROOT / ref).is_file() if kind == "file" else resolves(ref))
+    ]
+    assert stale == []
