@@ -350,7 +350,7 @@ def test_class4_a_nan_result_is_an_error_never_stored(tmp_path, monkeypatch):
     one-line error naming task and method, and no task file holds it."""
     from orl_cli.experiments import sweep
 
-    monkeypatch.setattr(sweep, "kl_divergence", lambda p, q: float("nan"))
+    monkeypatch.setattr(sweep, "kl_divergence", lambda p, q, world=None: float("nan"))
     res = runner.invoke(app, ["run", str(_spec(tmp_path)), "--results", str(tmp_path / "s")])
     assert res.exit_code == 2 and isinstance(res.exception, SystemExit)
     line = res.stderr.splitlines()[-1]

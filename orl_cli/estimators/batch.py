@@ -61,7 +61,10 @@ def probabilities(dataset, m: Method, est) -> np.ndarray:
             f"{m.label} gave NaN or infinite probabilities on this dataset: report it as a "
             "bug, or use another method"
         )
-    return probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES)
+    # a model is a distribution over next states: outcomes the data cannot tell apart, one
+    return dataset.world.merge_outcomes(
+        probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES)
+    )
 
 
 class MethodFits:

@@ -17,7 +17,7 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.planning.metrics import evaluate_model, model_value
-from orl_cli.planning.rewards import estimate_rewards
+from orl_cli.planning.rewards import rewards_for
 from orl_cli.utils.caught import recorded_warnings
 
 CV_FOLDS = 5
@@ -40,8 +40,20 @@ def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             est.fit(X[train], y[train])
-        total += est.score(X[test], y[test]) * len(test)
+        total += _held_out_loglik(dataset, est, test) * len(test)
     return total / n
+
+
+def _held_out_loglik(dataset, est, test) -> float:
+    """Mean log-likelihood of the test transitions under the fitted ``est``, of their next
+    states: outcomes that lead to the same cell from a transition's state count together
+    (the world's ``canonical_outcomes``), as in every KL."""
+    X, y, world = dataset.X[test], dataset.y[test], dataset.world
+    if world.outcomes_distinct:
+        return est.score(X, y)
+    same = world.canonical_outcomes[world.learnable_index[dataset.states[test]]] == y[:, None]
+    p = (est.predict_proba(X) * same).sum(axis=1)
+    return float(np.mean(np.log(p))) if len(y) else 0.0
 
 
 def compare(
@@ -53,18 +65,21 @@ def compare(
     folds=CV_FOLDS,
     ties="first",
     tie_seed=None,
+    rewards="world",
 ):
     """One row (dict) per method: chosen parameters, fit time, CV log-likelihood, value under
     its own model and, against ``truth`` (None: unknown), KL, true value and optimal value.
 
     ``ties``/``tie_seed``: how near-ties of every plan are broken (``metrics.planned``); one
-    seed for all methods, so that equally tied states are broken alike whatever the order."""
+    seed for all methods, so that equally tied states are broken alike whatever the order.
+    ``rewards``: plan with the world's ('world') or with those estimated from the data ('data',
+    ``planning.rewards``)."""
     from orl_cli.estimators import MethodFits, parse_method
 
     labels = [parse_method(m).label for m in methods]
     if len(set(labels)) != len(labels):
         raise OrlError("a method is named twice: give each once")
-    rewards = estimate_rewards(dataset)
+    rewards = rewards_for(dataset, rewards)
     fits = MethodFits(dataset, labels, seed=seed)
     rows = []
     for label in labels:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from orl_cli.errors import OrlError
 from orl_cli.estimators import MethodFits, parse_method
 from orl_cli.planning.metrics import kl_divergence, optimal_value, policy_value
-from orl_cli.planning.rewards import estimate_rewards
+from orl_cli.planning.rewards import rewards_for
 from orl_cli.store.growth import needed
 from orl_cli.store.results import ResultStore
 from orl_cli.utils.caught import recorded_warnings
@@ -67,7 +67,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
     world = spec.world()
     ss = task_seed(spec, n, run)
     ds, truth = spec.task_data(obs_dim, n, run)
-    rewards = estimate_rewards(ds)
+    rewards = rewards_for(ds, spec.rewards)
     seed = method_seed(spec, n, run)
     opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
     ties = {"ties": spec.ties, "tie_seed": spec.tie_seed(n, run)}
@@ -80,7 +80,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
         with recorded_warnings() as caught:
             probs, est, fit_seconds = fits.fit(method)
         t1 = time.perf_counter()
-        kl = kl_divergence(truth, probs) if "kl" in spec.metrics else None
+        kl = kl_divergence(truth, probs, world) if "kl" in spec.metrics else None
         value = (
             policy_value(world, probs, truth=truth, rewards=rewards, **ties)
             if "value" in spec.metrics

@@ -157,7 +157,8 @@ class Learner:
         zeros = np.zeros((len(self.tasks), N_ACTIONS, N_OUTCOMES))
         n_tasks = int(self.tasks.max()) + 1
         shared = np.zeros((n_tasks, N_ACTIONS, N_OUTCOMES))
-        return Estimate(smooth(zeros, SMOOTHING), shared, zeros.sum(axis=-1), {})
+        probs = self.world.merge_outcomes(smooth(zeros, SMOOTHING))
+        return Estimate(probs, shared, zeros.sum(axis=-1), {})
 
     def fit(self, X: np.ndarray, y: np.ndarray, cold: bool = False) -> Estimate | None:
         """The estimate on transitions (X, y) (``cold``: no warm start this time); None if
@@ -168,7 +169,7 @@ class Learner:
             self.est.set_params(warm_start=not cold)
         self.est.fit(X, y)
         shape = (self.world.n_learnable, N_ACTIONS, N_OUTCOMES)
-        probs = self.est.predict_proba(self.pairs).reshape(shape)
+        probs = self.world.merge_outcomes(self.est.predict_proba(self.pairs).reshape(shape))
         shared = self.est.shared_counts()
         effective = shared[self.tasks, np.arange(N_ACTIONS)].sum(axis=-1)
         converged = getattr(self.est, "converged_", None)
@@ -283,7 +284,7 @@ class Agent:
         t0 = time.perf_counter()
         est.greedy = self.planner.plan(self.planner.model(est.probs), "greedy")
         est.value = float(evaluate_policy(self.true, est.greedy)[self.true.start])
-        est.kl = kl_divergence(self.world.true_outcome_probs, est.probs)
+        est.kl = kl_divergence(self.world.true_outcome_probs, est.probs, self.world)
         self.plan_seconds += time.perf_counter() - t0
         return est
 

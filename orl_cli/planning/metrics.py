@@ -16,11 +16,15 @@ _plans: OrderedDict = OrderedDict()
 _true_models: OrderedDict = OrderedDict()
 
 
-def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
-    """Mean over state-action pairs of KL(p_true || p_hat), natural log.
+def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray, world: World | None = None) -> float:
+    """Mean over state-action pairs of KL(p_true || p_hat) between next-state distributions,
+    natural log (DESIGN.md).
 
     Both arrays have the outcome axis last; 0 log 0 = 0; an outcome of positive true
-    probability that the estimate gives 0 makes the KL infinite (reported, never hidden).
+    probability that the estimate gives 0 makes the KL infinite (reported, never hidden). With
+    ``world``, outcomes that lead to the same next state are merged in both first
+    (``World.merge_outcomes``): the KL of a transition model is over next states, whichever
+    command computes it. Without it, each outcome is taken as a next state of its own.
     """
     from scipy.special import rel_entr  # here: plans and values alone do not need it (~0.05 s)
 
@@ -28,6 +32,8 @@ def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray) -> float:
     p_hat = np.asarray(p_hat, dtype=float)
     if p_true.shape != p_hat.shape:
         raise ValueError(f"shape mismatch: true {p_true.shape} vs estimate {p_hat.shape}")
+    if world is not None:
+        p_true, p_hat = world.merge_outcomes(p_true), world.merge_outcomes(p_hat)
     per_pair = rel_entr(p_true, p_hat).sum(axis=-1)
     return float(per_pair.mean())
 
@@ -144,7 +150,7 @@ def evaluate_model(
     plan (the optimum does not depend on them: every greedy policy of the true Q is optimal)."""
     p_true = world.true_outcome_probs if truth is None else truth
     return {
-        "kl": kl_divergence(p_true, outcome_probs),
+        "kl": kl_divergence(p_true, outcome_probs, world),
         "value": policy_value(world, outcome_probs, planner, truth, rewards, ties, tie_seed),
         "optimal_value": optimal_value(world, planner, truth=truth),
     }

@@ -191,7 +191,7 @@ class World:
         return dest
 
     @cached_property
-    def _canonical(self) -> np.ndarray:
+    def canonical_outcomes(self) -> np.ndarray:
         """(n_learnable, 9) the outcome that stands for each displacement in the data.
 
         Displacements that lead to the same cell (a bounce and "stay"; two moves into a
@@ -223,22 +223,37 @@ class World:
     @cached_property
     def true_outcome_probs(self) -> np.ndarray:
         """(n_learnable, 4, 9) true distribution of the observable outcome of every pair."""
-        raw, canon = self._raw_probs, self._canonical
-        if (canon == np.arange(N_OUTCOMES)).all():
-            return raw.copy()
-        probs = np.zeros_like(raw)
-        rows = np.arange(len(raw))[:, None]
+        return self.merge_outcomes(self._raw_probs).copy()
+
+    @cached_property
+    def outcomes_distinct(self) -> bool:
+        """True where every displacement of every pair leads to a cell of its own (the
+        paper's world): then outcomes and next states are one and the same."""
+        return bool((self.canonical_outcomes == np.arange(N_OUTCOMES)).all())
+
+    def merge_outcomes(self, probs: np.ndarray) -> np.ndarray:
+        """``probs`` (n_learnable, A, 9) with the mass of every displacement moved onto the
+        observable outcome that stands for its next state (``canonical_outcomes``): a distribution
+        over next states. A model's KL, its file and its plan are all of this form, so that
+        outcomes no data can tell apart (a bounce and "stay") count once. ``probs`` itself
+        where outcomes are distinct."""
+        if self.outcomes_distinct:
+            return probs
+        probs = np.asarray(probs, dtype=float)
+        canon = self.canonical_outcomes
+        merged = np.zeros_like(probs)
+        rows = np.arange(len(probs))
         for o in range(N_OUTCOMES):
-            np.add.at(probs, (rows[:, 0], slice(None), canon[:, o]), raw[:, :, o])
-        return probs
+            np.add.at(merged, (rows, slice(None), canon[:, o]), probs[:, :, o])
+        return merged
 
     @cached_property
     def outcome_rewards(self) -> np.ndarray:
         """(n_learnable, 4, 9) expected reward of each outcome of each pair (for merged
         outcomes the probability-weighted mean of the displacements they stand for)."""
         reward = np.broadcast_to(self._raw_outcomes[1][:, None, :], self._raw_probs.shape)
-        canon = self._canonical
-        if (canon == np.arange(N_OUTCOMES)).all():
+        canon = self.canonical_outcomes
+        if self.outcomes_distinct:
             return reward
         raw, n = self._raw_probs, len(canon)
         num, den = np.zeros_like(raw), np.zeros_like(raw)
@@ -265,7 +280,7 @@ class World:
         li = self.learnable_index[np.where(ok, state, 0)]
         ok &= li >= 0
         dest = self.outcome_next_state[np.maximum(li, 0)]
-        canon = self._canonical[np.maximum(li, 0)]
+        canon = self.canonical_outcomes[np.maximum(li, 0)]
         hit = dest == np.asarray(next_state)[..., None]
         pick = np.argmax(hit, axis=-1)
         o = np.take_along_axis(canon, pick[..., None], axis=-1)[..., 0]
