@@ -130,6 +130,18 @@ WORLD_HELP = (
 GAMMA_HELP = "Discount factor (default: the world file's, 0.99 for layouts)."
 FAIL_S_HELP = "Failure probability on slippery cells (layouts; default 0.8)."
 FAIL_N_HELP = "Failure probability on normal cells (layouts; default 0.15)."
+REWARDS_HELP = (
+    "Rewards to plan with: 'world' (the world's known rewards) or 'data' (estimated from the "
+    "dataset's reward column; outcomes no transition entered keep the world's, and are counted)."
+)
+
+
+def rewards_option():
+    return typer.Option("world", "--rewards", help=REWARDS_HELP, metavar="world|data")
+
+
+def rewards_text(rewards) -> str:
+    return "estimated from the data" if rewards is not None else "the world's"
 
 
 def tick(progress, bar, t0):

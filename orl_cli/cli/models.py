@@ -25,6 +25,8 @@ from .app import (
     app,
     err,
     out,
+    rewards_option,
+    rewards_text,
     user_errors,
     world_from_options,
 )
@@ -203,17 +205,19 @@ def fit(
     out.print(fit_line(info), highlight=False, soft_wrap=True)
 
 
-def _dataset_and_model(directory: Path, model: str, truth: str | None):
+def _dataset_and_model(directory: Path, model: str, truth: str | None, rewards: str):
     """What eval, plan and export take: the dataset, the probabilities of ``--model`` (``true``:
-    the truth), the truth (None: unknown), the estimated rewards (None: the world's) and where
-    the model and the truth come from (model, truth, method, params)."""
+    the truth), the truth (None: unknown), the rewards to plan with (None: the world's;
+    ``rewards``: 'world' or 'data') and where the model and the truth come from."""
     from orl_cli.datasets.dataset import load_dataset
     from orl_cli.datasets.modelfile import read_model
-    from orl_cli.datasets.truth import resolve_truth
-    from orl_cli.planning.rewards import estimate_rewards
+    from orl_cli.datasets.truth import check_support, resolve_truth
+    from orl_cli.planning.rewards import check_rewards, rewards_for
 
+    check_rewards(rewards)
     ds = load_dataset(directory)
     p_true, where = resolve_truth(directory, ds.world, truth)
+    check_support(ds, p_true, f"the truth ({where})")
     origin: dict = {"model": model, "truth": where}
     if model == "true":
         if p_true is None:
@@ -222,7 +226,7 @@ def _dataset_and_model(directory: Path, model: str, truth: str | None):
     else:
         probs, meta = read_model(path_option(model, "--model"), ds.world)
         origin.update({k: meta[k] for k in ("method", "params") if k in meta})
-    return ds, probs, p_true, estimate_rewards(ds), origin
+    return ds, probs, p_true, rewards_for(ds, rewards), origin
 
 
 @app.command("eval")
@@ -233,6 +237,7 @@ def evaluate(
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
     seed: int = typer.Option(0, help="Seed of the CV folds (when there is no truth)."),
+    rewards: str = rewards_option(),
     ties: str = ties_option(),
     tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -256,17 +261,17 @@ def evaluate(
         raise OrlError(f"unknown planner {planner!r}: use one of {', '.join(PLANNERS)}")
     check_seed(seed, "--seed")
     rule = tie_rule(ties, tie_seed)
-    ds, probs, p_true, rewards, info = _dataset_and_model(directory, model, truth)
-    info["rewards"] = "estimated from the data" if rewards is not None else "the world's"
+    ds, probs, p_true, planned_rewards, info = _dataset_and_model(directory, model, truth, rewards)
+    info["rewards"] = rewards_text(planned_rewards)
     info.update(rule_info(*rule))
     with busy(err, ds.world, "planning on the model and on the truth"):
         if p_true is not None:
-            info.update(evaluate_model(ds.world, probs, planner, p_true, rewards, *rule))
-        info["model_value"] = model_value(ds.world, probs, planner, rewards, *rule)
+            info.update(evaluate_model(ds.world, probs, planner, p_true, planned_rewards, *rule))
+        info["model_value"] = model_value(ds.world, probs, planner, planned_rewards, *rule)
     if p_true is None and "method" in info:
         info["cv_loglik"] = cv_loglik(ds, info["method"], seed)
     if as_json:
-        policy = plan_policy(ds.world, probs, planner, rewards, None, *rule)
+        policy = plan_policy(ds.world, probs, planner, planned_rewards, None, *rule)
         info["policy"] = policy.action_names()
         print(json.dumps(info, indent=2))
         return
@@ -297,6 +302,7 @@ def plan_cmd(
     ),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    rewards: str = rewards_option(),
     ties: str = ties_option(),
     tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
@@ -304,7 +310,7 @@ def plan_cmd(
     """Plan the greedy policy on a model and write it: one row (state, action, value) per
     learnable state, value being the policy's exact value under that model.
 
-    Rewards are the world's, or estimated from the dataset's reward column (as 'orl eval').
+    Rewards are the world's, or with --rewards data estimated from the dataset's reward column.
     The summary also gives the policy's value from S on the truth, where one is known.
 
     \b
@@ -316,9 +322,11 @@ def plan_cmd(
     if png is not None:
         check_figure_path(png)  # before any work
     rule = tie_rule(ties, tie_seed)
-    ds, probs, p_true, rewards, origin = _dataset_and_model(directory, model, truth)
-    origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    policy = plan_policy(ds.world, probs, planner, rewards, origin, *rule)
+    ds, probs, p_true, planned_rewards, origin = _dataset_and_model(
+        directory, model, truth, rewards
+    )
+    origin["rewards"] = rewards_text(planned_rewards)
+    policy = plan_policy(ds.world, probs, planner, planned_rewards, origin, *rule)
     write_policy(out_file, ds.world, policy)
     if png is not None:
         label = origin.get("method", "the true model" if model == "true" else model)
@@ -358,6 +366,7 @@ def export_cmd(
         "(default: half the available memory).",
     ),
     truth: str | None = typer.Option(None, help=TRUTH_HELP + " Used by --model true."),
+    rewards: str = rewards_option(),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ):
     """Write a model as dense arrays for other MDP libraries (a NumPy .npz, no pickle).
@@ -367,7 +376,7 @@ def export_cmd(
     DiscreteDP(R, Q, beta). mdptoolbox: P (A, S, S), R (S, A), discount. npz: transitions
     (S, A, S), rewards (S, A). Every file also holds gamma, state_ids (-1 for the absorbing
     state), absorbing, start, actions and meta (JSON). R holds the rewards orl plans with (the
-    world's, or estimated from a reward column). The dense float64 array has
+    world's, or with --rewards data estimated from the reward column). The dense float64 array has
     8 * S * 4 * S bytes: an export that needs more than --max-bytes is refused (exit 2).
 
     \b
@@ -375,9 +384,9 @@ def export_cmd(
     """
     from orl_cli.planning.export import write_export
 
-    ds, probs, _, rewards, origin = _dataset_and_model(directory, model, truth)
-    origin["rewards"] = "estimated from the data" if rewards is not None else "the world's"
-    mdp = write_export(out_file, ds.world, probs, to, max_bytes, rewards, origin)
+    ds, probs, _, planned_rewards, origin = _dataset_and_model(directory, model, truth, rewards)
+    origin["rewards"] = rewards_text(planned_rewards)
+    mdp = write_export(out_file, ds.world, probs, to, max_bytes, planned_rewards, origin)
     info = {
         "format": to,
         "states": mdp.n_states,
@@ -412,6 +421,7 @@ def compare_cmd(
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     seed: int = typer.Option(0, help="Seed of EM restarts and CV folds."),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
+    rewards: str = rewards_option(),
     ties: str = ties_option(),
     tie_seed: int | None = tie_seed_option(),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -426,7 +436,7 @@ def compare_cmd(
     Example: orl compare runs/d1 -m "Comp(CV)" -m "Sim(CV)" -m "Single task"
     """
     from orl_cli.datasets.dataset import load_dataset
-    from orl_cli.datasets.truth import resolve_truth
+    from orl_cli.datasets.truth import check_support, resolve_truth
     from orl_cli.experiments.compare import compare
     from orl_cli.planning.solve import PLANNERS
 
@@ -436,11 +446,25 @@ def compare_cmd(
     rule = tie_rule(ties, tie_seed)
     ds = load_dataset(directory)
     p_true, where = resolve_truth(directory, ds.world, truth)
+    check_support(ds, p_true, f"the truth ({where})")
     rows = compare(
-        ds, methods, seed=seed, truth=p_true, planner=planner, ties=rule[0], tie_seed=rule[1]
+        ds,
+        methods,
+        seed=seed,
+        truth=p_true,
+        planner=planner,
+        ties=rule[0],
+        tie_seed=rule[1],
+        rewards=rewards,
     )
     if as_json:
-        summary = {"truth": where, "n": ds.n, **rule_info(*rule), "methods": rows}
+        summary = {
+            "truth": where,
+            "n": ds.n,
+            "rewards": rewards,
+            **rule_info(*rule),
+            "methods": rows,
+        }
         print(json.dumps(summary, indent=2))
         return
     from rich.table import Table

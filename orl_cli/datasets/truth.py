@@ -3,7 +3,10 @@ dynamics of its world (``truth="none"``: no true model is known)."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
+
+import numpy as np
 
 from .modelfile import read_model
 
@@ -20,3 +23,28 @@ def resolve_truth(directory: str | Path, world, truth: str | Path | None):
     if truth is None and own.exists():
         return read_model(own, world)[0], str(own)
     return world.true_outcome_probs, "world"
+
+
+class ImpossibleTransitionsWarning(UserWarning):
+    """Transitions of a dataset that its truth gives probability 0."""
+
+
+def check_support(dataset, truth, where: str = "the truth") -> int:
+    """Warn (``ImpossibleTransitionsWarning``) with the number and fraction of the dataset's
+    transitions that ``truth`` gives probability 0: data whose actions are in another order
+    than the world's (Gymnasium's FrozenLake: left, down, right, up; orl: up, down, left,
+    right), or a truth that is not the data's. Returns the number; nothing for no truth."""
+    if truth is None or dataset.n == 0:
+        return 0
+    li = dataset.world.learnable_index[dataset.states]
+    p = np.asarray(truth)[li, dataset.actions, dataset.outcomes]
+    bad = int(np.count_nonzero(p <= 0))
+    if bad:
+        warnings.warn(
+            f"{bad} of {dataset.n} transitions ({bad / dataset.n:.1%}) are impossible under "
+            f"{where}: are the actions in the world's order (up, down, left, right)? KL and "
+            "values against this truth mean little",
+            ImpossibleTransitionsWarning,
+            stacklevel=2,
+        )
+    return bad

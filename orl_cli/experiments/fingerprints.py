@@ -54,6 +54,12 @@ def setting_content(spec) -> dict:
         del content["regions"]
     if spec.ties == "first":  # the tie rule of every store before the key
         del content["ties"]
+    # before the key, a user's dataset with a reward column was planned on its estimate:
+    # such specs change fingerprint (their rows meant another thing), the others keep theirs
+    if spec.rewards == "world" and not (
+        spec.dataset and user_data(spec.dataset)[0].rewards is not None
+    ):
+        del content["rewards"]
     return content
 
 

@@ -21,6 +21,7 @@ from orl_cli.datasets.collect import check_collect, collector
 from orl_cli.datasets.dataset import sample_dataset
 from orl_cli.errors import OrlError
 from orl_cli.estimators import parse_method
+from orl_cli.planning.rewards import check_rewards
 from orl_cli.version import __version__
 from orl_cli.world.regions import RegionLayout
 from orl_cli.world.worlds import World
@@ -62,6 +63,7 @@ OPTIONAL = {
     "collect_epsilon": 0.1,
     "regions": "",
     "ties": "first",
+    "rewards": "world",
 }
 
 
@@ -81,6 +83,7 @@ class Spec(WorldKeys):
     collect_epsilon: float = 0.1
     regions: str = ""  # a RegionLayout label ("block:3,none:0.2"); "" is one per state
     ties: str = "first"  # the tie rule of the planned policies (planning.TIE_RULES)
+    rewards: str = "world"  # plan with the world's rewards, or "data": a dataset's reward column
 
     @property
     def region_layout(self) -> RegionLayout | None:
@@ -211,6 +214,13 @@ def _dataset_keys(raw: dict, path: Path) -> dict:
     return {**raw, "dataset": str(directory.resolve()), "obs_dims": dims}
 
 
+def rewards_key(v, path: Path) -> str:
+    try:
+        return check_rewards(v)
+    except OrlError as exc:
+        raise OrlError(f"{path}: 'rewards': {exc}") from None
+
+
 def _cv_hint(unknown, path: Path) -> None:
     if set(unknown) & CV_KEYS:
         raise OrlError(
@@ -259,6 +269,7 @@ def build_spec(raw: dict, path: Path) -> Spec:
         collect_epsilon=number_key(d["collect_epsilon"], "collect_epsilon", path),
         regions=_regions(d["regions"], path),
         ties=ties_key(d["ties"], path),
+        rewards=rewards_key(d["rewards"], path),
     )
     try:
         check_collect(spec.collect, spec.collect_epsilon)

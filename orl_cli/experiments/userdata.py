@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from orl_cli.datasets.dataset import Dataset, load_dataset
-from orl_cli.datasets.truth import resolve_truth
+from orl_cli.datasets.truth import check_support, resolve_truth
 from orl_cli.errors import OrlError
 
 
@@ -18,7 +18,8 @@ from orl_cli.errors import OrlError
 def user_data(directory: str):
     """(dataset, truth, content hash) of a dataset directory, read once per process."""
     ds = load_dataset(directory)
-    truth, _ = resolve_truth(directory, ds.world, None)
+    truth, where = resolve_truth(directory, ds.world, None)
+    check_support(ds, truth, f"its truth ({where})")
     h = hashlib.sha256()
     for f in sorted(Path(directory).iterdir()):
         if f.is_file() and f.suffix in (".parquet", ".json"):

@@ -13,7 +13,7 @@ from orl_cli.datasets.modelfile import write_model
 from orl_cli.estimators import fit_dataset
 from orl_cli.experiments.compare import compare, cv_loglik
 from orl_cli.planning.metrics import evaluate_model, optimal_value
-from orl_cli.planning.rewards import estimate_rewards
+from orl_cli.planning.rewards import RewardsImputedWarning, estimate_rewards
 from orl_cli.world.files import load_world
 from orl_cli.world.worlds import World
 
@@ -101,7 +101,8 @@ def test_rewards_are_estimated_and_shared_by_region(default_world):
         ),
         true_r,
     )
-    est = estimate_rewards(with_r)
+    with pytest.warns(RewardsImputedWarning, match="keep the world's reward"):
+        est = estimate_rewards(with_r)  # a few corners of the edge ring are never entered
     assert est.shape == default_world.outcome_rewards.shape
     seen = np.zeros(est.shape, bool)
     seen[li, ds.actions, ds.outcomes] = True

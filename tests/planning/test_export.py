@@ -235,13 +235,17 @@ def own_truth(tmp_path, default_world):
 
 
 def test_plan_and_export_use_the_datasets_truth_and_rewards(tmp_path, own_truth):
-    from orl_cli.planning.rewards import estimate_rewards
+    from orl_cli.planning.rewards import RewardsImputedWarning, estimate_rewards
 
     d, truth = own_truth
     ds = load_dataset(d)
-    w, rewards = ds.world, estimate_rewards(ds)
+    with pytest.warns(RewardsImputedWarning, match="no transition entered"):
+        w, rewards = ds.world, estimate_rewards(ds)
     assert not np.allclose(rewards, w.outcome_rewards)
-    res = ok("plan", d, "--model", "true", "--out", tmp_path / "p.parquet", "--json")
+    plan = ("plan", d, "--model", "true", "--json")
+    known = json.loads(ok(*plan, "--out", tmp_path / "w.parquet").stdout)
+    assert known["rewards"] == "the world's"  # a reward column alone changes nothing
+    res = ok(*plan, "--out", tmp_path / "p.parquet", "--rewards", "data")
     info = json.loads(res.stdout)
     assert info["truth"].endswith("truth.parquet") and info["rewards"] == "estimated from the data"
     want = plan_policy(w, truth, rewards=rewards)
@@ -250,10 +254,10 @@ def test_plan_and_export_use_the_datasets_truth_and_rewards(tmp_path, own_truth)
     assert info["value"] == pytest.approx(
         policy_value(w, truth, truth=truth, rewards=rewards), rel=1e-12
     )
-    ev = json.loads(ok("eval", d, "--model", "true", "--json").stdout)
+    ev = json.loads(ok("eval", d, "--model", "true", "--rewards", "data", "--json").stdout)
     assert ev["policy"] == want.action_names() and ev["value"] == pytest.approx(info["value"])
     out = tmp_path / "qe.npz"
-    ok("export", d, "--model", "true", "--to", "quantecon", "--out", out)
+    ok("export", d, "--model", "true", "--to", "quantecon", "--out", out, "--rewards", "data")
     f = read_export(out)
     np.testing.assert_allclose(f["R"], dense_mdp(w, truth, rewards=rewards).R, atol=1e-15)
     np.testing.assert_allclose(f["Q"], dense_mdp(w, truth).Q, atol=1e-15)
