@@ -354,3 +354,21 @@ def test_every_module_and_name_the_docs_give_exists():
         if not ((ROOT / ref).is_file() if kind == "file" else resolves(ref))
     ]
     assert stale == []
+
+
+def test_worlds_beyond_prose_numbers_are_the_reports():
+    """Every three-decimal number said of make beyond's results is in its report (those of the
+    paragraph on the old, per-outcome KL in the report of that code)."""
+    text = WORLDS.read_text(encoding="utf-8")
+    section = text.split("## Beyond the paper: terrains-3 and FrozenLake 8x8", 1)[1]
+    section = re.sub(
+        r"<!-- BEYOND.*?<!-- /BEYOND -->", "", section.split("\n## ", 1)[0], flags=re.S
+    )
+    now, before = section.split("Before, sweeps compared", 1)
+    old_report = BEYOND_REPORT.with_name("report-per-outcome-kl.md")
+    for prose, report in ((now, BEYOND_REPORT), (before, old_report)):
+        numbers = re.findall(r"(?<![\d.])\d\.\d{3}(?!\d)", prose)
+        assert numbers, "the paragraph lost its numbers"
+        cells = report.read_text(encoding="utf-8")
+        missing = [x for x in numbers if x not in cells]
+        assert missing == [], f"{missing} are not in {report.name}"
