@@ -361,9 +361,8 @@ def test_worlds_beyond_prose_numbers_are_the_reports():
     paragraph on the old, per-outcome KL in the report of that code)."""
     text = WORLDS.read_text(encoding="utf-8")
     section = text.split("## Beyond the paper: terrains-3 and FrozenLake 8x8", 1)[1]
-    section = re.sub(
-        r"<!-- BEYOND.*?<!-- /BEYOND -->", "", section.split("\n## ", 1)[0], flags=re.S
-    )
+    prose = [line for line in section.split("\n## ", 1)[0].splitlines() if line[:1] != "|"]
+    section = "\n".join(prose)
     now, before = section.split("Before, sweeps compared", 1)
     old_report = BEYOND_REPORT.with_name("report-per-outcome-kl.md")
     for prose, report in ((now, BEYOND_REPORT), (before, old_report)):
