@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import inspect
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +43,7 @@ from .base import (
     with_own_rows,
 )
 from .gating import (
+    SoftmaxGating,
     check_gating,
     gating_class,
     log_softmax,
@@ -127,6 +129,7 @@ def em_fit(
     seed=None,
     record=False,
     init: EMInit | None = None,
+    engine: str | None = None,
 ) -> EMResult:
     """Fit Comp(M) by EM on every fold and grid point at once.
 
@@ -138,6 +141,9 @@ def em_fit(
     tol : stop a restart when its objective gains less than ``tol`` per transition.
     init : start every (fold, grid point) from these parameters (a warm start: one problem
         each, no random restarts) instead of ``n_init`` random responsibilities.
+    engine : 'compiled' (numba, ``em_compiled.py``: softmax gating only) or 'numpy' (the
+        reference loop below); by default the environment variable ``ORL_EM``, else
+        'compiled' where it applies (numba importable, softmax gating, smoothing > 0).
 
     Every (fold, grid point, restart) is one problem on a shared leading axis; a converged
     problem is frozen, and the working arrays shrink as problems finish, so the result of
@@ -158,6 +164,9 @@ def em_fit(
     else:  # responsibilities come from the first E-step at the start parameters
         R0 = np.zeros((1, M, int(rows.sum())))
     tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
+    if use_compiled(engine, cls, lam):
+        return _em_fit_compiled(cT, obs, rows, gate, fold, R0, init, tol_abs, lam, M,
+                                (F, G, n_init), max_iter, record)  # fmt: skip
     st = _EMState(R=np.tile(R0, (F * G, 1, 1)), fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M)
     if init is None:
         st.beta = st.m_step_beta()
@@ -192,6 +201,66 @@ def em_fit(
     post = np.exp(log_gate)
     post[..., rows] = full.R
     return _best_restart(full, log_gate, post, (F, G, n_init), history, full_gate.theta())
+
+
+ENGINES = ("compiled", "numpy")
+
+
+def use_compiled(engine, cls, lam) -> bool:
+    """Whether em_fit runs the compiled loop: ``engine`` (else ``ORL_EM``, else 'compiled')
+    asks for it, the gating is softmax and numba imports."""
+    engine = engine or os.environ.get("ORL_EM") or "compiled"
+    if engine not in ENGINES:
+        raise OrlError(f"unknown EM engine {engine!r}: use {' or '.join(ENGINES)}")
+    if engine == "numpy" or cls is not SoftmaxGating or not lam > 0:
+        return False
+    try:
+        from . import em_compiled  # noqa: F401  (numba: imported here, only when it runs)
+    except ImportError:  # numba not installed: the NumPy loop
+        return False
+    return True
+
+
+def _em_fit_compiled(cT, obs, rows, gate, fold, R0, init, tol_abs, lam, M, shape, max_iter,
+                     record) -> EMResult:  # fmt: skip
+    """em_fit's loop in ``em_compiled.fit_problems`` (every problem to its own end), then
+    the same tail: the best restart per (fold, grid point) and its predictive gate."""
+    from .em_compiled import run
+
+    F, G, n_init = shape
+    B, n_cells = len(fold), cT.shape[-1]
+    kw = dict(record=record)
+    if init is None:
+        kw["R0"] = R0
+    else:
+        kw["beta0"] = np.asarray(init.beta, dtype=float).reshape(B, M, n_cells)
+        kw["alpha0"] = np.asarray(init.theta[0], dtype=float).reshape(B, M, -1)
+    w_fold = (cT.sum(-1) > 0).astype(float)
+    beta, alpha, R, obj, conv, n_iter, hist = run(
+        cT, w_fold, gate.X, fold, gate.reg[:, 0, 0], gate.step, tol_abs, lam, N_ACTIONS, M,
+        n_cells, max_iter, **kw,
+    )  # fmt: skip
+    history = []
+    if record:
+        history = [h.reshape(F, G * n_init) for h in hist[: int(n_iter.max(initial=0))]]
+    best = obj.reshape(F, G, n_init).argmax(axis=-1)  # first best restart on ties
+    sel = np.arange(F * G) * n_init + best.ravel()
+    gate.alpha = alpha[sel]
+    log_gate = gate.predictive_log_gate(obs)  # (F G, M, U), every region
+    post = np.exp(log_gate)
+    post[..., rows] = R[sel]
+    done = _Solved(beta=beta[sel], obj=obj[sel], converged=conv[sel], n_iter=n_iter[sel])
+    return _best_restart(done, log_gate, post, (F, G, 1), history, [gate.alpha])
+
+
+@dataclass
+class _Solved:
+    """The arrays of ``_best_restart``'s first argument, from the compiled loop."""
+
+    beta: np.ndarray
+    obj: np.ndarray
+    converged: np.ndarray
+    n_iter: np.ndarray
 
 
 def _warm_start(st, gate, init: EMInit, B: int):
