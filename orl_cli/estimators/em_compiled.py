@@ -31,7 +31,16 @@ import sys
 import numpy as np
 from numba import njit
 
-_OPTS = dict(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_OPTS = dict(
+    cache=__import__("os").environ.get("ORL_EM_NOCACHE") is None,
+    nogil=True,
+    error_model="numpy",
+    boundscheck=False,
+)
+
+# the loops that sum over regions: reassociation lets LLVM vectorise the reductions (their
+# order of summation is then fixed by the compiled code, as BLAS's is by its own)
+_SUMS = dict(_OPTS, fastmath={"contract", "reassoc"})
 
 LOG2E = 1.4426950408889634
 LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts (fdlibm): n * LN2_HI is exact
@@ -44,7 +53,7 @@ _C = [1.0 / math.factorial(k) for k in range(13)]
 C0, C1, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, C12 = _C
 
 
-@njit(**_OPTS)
+@njit(**_OPTS, fastmath={"contract"})  # FMA in the polynomial: same accuracy, 1.4x faster
 def vexp(x, out, tbits, sbits, n):
     """out[:n] = exp(x[:n]) for 1-D float64 arrays (x may be out); tbits and sbits are int64
     scratch arrays of length >= n. Three passes LLVM vectorises: reduction and polynomial,
@@ -83,7 +92,7 @@ def vexp(x, out, tbits, sbits, n):
         out[i] = out[i] * tf[i] * sf[i]
 
 
-@njit(**_OPTS)
+@njit(**_SUMS)
 def _sum_log(tot, w, U, block):
     """sum_u w_u log tot_u for tot in [1, cap], 0/1 weights: logs of products of ``block``
     values at a time, as ``gating.sum_log``."""
@@ -100,7 +109,7 @@ def _sum_log(tot, w, U, block):
     return s
 
 
-@njit(**_OPTS)
+@njit(**_SUMS)
 def _gate_at(alpha, XT, w, reg, z, p, tot, tb, sb, M, d, U, block):
     """gating._at for one problem: z = alpha X' with max_m z = 0 (in z), p = softmax (in p);
     returns (ln, lp), sum_u w_u log Z_u and the log-prior."""
@@ -137,10 +146,10 @@ def _gate_at(alpha, XT, w, reg, z, p, tot, tb, sb, M, d, U, block):
     return ln, -0.5 * reg * lp
 
 
-@njit(**_OPTS)
-def _evaluate(beta, cells, cTt, w, z, ln, lp, lam, R, lb, top, tot, tb, sb, M, U, NC, block):
+@njit(**_SUMS)
+def _evaluate(beta, cells, cTt, w, z, ln, lp, lam, R, jn, lb, top, tot, tb, sb, M, U, NC, block):
     """_EMState.evaluate for one problem: the posterior R (M, U) and the penalised objective
-    at beta and the gate (z, ln, lp)."""
+    at beta and the gate (z, ln, lp); jn is scratch (the exp does not vectorise in place)."""
     C = len(cells)
     slb = 0.0
     for m in range(M):
@@ -165,8 +174,8 @@ def _evaluate(beta, cells, cTt, w, z, ln, lp, lam, R, lb, top, tot, tb, sb, M, U
             top[u] = v if v > top[u] else top[u]
     for m in range(M):
         for u in range(U):
-            R[m * U + u] -= top[u]
-    vexp(R, R, tb, sb, M * U)
+            jn[m * U + u] = R[m * U + u] - top[u]
+    vexp(jn, R, tb, sb, M * U)
     for u in range(U):
         tot[u] = R[u]
     for m in range(1, M):
@@ -182,7 +191,7 @@ def _evaluate(beta, cells, cTt, w, z, ln, lp, lam, R, lb, top, tot, tb, sb, M, U
     return ll + lp + lam * slb
 
 
-@njit(**_OPTS)
+@njit(**_SUMS)
 def _m_step_beta(R, cells, cTt, lam, beta, M, U, A, K):
     """_EMState.m_step_beta for one problem: beta = smooth(R @ counts)."""
     C = len(cells)
@@ -235,7 +244,7 @@ def _solve(h, g, n, x):
     return True
 
 
-@njit(**_OPTS)
+@njit(**_SUMS)
 def _gain(R, w, z_old, z_new, ln_old, ln_new, lp_old, lp_new, M, U):
     fit = 0.0
     for m in range(M):
@@ -244,7 +253,7 @@ def _gain(R, w, z_old, z_new, ln_old, ln_new, lp_old, lp_new, M, U):
     return fit - (ln_new - ln_old) + lp_new - lp_old
 
 
-@njit(**_OPTS)
+@njit(**_SUMS)
 def _gate_m_step(R, X, XT, XXT, ti, tj, w, reg, step, alpha, z, p, ln, lp, ws, M, d, U, block):
     """SoftmaxGating.m_step for one problem: alpha, z, p updated in place; returns (ln, lp)."""
     grad, anew, atry, h, g, delta, s, z2, p2, tot, tb, sb = ws
@@ -253,10 +262,12 @@ def _gate_m_step(R, X, XT, XXT, ti, tj, w, reg, step, alpha, z, p, ln, lp, ws, M
     T = len(ti)
     # gradient of Q
     for m in range(M):
+        for u in range(U):
+            z2[u] = w[u] * (R[m * U + u] - p[m * U + u])  # z2: scratch until _gate_at
         for i in range(d):
             acc = 0.0
             for u in range(U):
-                acc += w[u] * (R[m * U + u] - p[m * U + u]) * X[u, i]
+                acc += z2[u] * XT[i, u]
             grad[m, i] = acc - (alpha[m, i] * reg if i > 0 else 0.0)
     # the reduced Hessian's weights s (K K, U)
     if M == 2:
@@ -402,6 +413,7 @@ def fit_problems(
     p = np.empty(n)
     R = np.empty(n)
     Rt = np.empty(n)
+    jn = np.empty(n)
     top = np.empty(max(U, 1))
     tot = np.empty(max(U, 1))
     nb = max(n, M * NC)
@@ -463,7 +475,7 @@ def fit_problems(
         converged = False
         it = 0
         for it in range(1, max_iter + 1):
-            new = _evaluate(beta, cells, cTtf, w, z, ln, lp, lam, R, lb, top, tot, tb, sb, M, U,
+            new = _evaluate(beta, cells, cTtf, w, z, ln, lp, lam, R, jn, lb, top, tot, tb, sb, M, U,
                             NC, block)  # fmt: skip
             done = new - obj < tol
             obj = new
@@ -505,7 +517,9 @@ def fit_problems(
                         for k in range(K):
                             beta2[m, a * K + k] = flat[o + k] - mx
                 b2 = beta2.reshape(M * NC)
-                vexp(b2, b2, tb, sb, M * NC)
+                e2 = lb.reshape(M * NC)  # lb: scratch here
+                e2[:] = b2
+                vexp(e2, b2, tb, sb, M * NC)
                 for m in range(M):
                     for a in range(A):
                         t = 0.0
@@ -522,7 +536,7 @@ def fit_problems(
                             alpha2[m, i] = flat[o + m * d + i]
                     ln2, lp2 = _gate_at(alpha2, XT, w, reg, z_s, p_s, tot, tb, sb, M, d, U,
                                         block)  # fmt: skip
-                    new = _evaluate(beta2, cells, cTtf, w, z_s, ln2, lp2, lam, Rt, lb, top,
+                    new = _evaluate(beta2, cells, cTtf, w, z_s, ln2, lp2, lam, Rt, jn, lb, top,
                                     tot, tb, sb, M, U, NC, block)  # fmt: skip
                     if new > obj:
                         obj = new

@@ -1,0 +1,180 @@
+"""The compiled EM loop (em_compiled.py) against the NumPy loop it replaces (components.py):
+the same chosen parameters, iteration counts and convergence, tables and KL equal to 1e-10,
+on datasets like the shipped experiments' (the default world, N = 200, 2-D and 10-D
+observations), at max_iter, warm-started, and on degenerate data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from orl_cli.datasets.dataset import sample_dataset
+from orl_cli.errors import OrlError
+from orl_cli.estimators import ComponentCV, ComponentModel
+from orl_cli.estimators import components as C
+from orl_cli.estimators.components import em_fit
+from orl_cli.planning.metrics import kl_divergence
+
+pytest.importorskip("numba")
+from orl_cli.estimators.em_compiled import vexp  # noqa: E402
+
+TOL = 1e-10
+
+
+def _both(monkeypatch, make, ds):
+    """The estimator fitted on the NumPy loop, then on the compiled one."""
+    out = []
+    for engine in ("numpy", "compiled"):
+        monkeypatch.setenv("ORL_EM", engine)
+        out.append(make().fit(ds.X, ds.y))
+    return out
+
+
+def _kl(est, ds):
+    w = ds.world
+    p = est.predict_proba(ds.pair_tasks()).reshape(w.true_outcome_probs.shape)
+    return kl_divergence(w.true_outcome_probs, p)
+
+
+def _same_fit(a, b, ds):
+    assert a.chosen_params() == b.chosen_params()
+    assert (a.n_iter_, a.converged_) == (b.n_iter_, b.converged_)
+    np.testing.assert_allclose(b.table_, a.table_, rtol=0, atol=TOL)
+    np.testing.assert_allclose(b.beta_, a.beta_, rtol=0, atol=TOL)
+    assert abs(b.lower_bound_ - a.lower_bound_) <= TOL * max(1.0, abs(a.lower_bound_))
+    assert abs(_kl(a, ds) - _kl(b, ds)) <= TOL
+
+
+@pytest.mark.parametrize("dim", [2, 10])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("method", ["Comp(2)", "Comp(CV)", "Comp-post(3)"])
+def test_compiled_fit_is_the_numpy_fit(default_world, monkeypatch, dim, seed, method):
+    ds = sample_dataset(default_world, 200, seed, obs_dim=dim)
+    kw = dict(observations=ds.observations, n_tasks=ds.regions.n_tasks, random_state=seed)
+
+    def make():
+        if method == "Comp(CV)":
+            return ComponentCV(**kw)
+        if method == "Comp(2)":
+            return ComponentModel(n_components=2, **kw)
+        return ComponentModel(n_components=3, predictive="posterior", **kw)
+
+    _same_fit(*_both(monkeypatch, make, ds), ds)
+
+
+def _counts(default_world, seed, dim, folds=3):
+    """(F, U, n_cells) counts of a few 'folds' (the data with some regions held out) and obs."""
+    ds = sample_dataset(default_world, 200, seed, obs_dim=dim)
+    est = ComponentModel(observations=ds.observations, n_tasks=ds.regions.n_tasks)
+    obs, X, y = est._prepare(ds.X, ds.y)
+    counts = C.task_counts(X[:, 0], X[:, 1], y, est.n_tasks_)
+    U = len(obs)
+    c = np.stack([counts[:U].reshape(U, -1)] * folds)
+    for f in range(1, folds):
+        c[f, f - 1 :: folds + 1] = 0.0
+    return c, obs
+
+
+def _same_result(a: C.EMResult, b: C.EMResult, history=True, alpha=True):
+    """Equal iteration counts and convergence; parameters, gates, tables to 1e-10 (alpha,
+    which the tables do not pin down where reg = 0 leaves it flat, to 1e-8 unless not)."""
+    np.testing.assert_array_equal(a.n_iter, b.n_iter)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    for name in ("beta", "log_gate", "posterior"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=TOL)
+    np.testing.assert_allclose(b.region_tables("prior"), a.region_tables("prior"), atol=TOL)
+    np.testing.assert_allclose(b.lower_bound, a.lower_bound, rtol=TOL)
+    if alpha:
+        np.testing.assert_allclose(b.theta[0], a.theta[0], rtol=0, atol=1e-8)
+    if history:
+        assert len(a.history) == len(b.history)
+        for x, y in zip(a.history, b.history, strict=True):
+            np.testing.assert_allclose(y, x, rtol=1e-9)
+
+
+def _fit(engine, *args, **kw):
+    return em_fit(*args, engine=engine, **kw)
+
+
+@pytest.mark.parametrize("dim, M", [(2, 2), (2, 3), (10, 2), (3, 1)])
+def test_em_fit_every_fold_grid_point_and_restart(default_world, dim, M):
+    counts, obs = _counts(default_world, 3, dim)
+    args = (counts, obs, M, [1e-3, 0.1, 1.0])
+    a = _fit("numpy", *args, seed=3, record=True)
+    b = _fit("compiled", *args, seed=3, record=True)
+    _same_result(a, b)
+    assert M == 1 or a.n_iter.min() < a.n_iter.max()  # problems of their own lengths
+
+
+def test_a_fit_that_stops_at_max_iter(default_world):
+    counts, obs = _counts(default_world, 5, 2)
+    args = (counts, obs, 3, [1e-3, 1.0])
+    a = _fit("numpy", *args, seed=5, max_iter=7, record=True)
+    b = _fit("compiled", *args, seed=5, max_iter=7, record=True)
+    assert (a.n_iter == 7).all() and not a.converged.any()
+    _same_result(a, b)
+
+
+def test_a_warm_started_fit(default_world):
+    counts, obs = _counts(default_world, 6, 10)
+    cold = _fit("numpy", counts, obs, 2, [0.1, 1.0], seed=6, max_iter=8)
+    for engine_pair in [("numpy", "compiled")]:
+        a, b = (_fit(e, counts, obs, 2, [0.1, 1.0], init=cold.solution) for e in engine_pair)
+        _same_result(a, b)
+
+
+def test_degenerate_data(default_world):
+    counts, obs = _counts(default_world, 7, 2)
+    empty = np.zeros_like(counts[:1])  # no region has data: nothing to fit but the prior
+    for c in (empty, np.concatenate([counts[:1], empty])):  # ... or a fold has none
+        a = _fit("numpy", c, obs, 2, [1e-3, 1.0], seed=7, record=True)
+        b = _fit("compiled", c, obs, 2, [1e-3, 1.0], seed=7, record=True)
+        _same_result(a, b)
+    one = counts[:, :1]  # a single region, no penalty: alpha is flat along its slope
+    _same_result(
+        _fit("numpy", one, obs[:1], 2, [0.0], seed=1),
+        _fit("compiled", one, obs[:1], 2, [0.0], seed=1),
+        alpha=False,
+    )
+    same_obs = np.zeros_like(obs)  # every observation equal: a singular design
+    a = _fit("numpy", counts, same_obs, 2, [0.0, 1.0], seed=2)
+    b = _fit("compiled", counts, same_obs, 2, [0.0, 1.0], seed=2)
+    _same_result(a, b, history=False, alpha=False)
+
+
+def test_the_engine_is_chosen_by_parameter_or_environment(default_world, monkeypatch):
+    counts, obs = _counts(default_world, 8, 2, folds=1)
+    calls = []
+    import orl_cli.estimators.em_compiled as E
+
+    run = E.run
+    monkeypatch.setattr(E, "run", lambda *a, **k: calls.append(1) or run(*a, **k))
+    em_fit(counts, obs, 2, [1.0], seed=0)
+    assert calls == [1]
+    monkeypatch.setenv("ORL_EM", "numpy")
+    em_fit(counts, obs, 2, [1.0], seed=0)
+    assert calls == [1]
+    em_fit(counts, obs, 2, [1.0], seed=0, engine="compiled")
+    assert calls == [1, 1]
+    em_fit(counts, obs.round().astype(int) % 3, 2, [1.0], seed=0, engine="compiled")
+    assert calls == [1, 1]  # Naive Bayes gating stays on NumPy
+    with pytest.raises(OrlError, match="unknown EM engine"):
+        em_fit(counts, obs, 2, [1.0], engine="jax")
+
+
+def test_vexp_is_libm_exp_to_rounding():
+    x = np.concatenate(
+        [
+            np.linspace(-750.0, 0.0, 100_001),
+            -np.logspace(-300, 2.8, 5001),
+            [0.0, -0.0, -np.inf, -745.13, -745.14, -708.4, -1e-310, 1.0, 50.0, 709.0],
+        ]
+    )
+    out = np.empty_like(x)
+    tb, sb = np.empty(len(x), np.int64), np.empty(len(x), np.int64)
+    vexp(x, out, tb, sb, len(x))
+    want = np.exp(x)
+    normal = want > np.finfo(float).tiny
+    np.testing.assert_allclose(out[normal], want[normal], rtol=1e-15, atol=0)
+    np.testing.assert_allclose(out[~normal], want[~normal], rtol=0, atol=1e-322)
+    np.testing.assert_array_equal(out == 0.0, want == 0.0)  # underflow where libm's does
