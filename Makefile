@@ -3,18 +3,26 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+WARM := $(VENV)/.em-compiled
 JOBS ?= 2
 RESULTS ?= results/paper
 
 .PHONY: install test lint format reproduce beyond calibrate online ties bench bench-online clean
 
-install: $(STAMP)
+install: $(STAMP) $(WARM)
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip >/dev/null
 	$(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
+
+# The compiled EM loop (orl_cli/estimators/em_compiled.py) compiled once into numba's cache
+# (beside the module, in __pycache__), so that the workers of `make reproduce` load it
+# (~0.5 s) instead of each compiling it (~10 s of CPU); again whenever the module changes.
+$(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
+	$(BIN)/python -m orl_cli.estimators.em_compiled
+	touch $(WARM)
 
 test: install
 	$(BIN)/python -m pytest

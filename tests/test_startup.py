@@ -27,31 +27,31 @@ COMMANDS = {
         ["fit", "{ds}", "--method", "Comp(CV)", "--out", "{tmp}/m.parquet"],
         "orl_cli.datasets.dataset",
         "load_dataset",
-        ("sklearn", "scipy", "pandas", "matplotlib"),
+        ("sklearn", "scipy", "pandas", "matplotlib", "numba"),
     ),
     "fit, at the fit": (
         ["fit", "{ds}", "--method", "Sim(CV)", "--out", "{tmp}/m.parquet"],
         "orl_cli.estimators",
         "fit_dataset",
-        ("sklearn", "scipy", "pandas", "matplotlib"),
+        ("sklearn", "scipy", "pandas", "matplotlib", "numba"),
     ),
     "eval": (
         ["eval", "{ds}"],
         "orl_cli.datasets.dataset",
         "load_dataset",
-        ("sklearn", "scipy.special", "scipy.stats", "pandas", "matplotlib"),
+        ("sklearn", "scipy.special", "scipy.stats", "pandas", "matplotlib", "numba"),
     ),
     "eval, at the metrics": (
         ["eval", "{ds}"],
         "orl_cli.planning.metrics",
         "evaluate_model",
-        ("sklearn", "scipy.stats", "pandas", "matplotlib"),
+        ("sklearn", "scipy.stats", "pandas", "matplotlib", "numba"),
     ),
     "data": (
         ["data", "--n", "50", "--out", "{tmp}/new"],
         "orl_cli.datasets.dataset",
         "sample_dataset",
-        ("sklearn", "scipy", "pandas", "matplotlib"),
+        ("sklearn", "scipy", "pandas", "matplotlib", "numba"),
     ),
 }
 
@@ -89,6 +89,18 @@ def test_commands_reach_their_work_without_the_heavy_libraries(name, dataset_dir
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
     assert not [h for h in heavy if h in loaded], sorted(loaded)
+
+
+def test_help_does_not_load_numba():
+    """numba (~0.5 s with the compiled EM loop's cache) loads only when a softmax EM fit runs."""
+    code = (
+        "import sys; from typer.testing import CliRunner; import orl_cli.cli as cli; "
+        "res = CliRunner().invoke(cli.app, ['--help']); assert res.exit_code == 0, res.output; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
 
 
 @pytest.mark.parametrize("n, k", [(10, 2), (23, 5), (200, 5), (7, 7)])

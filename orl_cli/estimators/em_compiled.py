@@ -571,6 +571,11 @@ def fit_problems(
         n_iter_out[b] = it
 
 
+def _c(a, dtype=np.float64):
+    """a as a C-contiguous, writeable array of dtype: the one signature the cache holds."""
+    return np.require(a, dtype, ["C_CONTIGUOUS", "WRITEABLE"])
+
+
 def run(cT, w_fold, X, fold, regs, steps, tol_abs, lam, n_actions, M, n_cells, max_iter, *,
         R0=None, beta0=None, alpha0=None, record=False):  # fmt: skip
     """The arrays of every problem after EM (see ``fit_problems``): (beta, alpha, R, obj,
@@ -578,9 +583,9 @@ def run(cT, w_fold, X, fold, regs, steps, tol_abs, lam, n_actions, M, n_cells, m
     fold, X (U, d) their design (intercept first)."""
     F, U, _ = cT.shape
     cells = np.flatnonzero(cT.any(axis=(0, 1))).astype(np.int64)
-    c = np.ascontiguousarray(cT[..., cells], dtype=np.float64)
+    c = _c(cT[..., cells])
     ct = np.ascontiguousarray(np.swapaxes(c, -1, -2))
-    X = np.ascontiguousarray(X, dtype=np.float64)
+    X = _c(X)
     d = X.shape[1]
     ti, tj = np.triu_indices(d)
     XXT = np.ascontiguousarray((X[:, ti] * X[:, tj]).T)
@@ -603,19 +608,19 @@ def run(cT, w_fold, X, fold, regs, steps, tol_abs, lam, n_actions, M, n_cells, m
         c,
         ct,
         cells,
-        np.ascontiguousarray(w_fold, dtype=np.float64),
+        _c(w_fold),
         X,
         np.ascontiguousarray(X.T),
         XXT,
         ti.astype(np.int64),
         tj.astype(np.int64),
-        np.ascontiguousarray(fold, dtype=np.int64),
-        np.ascontiguousarray(regs, dtype=np.float64),
-        np.ascontiguousarray(steps, dtype=np.float64),
-        np.ascontiguousarray(tol_abs, dtype=np.float64),
-        np.ascontiguousarray(R0, dtype=np.float64),
-        np.ascontiguousarray(beta0, dtype=np.float64),
-        np.ascontiguousarray(alpha0, dtype=np.float64),
+        _c(fold, np.int64),
+        _c(regs),
+        _c(steps),
+        _c(tol_abs),
+        _c(R0),
+        _c(beta0),
+        _c(alpha0),
         bool(warm),
         float(lam),
         int(n_actions),
@@ -640,5 +645,11 @@ def warm_cache() -> None:
 
 
 if __name__ == "__main__":
+    import time
+
+    t0 = time.process_time()
     warm_cache()
+    print(
+        f"em_compiled: kernel compiled or loaded from the cache in {time.process_time() - t0:.1f} s CPU"
+    )
     sys.exit(0)
