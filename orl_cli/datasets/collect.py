@@ -19,7 +19,6 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.world.environment import MAX_EPISODE_STEPS, Environment
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 from .dataset import sample_transitions
@@ -42,14 +41,14 @@ def check_collect(policy: str, epsilon: float = DEFAULT_EPSILON) -> None:
 def _behaviour(world: World, policy: str, epsilon: float, rng: np.random.Generator):
     """The action rule of an episodic policy: state (learnable index) -> action."""
     if policy == "random-walk":
-        return lambda state: int(rng.integers(N_ACTIONS))
+        return lambda state: int(rng.integers(world.n_actions))
     from orl_cli.planning.solve import plan, sparse_model
 
     expert = plan(sparse_model(world, world.true_outcome_probs))
 
     def act(state: int) -> int:
         if rng.random() < epsilon:
-            return int(rng.integers(N_ACTIONS))
+            return int(rng.integers(world.n_actions))
         return int(expert[state])
 
     return act

@@ -31,7 +31,6 @@ from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
 from orl_cli.world.regions import RegionLayout, RegionMap
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 META_DATASET = b"orl.dataset_id"
@@ -59,6 +58,14 @@ class Dataset:
     regions: RegionMap
     rewards: np.ndarray | None = None  # the reward of each transition, where recorded
 
+    def __post_init__(self):
+        want = (self.world.n_learnable, self.world.n_actions)
+        if self.regions.region.shape != want:
+            raise OrlError(
+                f"region map must have shape (n_learnable, n_actions) = {want} for this world, "
+                f"got {self.regions.region.shape}"
+            )
+
     @property
     def n(self) -> int:
         return len(self.states)
@@ -83,25 +90,25 @@ class Dataset:
         return self.outcomes
 
     def pair_tasks(self) -> np.ndarray:
-        """(n_learnable * 4, 2) rows ``(task, action)`` of every learnable pair, state-major."""
+        """(n_learnable * A, 2) rows ``(task, action)`` of every learnable pair, state-major."""
         t = self.regions.tasks
-        return np.column_stack([t.ravel(), np.tile(np.arange(N_ACTIONS), len(t))])
+        return np.column_stack([t.ravel(), np.tile(np.arange(t.shape[1]), len(t))])
 
 
 def sample_transitions(world: World, n: int, rng: np.random.Generator):
     """n transitions, pairs drawn uniformly over learnable pairs, next states from the truth."""
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
-    pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
+    pair = rng.integers(0, world.n_learnable * world.n_actions, size=n)
     u = rng.random(n)
     # o = number of cumulative outcome probabilities of the pair below u, one outcome at a
     # time: no (n, 9) array (72 B per transition), the same draws and outcomes
     probs = world.true_outcome_probs
-    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * 4 + a
+    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * A + a
     o = np.zeros(n, dtype=np.int64)
     for j in range(cum.shape[1]):
         o += u > cum[pair, j]
-    li, a = np.divmod(pair, N_ACTIONS)
+    li, a = np.divmod(pair, world.n_actions)
     return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
@@ -210,8 +217,8 @@ def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
     reg = ds.regions.region.ravel()
     regions = pa.table(
         {
-            "state": pa.array(np.repeat(w.learnable_states, N_ACTIONS), pa.int64()),
-            "action": pa.array(np.tile(np.arange(N_ACTIONS), w.n_learnable), pa.int64()),
+            "state": pa.array(np.repeat(w.learnable_states, w.n_actions), pa.int64()),
+            "action": pa.array(np.tile(np.arange(w.n_actions), w.n_learnable), pa.int64()),
             "region": pa.array(reg, pa.int64(), mask=reg < 0),
         }
     )
@@ -320,8 +327,9 @@ def _load_transitions(path: Path, world: World):
         raise OrlError(f"{path}: column 'state' has ids outside 0..{world.n_states - 1}")
     if len(s) and (world.learnable_index[s] < 0).any():
         raise OrlError(f"{path}: column 'state' holds terminal cells (edge or goal)")
-    if len(a) and ((a < 0) | (a >= N_ACTIONS)).any():
-        raise OrlError(f"{path}: column 'action' must be 0..3 (up, down, left, right)")
+    if len(a) and ((a < 0) | (a >= world.n_actions)).any():
+        names = ", ".join(world.action_names)
+        raise OrlError(f"{path}: column 'action' must be 0..{world.n_actions - 1} ({names})")
     if (world.outcome_of(s, s2) < 0).any() or ((s2 < 0) | (s2 >= world.n_states)).any():
         raise OrlError(
             f"{path}: column 'next_state' must be a cell the state can reach in one step "
@@ -394,12 +402,14 @@ def _load_regions(path: Path, world: World, n_regions: int) -> RegionMap:
     s, a = int_column(t, "state", path), int_column(t, "action", path)
     r = int_column(t, "region", path, nullable=True)
     li = world.learnable_index[np.clip(s, 0, world.n_states - 1)]
-    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or ((a < 0) | (a >= N_ACTIONS)).any():
+    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or (
+        (a < 0) | (a >= world.n_actions)
+    ).any():
         raise OrlError(f"{path}: columns 'state'/'action' must name learnable pairs")
     if (r >= n_regions).any() or (r < -1).any():
         raise OrlError(f"{path}: column 'region' names regions absent from observations.parquet")
-    region = np.full((world.n_learnable, N_ACTIONS), -1, dtype=np.int64)
-    if len(np.unique(li * N_ACTIONS + a)) != len(li):
+    region = np.full((world.n_learnable, world.n_actions), -1, dtype=np.int64)
+    if len(np.unique(li * world.n_actions + a)) != len(li):
         raise OrlError(f"{path}: a state-action pair is listed twice")
     region[li, a] = r
     return RegionMap(region, n_regions)

@@ -16,7 +16,6 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.arrow import column_as_float
 from orl_cli.utils.parquet import int_column, json_metadata, read_parquet, write_parquet_atomic
 from orl_cli.version import __version__
-from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 from orl_cli.world.worlds import World
 
 META_MODEL = b"orl.model"
@@ -25,8 +24,9 @@ META_MODEL = b"orl.model"
 def write_model(
     path: str | Path, world: World, outcome_probs: np.ndarray, method: str, params: dict
 ):
-    """Write (n_learnable, 4, 9) displacement probabilities as next-state rows."""
-    probs = np.asarray(outcome_probs).reshape(world.n_learnable, N_ACTIONS, N_OUTCOMES)
+    """Write (n_learnable, A, K) outcome probabilities as next-state rows."""
+    shape = (world.n_learnable, world.n_actions, world.n_outcomes)
+    probs = world.merge_outcomes(np.asarray(outcome_probs).reshape(shape))
     li, a, o = np.nonzero(probs > 0)
     table = pa.table(
         {
@@ -45,7 +45,7 @@ def write_model(
 
 
 def read_model(path: str | Path, world: World):
-    """Read a model file for ``world``; returns ((n_learnable, 4, 9) probs, metadata)."""
+    """Read a model file for ``world``; returns ((n_learnable, A, K) probs, metadata)."""
     path = Path(path)
     t = read_parquet(path)
     meta = json_metadata(t, META_MODEL, path)
@@ -65,11 +65,13 @@ def read_model(path: str | Path, world: World):
         raise OrlError(f"{path}: column 'prob' must hold finite non-negative numbers")
     li = world.learnable_index[np.clip(s, 0, world.n_states - 1)]
     o = world.outcome_of(s, s2)
-    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or ((a < 0) | (a >= N_ACTIONS)).any():
+    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or (
+        (a < 0) | (a >= world.n_actions)
+    ).any():
         raise OrlError(f"{path}: columns 'state'/'action' name pairs this world cannot learn")
     if (o < 0).any():
         raise OrlError(f"{path}: column 'next_state' holds cells not next to their state")
-    probs = np.zeros((world.n_learnable, N_ACTIONS, N_OUTCOMES))
+    probs = np.zeros((world.n_learnable, world.n_actions, world.n_outcomes))
     np.add.at(probs, (li, a, o), p)
     sums = probs.sum(axis=2)
     if not np.allclose(sums, 1.0, atol=1e-6):

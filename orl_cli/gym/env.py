@@ -40,7 +40,6 @@ except ImportError:  # a one-line error naming the fix, not a traceback into gym
 
 from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
 from orl_cli.world.files import load_world  # noqa: E402
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 ENV_ID = "orl/Grid-v0"
@@ -106,7 +105,7 @@ class GridEnv(gymnasium.Env):
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
         self.observation_space = spaces.Discrete(self.world.n_states)
-        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.action_space = spaces.Discrete(self.world.n_actions)
         cum = np.cumsum(self.world.true_outcome_probs, axis=2)
         # normalised by the last entry: trailing zero-probability outcomes sit at exactly 1.0,
         # so a uniform draw in [0, 1) never selects them

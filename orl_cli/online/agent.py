@@ -41,7 +41,6 @@ from orl_cli.utils.caught import recorded_warnings
 from orl_cli.utils.threads import one_thread
 from orl_cli.world.environment import MAX_EPISODE_STEPS, Environment
 from orl_cli.world.regions import RegionMap
-from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 from orl_cli.world.worlds import World
 
 from .exploration import KNOWN_COUNT, STRATEGIES, EpsilonSchedule, Planner, make_strategy
@@ -141,7 +140,7 @@ class Learner:
     def __init__(self, world, observations, regions: RegionMap, method: str, seed, warm_start):
         self.world, self.tasks = world, regions.tasks
         self.pairs = np.column_stack(
-            [self.tasks.ravel(), np.tile(np.arange(N_ACTIONS), world.n_learnable)]
+            [self.tasks.ravel(), np.tile(np.arange(world.n_actions), world.n_learnable)]
         )
         self.exact = method_label(method) == TRUE_MODEL
         self.est, self.min_n, self.warm_start = None, 1, False
@@ -154,9 +153,10 @@ class Learner:
         """Before any refit: the smoothing prior (or the truth for the exact model)."""
         if self.exact:
             return Estimate(self.world.true_outcome_probs, None, None, {})
-        zeros = np.zeros((len(self.tasks), N_ACTIONS, N_OUTCOMES))
+        A, K = self.world.n_actions, self.world.n_outcomes
+        zeros = np.zeros((len(self.tasks), A, K))
         n_tasks = int(self.tasks.max()) + 1
-        shared = np.zeros((n_tasks, N_ACTIONS, N_OUTCOMES))
+        shared = np.zeros((n_tasks, A, K))
         probs = self.world.merge_outcomes(smooth(zeros, SMOOTHING))
         return Estimate(probs, shared, zeros.sum(axis=-1), {})
 
@@ -168,10 +168,10 @@ class Learner:
         if self.warm_start:
             self.est.set_params(warm_start=not cold)
         self.est.fit(X, y)
-        shape = (self.world.n_learnable, N_ACTIONS, N_OUTCOMES)
+        shape = (self.world.n_learnable, self.world.n_actions, self.world.n_outcomes)
         probs = self.world.merge_outcomes(self.est.predict_proba(self.pairs).reshape(shape))
         shared = self.est.shared_counts()
-        effective = shared[self.tasks, np.arange(N_ACTIONS)].sum(axis=-1)
+        effective = shared[self.tasks, np.arange(self.world.n_actions)].sum(axis=-1)
         converged = getattr(self.est, "converged_", None)
         return Estimate(probs, shared, effective, self.est.chosen_params(), converged)
 

@@ -26,7 +26,6 @@ import scipy.sparse as sp
 
 from orl_cli.errors import OrlError
 from orl_cli.planning.solve import SparseModel, policy_iteration, sparse_model
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 STRATEGIES = ("greedy", "epsilon-greedy", "optimistic", "posterior-sampling")
@@ -91,7 +90,7 @@ def optimistic_model(world: World, probs: np.ndarray, known: np.ndarray, vmax: f
     keep = known.reshape(-1).astype(float)
     P = (sp.diags(keep) @ base.P).tocsr()
     r = np.where(keep > 0, base.r, vmax)
-    return SparseModel(P, r, base.gamma, base.start)
+    return SparseModel(P, r, base.gamma, base.start, n_actions=base.n_actions)
 
 
 def posterior_sample(shared: np.ndarray, lam: float, rng: np.random.Generator) -> np.ndarray:
@@ -131,7 +130,7 @@ class EpsilonGreedy(Strategy):
 
     def act(self, state, t):
         if self.rng.random() < self.schedule(t):
-            return int(self.rng.integers(N_ACTIONS))
+            return int(self.rng.integers(self.world.n_actions))
         return self.policy[state]
 
 
@@ -169,7 +168,7 @@ class PosteriorSampling(Strategy):
             self.policy = est.greedy.tolist()
             return
         draw = posterior_sample(est.shared_tasks, self.lam, self.rng)
-        probs = draw[self.tasks, np.arange(N_ACTIONS)]  # (n_learnable, 4, 9)
+        probs = draw[self.tasks, np.arange(self.world.n_actions)]  # (n_learnable, A, K)
         self.policy = self.planner.plan(self.planner.model(probs), "sample").tolist()
 
 

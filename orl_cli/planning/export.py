@@ -25,7 +25,7 @@ import numpy as np
 from orl_cli.errors import OrlError
 from orl_cli.utils.atomic import mkstemp_beside
 from orl_cli.version import __version__
-from orl_cli.world.terrains import ACTIONS, N_ACTIONS
+from orl_cli.world.terrains import ACTIONS
 from orl_cli.world.worlds import World
 
 from .solve import sparse_model
@@ -54,6 +54,8 @@ class DenseMDP:
         Index of the absorbing state (``S - 1``).
     start : int
         Index of S.
+    actions : tuple of str
+        The world's action names.
     """
 
     Q: np.ndarray
@@ -62,6 +64,7 @@ class DenseMDP:
     state_ids: np.ndarray
     absorbing: int
     start: int
+    actions: tuple[str, ...] = ACTIONS
 
     @property
     def n_states(self) -> int:
@@ -69,9 +72,9 @@ class DenseMDP:
 
 
 def dense_nbytes(world: World) -> int:
-    """Bytes of the float64 (S, 4, S) transition array of ``world``'s export."""
+    """Bytes of the float64 (S, A, S) transition array of ``world``'s export."""
     n = world.n_learnable + 1
-    return n * N_ACTIONS * n * FLOAT_BYTES
+    return n * world.n_actions * n * FLOAT_BYTES
 
 
 def available_memory() -> int | None:
@@ -99,9 +102,10 @@ def check_dense_size(world: World, max_bytes: int | None = None) -> int:
         n = world.n_learnable + 1
         origin = "half the available memory" if max_bytes is None else "--max-bytes"
         raise OrlError(
-            f"a dense export of this world needs a ({n}, {N_ACTIONS}, {n}) float64 transition "
-            f"array of {need} bytes, more than the {limit} bytes allowed ({origin}): plan on "
-            "the sparse model with 'orl plan' instead, or raise --max-bytes if the memory is there"
+            f"a dense export of this world needs a ({n}, {world.n_actions}, {n}) float64 "
+            f"transition array of {need} bytes, more than the {limit} bytes allowed ({origin}): "
+            "plan on the sparse model with 'orl plan' instead, or raise --max-bytes if the memory "
+            "is there"
         )
     return need
 
@@ -128,17 +132,19 @@ def dense_mdp(
     """
     check_dense_size(world, max_bytes)
     n = world.n_learnable
-    probs = np.asarray(outcome_probs, dtype=float).reshape(n, N_ACTIONS, -1)
+    A = world.n_actions
+    probs = np.asarray(outcome_probs, dtype=float).reshape(n, A, -1)
     # the column of each outcome: its learnable index, or the absorbing state for terminals
     col = np.where(world.outcome_terminal, n, world.learnable_index[world.outcome_next_state])
-    Q = np.zeros((n + 1, N_ACTIONS, n + 1))
+    Q = np.zeros((n + 1, A, n + 1))
     li, a, o = np.nonzero(probs > 0)
     np.add.at(Q, (li, a, col[li, o]), probs[li, a, o])
     Q[n, :, n] = 1.0
-    R = np.zeros((n + 1, N_ACTIONS))
-    R[:n] = sparse_model(world, probs, rewards).r.reshape(n, N_ACTIONS)  # as the planner
+    R = np.zeros((n + 1, A))
+    R[:n] = sparse_model(world, probs, rewards).r.reshape(n, A)  # as the planner
     ids = np.append(world.learnable_states, -1).astype(np.int64)
-    return DenseMDP(Q, R, world.gamma, ids, n, int(world.learnable_index[world.start]))
+    start = int(world.learnable_index[world.start])
+    return DenseMDP(Q, R, world.gamma, ids, n, start, tuple(world.action_names))
 
 
 def export_arrays(mdp: DenseMDP, fmt: str, meta: dict | None = None) -> dict[str, np.ndarray]:
@@ -158,7 +164,7 @@ def export_arrays(mdp: DenseMDP, fmt: str, meta: dict | None = None) -> dict[str
         "state_ids": mdp.state_ids,
         "absorbing": np.int64(mdp.absorbing),
         "start": np.int64(mdp.start),
-        "actions": np.array(ACTIONS),
+        "actions": np.array(mdp.actions),
         "meta": np.array(json.dumps({**info, **(meta or {})}, sort_keys=True)),
     }
 

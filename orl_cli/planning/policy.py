@@ -21,7 +21,7 @@ import pyarrow as pa
 from orl_cli.errors import OrlError
 from orl_cli.utils.parquet import int_column, json_metadata, read_parquet, write_parquet_atomic
 from orl_cli.version import __version__
-from orl_cli.world.terrains import ACTIONS, N_ACTIONS
+from orl_cli.world.terrains import ACTIONS
 from orl_cli.world.worlds import World
 
 from .solve import PLANNERS, check_ties, evaluate_policy, sparse_model
@@ -38,7 +38,7 @@ class Policy:
     states : ndarray of int64
         The learnable states, ascending (``world.learnable_states``).
     actions : ndarray of int64
-        The action (0 up, 1 down, 2 left, 3 right) taken in each state.
+        The action taken in each state (a grid world's: 0 up, 1 down, 2 left, 3 right).
     values : ndarray of float64
         The policy's exact value from each state under the model it was planned on.
     start : int
@@ -46,6 +46,8 @@ class Policy:
     meta : dict
         Where the policy comes from: ``model``, ``planner``, and ``method``/``params`` of a
         fitted model.
+    labels : tuple of str
+        The world's action names.
     """
 
     states: np.ndarray
@@ -53,6 +55,7 @@ class Policy:
     values: np.ndarray
     start: int
     meta: dict = field(default_factory=dict)
+    labels: tuple[str, ...] = ACTIONS  # the world's action names
 
     @property
     def start_value(self) -> float:
@@ -61,7 +64,8 @@ class Policy:
 
     def action_names(self) -> dict[str, str]:
         """``{state id: action name}`` for JSON (keys are strings there anyway)."""
-        return {str(s): ACTIONS[a] for s, a in zip(self.states, self.actions, strict=True)}
+        names = self.labels
+        return {str(s): names[a] for s, a in zip(self.states, self.actions, strict=True)}
 
 
 def plan_policy(
@@ -110,6 +114,7 @@ def plan_policy(
         np.asarray(values, dtype=float),
         int(world.start),
         {"planner": planner, **rule, **(meta or {})},
+        tuple(world.action_names),
     )
 
 
@@ -163,9 +168,11 @@ def read_policy(path: Path, world: World) -> Policy:
     order = np.argsort(states, kind="stable")
     if not np.array_equal(states[order], world.learnable_states):
         raise OrlError(f"{path}: column 'state' must list every learnable state once")
-    if ((actions < 0) | (actions >= N_ACTIONS)).any():
-        raise OrlError(f"{path}: column 'action' must be 0..3 (up, down, left, right)")
-    return Policy(states[order], actions[order], values[order], int(world.start), meta)
+    if ((actions < 0) | (actions >= world.n_actions)).any():
+        names = ", ".join(world.action_names)
+        raise OrlError(f"{path}: column 'action' must be 0..{world.n_actions - 1} ({names})")
+    labels = tuple(world.action_names)
+    return Policy(states[order], actions[order], values[order], int(world.start), meta, labels)
 
 
 __all__ = [

@@ -18,7 +18,6 @@ import warnings
 import numpy as np
 
 from orl_cli.errors import OrlError
-from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 REWARD_SOURCES = ("world", "data")
 
@@ -57,9 +56,10 @@ def estimate_rewards(dataset) -> np.ndarray | None:
     world = dataset.world
     r = np.asarray(dataset.rewards, dtype=float)
     li = world.learnable_index[dataset.states]
-    cells = (li * N_ACTIONS + dataset.actions) * N_OUTCOMES + dataset.outcomes
-    size = world.n_learnable * N_ACTIONS * N_OUTCOMES
-    shape = (world.n_learnable, N_ACTIONS, N_OUTCOMES)
+    A, K = world.n_actions, world.n_outcomes
+    cells = (li * A + dataset.actions) * K + dataset.outcomes
+    shape = (world.n_learnable, A, K)
+    size = int(np.prod(shape))
     own_sum = np.bincount(cells, weights=r, minlength=size).reshape(shape)
     own_n = np.bincount(cells, minlength=size).reshape(shape)
     dest_sum = np.bincount(dataset.next_states, weights=r, minlength=world.n_states)

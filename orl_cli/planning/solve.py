@@ -50,11 +50,12 @@ TIE_RULES = ("first", "random")
 class SparseModel:
     """Sub-stochastic transition matrix among learnable states and expected rewards."""
 
-    P: sp.csr_matrix  # (n_learnable * 4, n_learnable)
-    r: np.ndarray  # (n_learnable * 4,)
+    P: sp.csr_matrix  # (n_learnable * A, n_learnable)
+    r: np.ndarray  # (n_learnable * A,)
     gamma: float
     start: int  # index of S among learnable states
     order: np.ndarray | None = None  # elimination order of exact evaluation (large worlds)
+    n_actions: int = N_ACTIONS  # A: rows are state-major, (l, a) -> l * A + a
 
     @property
     def n_states(self) -> int:
@@ -63,38 +64,39 @@ class SparseModel:
     @cached_property
     def by_action(self) -> tuple[sp.csr_matrix, np.ndarray]:
         """``P`` and ``r`` with their rows action-major (``a * n_states + l``)."""
-        order = np.arange(self.P.shape[0]).reshape(-1, N_ACTIONS).T.ravel()
+        order = np.arange(self.P.shape[0]).reshape(-1, self.n_actions).T.ravel()
         return self.P[order], self.r[order]
 
 
 def sparse_model(
     world: World, outcome_probs: np.ndarray, rewards: np.ndarray | None = None
 ) -> SparseModel:
-    """Build the sparse model from (n_learnable, 4, 9) displacement probabilities and the
+    """Build the sparse model from (n_learnable, A, K) outcome probabilities and the
     rewards of the outcomes (default: the world's, known rewards; else an estimate of the
-    same shape, orl_cli/rewards.py)."""
-    n = world.n_learnable
-    probs = np.asarray(outcome_probs, dtype=float).reshape(n * N_ACTIONS, -1)
-    nxt = np.repeat(world.outcome_next_state, N_ACTIONS, axis=0)  # (n*4, 9)
+    same shape, ``rewards.py``)."""
+    n, A = world.n_learnable, world.n_actions
+    probs = np.asarray(outcome_probs, dtype=float).reshape(n * A, -1)
+    nxt = np.repeat(world.outcome_next_state, A, axis=0)  # (n*A, K)
     rew = world.outcome_rewards if rewards is None else np.asarray(rewards, dtype=float)
-    r = (probs * rew.reshape(n * N_ACTIONS, -1)).sum(axis=1)
-    col = np.where(
-        np.repeat(world.outcome_terminal, N_ACTIONS, axis=0), -1, world.learnable_index[nxt]
-    )
+    r = (probs * rew.reshape(n * A, -1)).sum(axis=1)
+    col = np.where(np.repeat(world.outcome_terminal, A, axis=0), -1, world.learnable_index[nxt])
     keep = (col >= 0) & (probs > 0)
-    rows = np.broadcast_to(np.arange(n * N_ACTIONS)[:, None], probs.shape)
+    rows = np.broadcast_to(np.arange(n * A)[:, None], probs.shape)
     import scipy.sparse as sp
 
-    P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * N_ACTIONS, n))
+    P = sp.csr_matrix((probs[keep], (rows[keep], col[keep])), shape=(n * A, n))
     order = elimination_order(world) if n > SMALL_WORLD_STATES else None
-    return SparseModel(P, r, world.gamma, int(world.learnable_index[world.start]), order)
+    start = int(world.learnable_index[world.start])
+    return SparseModel(P, r, world.gamma, start, order, A)
 
 
 _ORDERS: dict[str, np.ndarray] = {}
 
 
-def elimination_order(world: World) -> np.ndarray:
+def elimination_order(world: World) -> np.ndarray | None:
     """Nested dissection of the world's learnable cells (``dissection.py``), kept per world."""
+    if not hasattr(world, "width"):  # no grid to dissect: SuperLU's own ordering
+        return None
     key = world.fingerprint
     if key not in _ORDERS:
         if len(_ORDERS) >= 8:
@@ -104,8 +106,8 @@ def elimination_order(world: World) -> np.ndarray:
 
 
 def q_values(model: SparseModel, V: np.ndarray) -> np.ndarray:
-    """(n_states, 4) action values of V."""
-    return (model.r + model.gamma * (model.P @ V)).reshape(-1, N_ACTIONS)
+    """(n_states, A) action values of V."""
+    return (model.r + model.gamma * (model.P @ V)).reshape(-1, model.n_actions)
 
 
 def check_ties(ties: str) -> str:
@@ -119,7 +121,10 @@ def check_ties(ties: str) -> str:
 
 
 def tie_priority(
-    n_states: int, ties: str = "first", rng: np.random.Generator | int | None = None
+    n_states: int,
+    ties: str = "first",
+    rng: np.random.Generator | int | None = None,
+    n_actions: int = N_ACTIONS,
 ) -> np.ndarray | None:
     """The ranks that break near-ties of one plan: None for ``first`` (the lowest index wins);
     for ``random`` a uniform number per (state, action), drawn once from ``rng``.
@@ -133,7 +138,7 @@ def tie_priority(
         return None
     if rng is None:
         raise OrlError("ties='random' needs a seed or a numpy Generator (rng=...)")
-    return np.random.default_rng(rng).random((n_states, N_ACTIONS))
+    return np.random.default_rng(rng).random((n_states, n_actions))
 
 
 def greedy_policy(Q: np.ndarray, priority: np.ndarray | None = None) -> np.ndarray:
@@ -149,7 +154,7 @@ def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
     """Exact value of a deterministic policy: solve (I - gamma P_pi) V = r_pi (by SuperLU's
     own ordering, or by LU in ``model.order``)."""
     n = model.n_states
-    rows = np.arange(n) * N_ACTIONS + np.asarray(policy)
+    rows = np.arange(n) * model.n_actions + np.asarray(policy)
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
@@ -189,9 +194,9 @@ def bellman_sweeps(model: SparseModel, V: np.ndarray, tol: float, max_sweeps: in
         q = P @ V
         q *= model.gamma
         q += r
-        q = q.reshape(N_ACTIONS, model.n_states)
-        np.maximum(q[0], q[1], out=new)
-        for a in range(2, N_ACTIONS):
+        q = q.reshape(model.n_actions, model.n_states)
+        new[:] = q[0]
+        for a in range(1, model.n_actions):
             np.maximum(new, q[a], out=new)
         np.subtract(new, V, out=diff)
         V, new = new, V
@@ -213,7 +218,7 @@ def value_iteration(
     ``ties``/``rng``: the tie rule of the greedy policy (``tie_priority``). Returns
     (V, policy); V is the iterate, not the policy's value (use ``evaluate_policy``).
     """
-    priority = tie_priority(model.n_states, ties, rng)
+    priority = tie_priority(model.n_states, ties, rng, model.n_actions)
     V, _ = bellman_sweeps(model, np.zeros(model.n_states), tol, max_iter)
     return V, greedy_policy(q_values(model, V), priority)
 
@@ -247,7 +252,7 @@ def policy_iteration(
     each strictly better than the current one, so every step is an improvement; a state whose
     action is tied-best keeps it until the final greedy step applies the rule once.
     """
-    priority = tie_priority(model.n_states, ties, rng)
+    priority = tie_priority(model.n_states, ties, rng, model.n_actions)
     policy = initial_policy(model, priority) if start is None else np.asarray(start)
     for _ in range(max_iter):
         V = evaluate_policy(model, policy)

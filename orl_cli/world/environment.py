@@ -19,7 +19,6 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 
-from .terrains import N_ACTIONS
 from .worlds import World
 
 BLOCK = 256  # uniforms drawn at once per pair stream
@@ -100,7 +99,7 @@ class Environment:
 
     def outcome(self, state: int, action: int) -> int:
         """A displacement outcome of (state, action), from the pair's stream."""
-        u = self._uniform(state * N_ACTIONS + action)
+        u = self._uniform(state * self.world.n_actions + action)
         o = int(np.count_nonzero(u > self._cum[state, action]))
         return min(o, int(self._last[state, action]))
 

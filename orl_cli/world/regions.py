@@ -15,7 +15,6 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 
-from .terrains import N_ACTIONS
 from .worlds import World
 
 
@@ -28,21 +27,21 @@ class RegionMap:
 
     def __post_init__(self):
         r = np.asarray(self.region, dtype=np.int64)
-        if r.ndim != 2 or r.shape[1] != N_ACTIONS:
-            raise OrlError(f"region map must have shape (n_learnable, {N_ACTIONS}), got {r.shape}")
+        if r.ndim != 2 or r.shape[1] < 1:
+            raise OrlError(f"region map must have shape (n_learnable, n_actions), got {r.shape}")
         if r.size and (r.min() < -1 or r.max() >= self.n_regions):
             raise OrlError(f"region ids must lie in 0..{self.n_regions - 1} (or be empty)")
         object.__setattr__(self, "region", r)
 
     @classmethod
     def per_state(cls, world: World) -> RegionMap:
-        """The default: one region per learnable state holding its 4 actions."""
+        """The default: one region per learnable state holding all its actions."""
         ids = np.arange(world.n_learnable)
-        return cls(np.repeat(ids[:, None], N_ACTIONS, axis=1), world.n_learnable)
+        return cls(np.repeat(ids[:, None], world.n_actions, axis=1), world.n_learnable)
 
     @cached_property
     def tasks(self) -> np.ndarray:
-        """(n_learnable, 4) task id of every learnable pair."""
+        """(n_learnable, A) task id of every learnable pair."""
         t = self.region.copy()
         free = t.ravel() < 0
         t.ravel()[free] = self.n_regions + np.arange(free.sum())
@@ -59,11 +58,8 @@ class RegionMap:
         Terrain worlds: the class of the terrains' observation distributions (ties go to the
         class declared first).
         """
-        if not world.is_terrain_world:
-            slip = world.slippery[world.learnable_states]
-        else:
-            slip = world.tables.obs_class[world.terrain_of[world.learnable_states]]
-        cls = np.repeat(slip[:, None].astype(np.int64), N_ACTIONS, axis=1)
+        slip = world.observation_class
+        cls = np.repeat(slip[:, None].astype(np.int64), self.region.shape[1], axis=1)
         mask = self.region >= 0
         n_cls = max(int(cls.max(initial=0)) + 1, 2)
         hits = np.zeros((self.n_regions, n_cls))
@@ -134,16 +130,18 @@ class RegionLayout:
         return RegionMap(out, len(used))
 
     def _ids(self, world: World) -> np.ndarray:
-        """(n_learnable, 4) region ids before any pair is left out."""
-        L = world.n_learnable
+        """(n_learnable, A) region ids before any pair is left out."""
+        L, A = world.n_learnable, world.n_actions
         if self.kind == "pair":
-            return np.arange(L * N_ACTIONS).reshape(L, N_ACTIONS)
+            return np.arange(L * A).reshape(L, A)
         if self.kind == "state":
-            return np.repeat(np.arange(L)[:, None], N_ACTIONS, axis=1)
+            return np.repeat(np.arange(L)[:, None], A, axis=1)
+        if not hasattr(world, "width"):
+            raise OrlError(f"regions {self.label}: blocks of cells need a grid world")
         rows, cols = np.divmod(world.learnable_states, world.width)
         per_row = math.ceil(world.width / self.block)
         block = (rows // self.block) * per_row + cols // self.block
-        return np.repeat(block[:, None], N_ACTIONS, axis=1)
+        return np.repeat(block[:, None], A, axis=1)
 
 
 def _fraction(value: str, text: str) -> float:

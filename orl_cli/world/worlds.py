@@ -22,6 +22,8 @@ from orl_cli.utils.limits import check_world
 
 from .layouts import validate_layout, validate_terrain_layout
 from .terrains import (
+    ACTIONS,
+    N_ACTIONS,
     N_OUTCOMES,
     Terrain,
     paper_terrains,
@@ -156,6 +158,19 @@ class World:
     @property
     def n_learnable(self) -> int:
         return len(self.learnable_states)
+
+    @cached_property
+    def observation_class(self) -> np.ndarray:
+        """(n_learnable,) observation class of each learnable state: slippery (1) or not (0)
+        in the paper's world, the class of its terrain's observation distribution else."""
+        if not self.is_terrain_world:
+            return self.slippery[self.learnable_states].astype(np.int64)
+        return self.tables.obs_class[self.terrain_of[self.learnable_states]].astype(np.int64)
+
+    # --- the MDP's sizes: a grid world is the instance A = 4 actions, K = 9 displacements ---
+    n_actions = N_ACTIONS
+    n_outcomes = N_OUTCOMES
+    action_names = ACTIONS
 
     @cached_property
     def rewards(self) -> np.ndarray:

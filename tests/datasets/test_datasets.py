@@ -13,6 +13,7 @@ from helpers import SMALL
 from scipy import stats
 
 from orl_cli.datasets.dataset import (
+    Dataset,
     dataset_id,
     load_dataset,
     sample_dataset,
@@ -217,7 +218,14 @@ def test_general_region_map_tasks(small_world):
     np.testing.assert_array_equal(np.sort(free), np.arange(2, rm.n_tasks))
     np.testing.assert_array_equal(rm.tasks[region >= 0], region[region >= 0])
     with pytest.raises(OrlError, match="shape"):
-        RegionMap(np.zeros((3, 5)), 1)
+        RegionMap(np.zeros(3), 1)
+    with pytest.raises(OrlError, match=r"shape \(n_learnable, n_actions\)"):
+        Dataset(
+            w,
+            *(np.zeros(0, int),) * 3,
+            np.zeros((1, 2)),
+            RegionMap(np.zeros((w.n_learnable, 5)), 1),
+        )
     with pytest.raises(OrlError, match="region ids"):
         RegionMap(np.full((3, 4), 2), 2)
 
