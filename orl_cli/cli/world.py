@@ -149,10 +149,14 @@ def world_random(
     err.print(f"wrote {out_file}")
 
 
-def gym_kwargs(map_name: str | None, slippery: bool | None) -> dict:
+def gym_kwargs(
+    map_name: str | None, slippery: bool | None, desc: str | None = None, map_seed: int = 0
+) -> dict:
     kwargs = {}
-    if map_name is not None:
-        kwargs["map_name"] = map_name
+    if map_name is not None or desc is not None:
+        from orl_cli.gym.importer import frozen_lake_map
+
+        kwargs.update(frozen_lake_map(map_name, desc, map_seed))
     if slippery is not None:
         kwargs["is_slippery"] = slippery
     return kwargs
@@ -163,7 +167,13 @@ def gym_kwargs(map_name: str | None, slippery: bool | None) -> dict:
 def gym_import(
     env_id: str = typer.Argument(..., help="FrozenLake-v1 or CliffWalking-v1.", metavar="ENV"),
     out_file: Path = typer.Option(..., "--out", help="World TOML file to write."),
-    map_name: str | None = typer.Option(None, help="FrozenLake: its map (4x4, 8x8)."),
+    map_name: str | None = typer.Option(
+        None, help="FrozenLake: 4x4 or 8x8 (Gymnasium's maps), or NxN (a random map)."
+    ),
+    map_seed: int = typer.Option(0, help="FrozenLake: seed of an NxN random map."),
+    desc: str | None = typer.Option(
+        None, help="FrozenLake: the map's rows, e.g. SFFF,FHFH,FFFH,HFFG."
+    ),
     slippery: bool | None = typer.Option(
         None, "--slippery/--no-slippery", help="The environment's is_slippery (default: its own)."
     ),
@@ -180,6 +190,7 @@ def gym_import(
     from orl_cli.gym.importer import world_from_gym
     from orl_cli.world.files import world_to_toml
 
-    w = world_from_gym(env_id, gamma=gamma, **gym_kwargs(map_name, slippery))
+    check_seed(map_seed, "--map-seed")
+    w = world_from_gym(env_id, gamma=gamma, **gym_kwargs(map_name, slippery, desc, map_seed))
     write_text(out_file, world_to_toml(w))
     err.print(f"wrote {out_file} ({w.height}x{w.width}, {w.n_learnable} learnable states)")

@@ -15,7 +15,8 @@
   drawn once per env seed, exactly those of ``sample_dataset(world, n, seed)`` (and
   ``orl data --seed``), so an agent's observations match an orl dataset of the same seed.
 - ``max_episode_steps``: truncate after that many steps (``gymnasium.make`` takes the same
-  argument itself and wraps the env in ``TimeLimit``).
+  argument itself and wraps the env in ``TimeLimit``; ``orl/Grid-v0`` is registered with
+  ``MAX_EPISODE_STEPS``, 1000, as Gymnasium registers FrozenLake with its own limit).
 - Rendering: ``"ansi"`` (the layout, the agent's cell in brackets) and ``"rgb_array"``.
 
 Gymnasium is an optional extra (``pip install 'orl[gym]'``). Gymnasium 1.x has no plugin entry
@@ -39,6 +40,7 @@ except ImportError:  # a one-line error naming the fix, not a traceback into gym
     raise OrlError("orl_cli.gym.env needs Gymnasium: pip install 'orl[gym]'") from None
 
 from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
+from orl_cli.world.environment import MAX_EPISODE_STEPS  # noqa: E402
 from orl_cli.world.files import load_world  # noqa: E402
 from orl_cli.world.worlds import World
 
@@ -212,7 +214,9 @@ class GridEnv(gymnasium.Env):
 def register_envs() -> None:
     """Register ``orl/Grid-v0`` (once) with Gymnasium's registry."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="orl_cli.gym.env:GridEnv")
+        gymnasium.register(
+            id=ENV_ID, entry_point="orl_cli.gym.env:GridEnv", max_episode_steps=MAX_EPISODE_STEPS
+        )
 
 
 register_envs()

@@ -21,7 +21,8 @@ from orl_cli.errors import OrlError
 from orl_cli.world.terrains import Terrain
 from orl_cli.world.worlds import World
 
-SUPPORTED = ("FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1", "CliffWalking-v0")
+SUPPORTED = ("FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1")  # Gymnasium 1.x refuses v0
+GYM_MAPS = ("4x4", "8x8")  # FrozenLake's own map names; NxN else: a seeded random map
 FROZEN_ACTIONS = (3, 1, 0, 2)  # gym: LEFT 0, DOWN 1, RIGHT 2, UP 3
 CLIFF_ACTIONS = (0, 2, 3, 1)  # gym: UP 0, RIGHT 1, DOWN 2, LEFT 3
 CLASSES = ("frozen", "cliff")
@@ -44,6 +45,41 @@ def make_env(env_id: str, **kwargs):
     except (gym.error.Error, TypeError, ValueError, KeyError) as exc:
         raise OrlError(f"cannot make {env_id} with {kwargs}: {exc}") from None
     return env.unwrapped, family
+
+
+def frozen_lake_map(map_name: str | None = None, desc=None, map_seed: int = 0) -> dict:
+    """FrozenLake's keyword arguments for a map: Gymnasium's named ones (4x4, 8x8), a seeded
+    random map of any size ``NxN`` (Gymnasium's ``generate_random_map``, frozen with
+    probability 0.8), or ``desc``, the rows themselves ("SFFF,FHFH,..." or a list)."""
+    if desc is not None and map_name is not None:
+        raise OrlError("give --map-name or --desc, not both")
+    if desc is not None:
+        rows = desc.split(",") if isinstance(desc, str) else list(desc)
+        rows = [r.strip() for r in rows]
+        if not rows or len({len(r) for r in rows}) != 1 or set("".join(rows)) - set("SFHG"):
+            raise OrlError(
+                f"--desc {desc!r}: give rows of equal length of S, F, H and G separated by "
+                "commas, e.g. SFFF,FHFH,FFFH,HFFG"
+            )
+        if "".join(rows).count("S") != 1 or "G" not in "".join(rows):
+            raise OrlError(f"--desc {desc!r}: a map needs one S and at least one G")
+        return {"desc": rows}
+    if map_name is None or map_name in GYM_MAPS:
+        return {} if map_name is None else {"map_name": map_name}
+    size = _square(map_name)
+    from gymnasium.envs.toy_text.frozen_lake import generate_random_map
+
+    return {"desc": list(generate_random_map(size=size, seed=int(map_seed)))}
+
+
+def _square(map_name: str) -> int:
+    a, _, b = str(map_name).partition("x")
+    if not (a.isdigit() and a == b and 2 <= int(a) <= 200):
+        raise OrlError(
+            f"--map-name {map_name!r}: give NxN with N from 2 to 200 (4x4 and 8x8 are "
+            "Gymnasium's maps; other sizes a random map seeded by --map-seed), or --desc"
+        )
+    return int(a)
 
 
 def _family(env_id: str) -> str:

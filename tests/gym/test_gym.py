@@ -172,3 +172,18 @@ def test_without_gymnasium_the_import_says_how_to_install():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "OrlError orl_cli.gym.env needs Gymnasium: pip install 'orl[gym]'"
     assert res.stderr == ""
+
+
+def test_registered_env_has_a_step_limit():
+    """An agent that never reaches an end is truncated, as in Gymnasium's own grid worlds."""
+    from orl_cli.world.environment import MAX_EPISODE_STEPS
+
+    world = World(("#####", "#S..#", "#...#", "#..G#", "#####"), fail_normal=0.0)
+    env = gymnasium.make(ENV_ID, world=world)
+    assert env.spec.max_episode_steps == MAX_EPISODE_STEPS
+    env.reset(seed=0)
+    steps, truncated, terminated = 0, False, False
+    while not (truncated or terminated):  # down, up, down, ...: between S and the cell below
+        _, _, terminated, truncated, _ = env.step(0 if steps % 2 else 1)
+        steps += 1
+    assert truncated and not terminated and steps == MAX_EPISODE_STEPS

@@ -12,7 +12,7 @@ from helpers import ok, run
 gym = pytest.importorskip("gymnasium")
 
 from orl_cli.datasets.dataset import load_dataset  # noqa: E402
-from orl_cli.gym.importer import collect, world_from_gym  # noqa: E402
+from orl_cli.gym.importer import collect, frozen_lake_map, world_from_gym  # noqa: E402
 from orl_cli.planning.metrics import optimal_value  # noqa: E402
 from orl_cli.world.files import load_world  # noqa: E402
 
@@ -23,6 +23,10 @@ ENVS = [
     ("FrozenLake-v1", {"map_name": "8x8", "success_rate": 0.6, "reward_schedule": (2, -1, 0)}),
     ("CliffWalking-v1", {}),
     ("CliffWalking-v1", {"is_slippery": True}),
+    # maps of any size: Gymnasium's seeded random maps, and rows given as --desc
+    ("FrozenLake-v1", frozen_lake_map("5x5", map_seed=3)),
+    ("FrozenLake-v1", {**frozen_lake_map("7x7", map_seed=1), "is_slippery": False}),
+    ("FrozenLake-v1", frozen_lake_map(desc="SFH,FFF,HFG")),
 ]
 
 
@@ -138,3 +142,28 @@ def test_cli_gym_import_and_data_from_gym(tmp_path):
     bad = run("gym", "import", "Taxi-v3", "--out", tmp_path / "t.toml")
     assert bad.exit_code == 2 and "not a grid environment" in bad.stderr
     assert not (tmp_path / "t.toml").exists()
+
+
+def test_cli_gym_import_maps_of_any_size(tmp_path):
+    out = tmp_path / "fl5.toml"
+    ok("gym", "import", "FrozenLake-v1", "--map-name", "5x5", "--map-seed", "3", "--out", out)
+    world = load_world(out)
+    env = gym.make("FrozenLake-v1", **frozen_lake_map("5x5", map_seed=3)).unwrapped
+    assert world.height == world.width == 5
+    start = int(np.argmax(env.initial_state_distrib))
+    assert optimal_value(world) == pytest.approx(
+        _value_iteration(env.P, len(env.P), 4, world.gamma, start), abs=1e-9
+    )
+    ok("gym", "import", "FrozenLake-v1", "--desc", "SFF,FHF,FFG", "--out", tmp_path / "d.toml")
+    assert load_world(tmp_path / "d.toml").layout == ("SFF", "FHF", "FFG")
+    for args, says in (
+        (("--map-name", "5x6"), "give NxN"),
+        (("--desc", "SFF,FH"), "rows of equal length"),
+        (("--desc", "FFF,FHF,FFG"), "one S"),
+        (("--map-name", "4x4", "--desc", "SFFG"), "not both"),
+    ):
+        res = run("gym", "import", "FrozenLake-v1", *args, "--out", tmp_path / "x.toml")
+        assert res.exit_code == 2 and says in res.stderr and "Traceback" not in res.output
+        assert not (tmp_path / "x.toml").exists()
+    res = run("gym", "import", "CliffWalking-v0", "--out", tmp_path / "x.toml")
+    assert res.exit_code == 2 and "CliffWalking-v1" in res.stderr
