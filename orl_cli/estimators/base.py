@@ -1,6 +1,7 @@
 """The interface shared by every transition estimator (scikit-learn style).
 
-Rows of ``X`` are transitions ``(task, action)``; ``y`` is the 9-way displacement outcome. A
+Rows of ``X`` are transitions ``(task, action)``; ``y`` is the outcome class (a grid world's 9
+displacements; ``n_actions`` and ``n_outcomes`` size the tables of any other world). A
 *task* is an observed region (ids ``0..n_regions-1``, one row of ``observations`` each) or a
 state-action pair in no region (ids from ``n_regions`` on; estimated by single task alone,
 paper section 3.2). Observation vectors of every region reach the estimator through the
@@ -25,16 +26,23 @@ SMOOTHING = 0.25  # DESIGN.md: the Dirichlet pseudo-count lambda of every estima
 
 
 def smooth(counts: np.ndarray, lam: float) -> np.ndarray:
-    """(c + lambda) / (sum_o c + 9 lambda) along the last axis (DESIGN.md smoothing)."""
+    """(c + lambda) / (sum_o c + K lambda) along the last axis of K outcomes (DESIGN.md)."""
     counts = np.asarray(counts, dtype=float)
     return (counts + lam) / (counts.sum(axis=-1, keepdims=True) + counts.shape[-1] * lam)
 
 
-def task_counts(tasks: np.ndarray, actions: np.ndarray, outcomes: np.ndarray, n_tasks: int):
-    """(n_tasks, 4, 9) transition counts per task."""
-    flat = (tasks * N_ACTIONS + actions) * N_OUTCOMES + outcomes
-    c = np.bincount(flat, minlength=n_tasks * N_CELLS)
-    return c.reshape(n_tasks, N_ACTIONS, N_OUTCOMES).astype(float)
+def task_counts(
+    tasks: np.ndarray,
+    actions: np.ndarray,
+    outcomes: np.ndarray,
+    n_tasks: int,
+    n_actions: int = N_ACTIONS,
+    n_outcomes: int = N_OUTCOMES,
+):
+    """(n_tasks, A, K) transition counts per task."""
+    flat = (tasks * n_actions + actions) * n_outcomes + outcomes
+    c = np.bincount(flat, minlength=n_tasks * n_actions * n_outcomes)
+    return c.reshape(n_tasks, n_actions, n_outcomes).astype(float)
 
 
 def check_observations(observations, name: str = "observations") -> np.ndarray:
@@ -74,6 +82,8 @@ class TransitionEstimator(Params):
 
     def _check_params(self):
         check_positive(self.smoothing, "smoothing", strict=True)
+        check_positive(self.n_actions, "n_actions", strict=True, integer=True)
+        check_positive(self.n_outcomes, "n_outcomes", strict=True, integer=True)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -104,7 +114,7 @@ class TransitionEstimator(Params):
         require_y(self, y)
         X = check_X(self, X, reset=True)
         y = check_y(self, y, len(X))
-        self.classes_ = np.arange(N_OUTCOMES)
+        self.classes_ = np.arange(int(self.n_outcomes))
         self.n_tasks_ = self._n_tasks(X, obs)
         self.n_regions_ = len(obs)
         return obs, X, y
@@ -113,15 +123,20 @@ class TransitionEstimator(Params):
     def fit(self, X, y):
         """Estimate the transition table from transitions X (task, action) and outcomes y."""
         obs, X, y = self._prepare(X, y)
-        self.counts_ = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.counts_ = self._counts(X, y)
         self.table_ = self._estimate(self.counts_, obs)
         return self
+
+    def _counts(self, X, y) -> np.ndarray:
+        """(n_tasks_, A, K) counts of validated transitions."""
+        A, K = int(self.n_actions), int(self.n_outcomes)
+        return task_counts(X[:, 0], X[:, 1], y, self.n_tasks_, A, K)
 
     def _check_fitted(self):
         check_fitted(self)
 
     def predict_proba(self, X) -> np.ndarray:
-        """(n, 9) outcome probabilities of each row (task, action); column k is outcome k
+        """(n, K) outcome probabilities of each row (task, action); column k is outcome k
         (``classes_``)."""
         self._check_fitted()
         return self._lookup(check_X(self, X, reset=False))

@@ -16,7 +16,6 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.caught import recorded_warnings
-from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 from .components import ComponentModel
 from .memory import check_fit
@@ -63,7 +62,7 @@ def probabilities(dataset, m: Method, est) -> np.ndarray:
         )
     # a model is a distribution over next states: outcomes the data cannot tell apart, one
     return dataset.world.merge_outcomes(
-        probs.reshape(dataset.world.n_learnable, N_ACTIONS, N_OUTCOMES)
+        probs.reshape(dataset.world.n_learnable, dataset.world.n_actions, dataset.world.n_outcomes)
     )
 
 
@@ -97,7 +96,7 @@ class MethodFits:
 
     def _make(self, m: Method):
         ds = self.dataset
-        return m.make(ds.observations, n_tasks=ds.regions.n_tasks, seed=self.seed)
+        return m.make(ds.observations, n_tasks=ds.regions.n_tasks, seed=self.seed, world=ds.world)
 
     def _fit_path(self, group: list[Method]) -> None:
         t0 = time.perf_counter()

@@ -31,14 +31,12 @@ from orl_cli.utils.threads import one_thread
 from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 from .base import (
-    N_CELLS,
     SMOOTHING,
     TransitionEstimator,
     check_observations,
     check_positive,
     single_task_rows,
     smooth,
-    task_counts,
     with_own_rows,
 )
 from .gating import (
@@ -127,17 +125,19 @@ def em_fit(
     seed=None,
     record=False,
     init: EMInit | None = None,
+    n_outcomes: int = N_OUTCOMES,
 ) -> EMResult:
     """Fit Comp(M) by EM on every fold and grid point at once.
 
     Parameters
     ----------
-    counts : (F, U, 36) transition counts of the observed regions in each fold.
+    counts : (F, U, A * K) transition counts of the observed regions in each fold.
     obs : (U, K) observations phi(u).
     regs : sequence of G gating regularisation strengths.
     tol : stop a restart when its objective gains less than ``tol`` per transition.
     init : start every (fold, grid point) from these parameters (a warm start: one problem
         each, no random restarts) instead of ``n_init`` random responsibilities.
+    n_outcomes : K, the outcomes of each action (a grid world's 9 displacements).
 
     Every (fold, grid point, restart) is one problem on a shared leading axis; a converged
     problem is frozen, and the working arrays shrink as problems finish, so the result of
@@ -158,7 +158,8 @@ def em_fit(
     else:  # responsibilities come from the first E-step at the start parameters
         R0 = np.zeros((1, M, int(rows.sum())))
     tol_abs = tol * np.maximum(counts.sum(axis=(1, 2)), 1.0)[fold]
-    st = _EMState(R=np.tile(R0, (F * G, 1, 1)), fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M)
+    R0 = np.tile(R0, (F * G, 1, 1))
+    st = _EMState(R=R0, fold=fold, cT=cT, tol_abs=tol_abs, lam=lam, M=M, K=int(n_outcomes))
     if init is None:
         st.beta = st.m_step_beta()
         gate.init(st.R)
@@ -196,7 +197,7 @@ def em_fit(
 
 def _warm_start(st, gate, init: EMInit, B: int):
     """Set the EM state and the gating to the start point ``init`` (one problem per row)."""
-    st.beta = np.array(init.beta, dtype=float).reshape(B, st.M, N_CELLS)
+    st.beta = np.array(init.beta, dtype=float).reshape(B, st.M, -1)
     theta = [np.asarray(t, dtype=float).reshape(B, *t.shape[2:]) for t in init.theta]
     gate.set_theta(theta, np.ones(B, dtype=bool))
 
@@ -206,11 +207,12 @@ class _EMState:
 
     fields = ("R", "fold", "tol_abs", "beta", "obj", "active", "converged", "n_iter")
 
-    def __init__(self, R, fold, cT, tol_abs, lam, M):
-        """cT (F, Uf, 36) counts per fold; only the cells seen in some fold enter the
+    def __init__(self, R, fold, cT, tol_abs, lam, M, K=N_OUTCOMES):
+        """cT (F, Uf, A * K) counts per fold; only the cells seen in some fold enter the
         products with R and log beta (about 2 outcomes of 9 per action in a grid world)."""
         B = len(R)
         self.R, self.fold, self.tol_abs, self.lam, self.M = R, fold, tol_abs, lam, M
+        self.K, self.n_cells = K, cT.shape[-1]
         self.cells = np.flatnonzero(cT.any(axis=(0, 1)))
         self.cT = np.ascontiguousarray(cT[..., self.cells])  # (F, Uf, C)
         self.cT_t = np.ascontiguousarray(np.swapaxes(self.cT, -1, -2))
@@ -221,10 +223,10 @@ class _EMState:
         self.n_iter = np.zeros(B, dtype=np.int64)
 
     def m_step_beta(self):
-        c = np.zeros((len(self.R), self.M, N_CELLS))
+        c = np.zeros((len(self.R), self.M, self.n_cells))
         c[..., self.cells] = fold_matmul(self.R, self.fold, self.cT)
-        c = smooth(c.reshape(-1, self.M, N_ACTIONS, N_OUTCOMES), self.lam)
-        return c.reshape(len(self.R), self.M, N_CELLS)
+        c = smooth(c.reshape(-1, self.M, self.n_cells // self.K, self.K), self.lam)
+        return c.reshape(len(self.R), self.M, self.n_cells)
 
     def evaluate(self, gate):
         """(posterior over components, penalised objective) at the current parameters."""
@@ -293,7 +295,7 @@ def squarem_step(st, gate, theta0, theta1):
     k = step[:, None]
     flat = theta0 - 2.0 * k * r + k * k * v
     new = split_theta(flat, st, gate)
-    beta2, beta = st.beta, normalize_beta(new[0])
+    beta2, beta = st.beta, normalize_beta(new[0], st.K)
     # a far jump can underflow some beta to 0 (log -inf): such a problem keeps theta2
     sane = (beta > 0).all(axis=(-2, -1)) & np.isfinite(flat).all(axis=1)
     try_ = st.active & (step < -1.0) & sane
@@ -310,9 +312,9 @@ def squarem_step(st, gate, theta0, theta1):
     st.obj = np.where(better, obj, st.obj)
 
 
-def normalize_beta(log_beta: np.ndarray) -> np.ndarray:
-    """Component models from unnormalised log beta: each (m, action) row sums to 1."""
-    z = log_beta.reshape(*log_beta.shape[:-1], N_ACTIONS, N_OUTCOMES)
+def normalize_beta(log_beta: np.ndarray, K: int = N_OUTCOMES) -> np.ndarray:
+    """Component models from unnormalised log beta: each (m, action) row of K sums to 1."""
+    z = log_beta.reshape(*log_beta.shape[:-1], -1, K)
     return log_softmax(z, axis=-1)[1].reshape(log_beta.shape)
 
 
@@ -463,8 +465,12 @@ class ComponentModel(TransitionEstimator):
         random_state=None,
         n_tasks=None,
         warm_start=False,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
     ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.n_components = n_components
         self.reg = reg
         self.gating = gating
@@ -493,11 +499,12 @@ class ComponentModel(TransitionEstimator):
         if init is None and self.warm_start:
             init = usable_init(getattr(self, "em_solution_", None), 1, 1, self, obs)
         res = em_fit(
-            counts[None, :U].reshape(1, U, N_CELLS),
+            counts[None, :U].reshape(1, U, -1),
             obs,
             self.n_components,
             [self.reg],
             init=init,
+            n_outcomes=counts.shape[-1],
             **em_options(self),
         )
         return self._adopt(res, counts, U)
@@ -528,16 +535,17 @@ class ComponentModel(TransitionEstimator):
         obs, X, y = self._prepare(X, y)
         for r in regs:
             check_positive(r, "reg", strict=False)
-        counts = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        counts = self._counts(X, y)
         U = len(obs)
         if U == 0:
             raise OrlError("Comp(M) needs observations of at least one region")
         with one_thread():
             res = em_fit(
-                counts[None, :U].reshape(1, U, N_CELLS),
+                counts[None, :U].reshape(1, U, -1),
                 obs,
                 self.n_components,
                 list(regs),
+                n_outcomes=counts.shape[-1],
                 **em_options(self),
             )
         for g, r in enumerate(regs):

@@ -20,17 +20,15 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.threads import single_threaded
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
 
 from .base import (
-    N_ACTIONS,
-    N_CELLS,
     SMOOTHING,
     TransitionEstimator,
     check_observations,
     check_positive,
     single_task_rows,
     smooth,
-    task_counts,
     with_own_rows,
 )
 from .components import (
@@ -115,9 +113,7 @@ class _CrossValidated(TransitionEstimator):
     def fit(self, X, y):
         obs, X, y = self._prepare(X, y)
         folds = fold_indices(len(X), self.n_folds, self.random_state)
-        counts = np.stack(
-            [task_counts(X[tr, 0], X[tr, 1], y[tr], self.n_tasks_) for tr, _ in folds]
-        )
+        counts = np.stack([self._counts(X[tr], y[tr]) for tr, _ in folds])
         cands = self._candidates()
         scores = np.zeros((len(cands), len(folds)))
         for c, tables in enumerate(self._tables(counts, obs, cands)):
@@ -127,7 +123,7 @@ class _CrossValidated(TransitionEstimator):
         self.cv_scores_ = scores.mean(axis=1)
         best = select_best(self.cv_scores_)
         self.best_params_ = cands[best]
-        self.counts_ = task_counts(X[:, 0], X[:, 1], y, self.n_tasks_)
+        self.counts_ = self._counts(X, y)
         self.table_ = self._refit(self.counts_, obs, self.best_params_)
         return self
 
@@ -146,8 +142,12 @@ class SimilarityCV(_CrossValidated):
         smoothing=SMOOTHING,
         random_state=None,
         n_tasks=None,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
     ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.sigmas = sigmas
         self.n_folds = n_folds
         self.smoothing = smoothing
@@ -170,15 +170,16 @@ class SimilarityCV(_CrossValidated):
         is in F - 1 training folds, so the full data's weighted counts, for the refit, are the
         folds' sum over F - 1."""
         F, U, lam = len(counts), len(obs), self.smoothing
-        cols = np.moveaxis(counts[:, :U].reshape(F, U, N_CELLS), 0, 1).reshape(U, F * N_CELLS)
+        C = counts.shape[-2] * counts.shape[-1]  # the cells: A actions x K outcomes
+        cols = np.moveaxis(counts[:, :U].reshape(F, U, C), 0, 1).reshape(U, F * C)
         used = used_columns(cols)
         sigmas = [c["sigma"] for c in candidates]
         sums = kernel_sums(obs, sigmas, cols[:, used])  # (S, U, used)
         self._full_sums = {}
         for s, sigma in enumerate(sigmas):
-            weighted = np.zeros((U, F * N_CELLS))
+            weighted = np.zeros((U, F * C))
             weighted[:, used] = sums[s]
-            weighted = weighted.reshape(U, F, N_ACTIONS, -1)
+            weighted = weighted.reshape(U, F, counts.shape[-2], -1)
             self._full_sums[sigma] = weighted.sum(axis=1) / (F - 1)
             tables = np.empty(counts.shape)
             for f in range(F):
@@ -230,8 +231,12 @@ class ComponentCV(_CrossValidated):
         random_state=None,
         n_tasks=None,
         warm_start=False,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
     ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.n_components_grid = n_components_grid
         self.regs = regs
         self.n_folds = n_folds
@@ -275,11 +280,12 @@ class ComponentCV(_CrossValidated):
         for m in sorted({c["M"] for c in candidates}):
             regs = [c["reg"] for c in candidates if c["M"] == m]
             res = em_fit(
-                counts[:, :U].reshape(F, U, N_CELLS),
+                counts[:, :U].reshape(F, U, -1),
                 obs,
                 m,
                 regs,
                 init=usable_init(previous.get(m), F, len(regs), self, obs, M=m),
+                n_outcomes=counts.shape[-1],
                 **em_options(self),
             )
             solutions[m] = res.solution

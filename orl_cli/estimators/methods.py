@@ -47,11 +47,14 @@ class Method:
     cls: type
     params: dict = field(default_factory=dict)
 
-    def make(self, observations, n_tasks=None, seed=None, **overrides):
-        """A fresh estimator for these observations (seeded where the method is random)."""
+    def make(self, observations, n_tasks=None, seed=None, world=None, **overrides):
+        """A fresh estimator for these observations (seeded where the method is random), its
+        tables sized by ``world``'s actions and outcomes where one is given."""
         if seed is not None:
             check_seed(seed, "seed")
         params = dict(self.params, observations=observations, n_tasks=n_tasks, **overrides)
+        if world is not None:
+            params.update(n_actions=world.n_actions, n_outcomes=world.n_outcomes)
         if "random_state" in self.cls().get_params():
             params["random_state"] = seed
         return self.cls(**params)

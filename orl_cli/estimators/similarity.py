@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
+
 from .base import (
     SMOOTHING,
     TransitionEstimator,
@@ -34,8 +36,18 @@ def kernel_counts(counts: np.ndarray, obs: np.ndarray, sigma: float) -> np.ndarr
 class Similarity(TransitionEstimator):
     """Sim(sigma): kernel-weighted counts of all observed regions (eq. 2)."""
 
-    def __init__(self, observations=None, sigma=2.5, smoothing=SMOOTHING, n_tasks=None):
+    def __init__(
+        self,
+        observations=None,
+        sigma=2.5,
+        smoothing=SMOOTHING,
+        n_tasks=None,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
+    ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.sigma = sigma
         self.smoothing = smoothing
         self.n_tasks = n_tasks

@@ -4,14 +4,25 @@ from __future__ import annotations
 
 import numpy as np
 
+from orl_cli.world.terrains import N_ACTIONS, N_OUTCOMES
+
 from .base import SMOOTHING, TransitionEstimator, single_task_rows, smooth, with_own_rows
 
 
 class SingleTask(TransitionEstimator):
     """Each task from its own (smoothed) counts only, eq. 1; ignores the observations."""
 
-    def __init__(self, observations=None, smoothing=SMOOTHING, n_tasks=None):
+    def __init__(
+        self,
+        observations=None,
+        smoothing=SMOOTHING,
+        n_tasks=None,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
+    ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.smoothing = smoothing
         self.n_tasks = n_tasks
 
@@ -26,8 +37,17 @@ class SingleTask(TransitionEstimator):
 class Pooled(TransitionEstimator):
     """Comp(1): the counts of all observed regions pooled into one model."""
 
-    def __init__(self, observations=None, smoothing=SMOOTHING, n_tasks=None):
+    def __init__(
+        self,
+        observations=None,
+        smoothing=SMOOTHING,
+        n_tasks=None,
+        n_actions=N_ACTIONS,
+        n_outcomes=N_OUTCOMES,
+    ):
         self.observations = observations
+        self.n_actions = n_actions
+        self.n_outcomes = n_outcomes
         self.smoothing = smoothing
         self.n_tasks = n_tasks
 

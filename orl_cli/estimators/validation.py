@@ -137,8 +137,9 @@ def check_X(est, X, reset: bool) -> np.ndarray:
     if arr.size and np.any(arr % 1):
         raise OrlError("X must hold integer task and action ids")
     arr = arr.astype(np.int64)
-    if arr.size and arr[:, 1].max() >= N_ACTIONS:
-        raise OrlError(f"X column 'action' must be in 0..{N_ACTIONS - 1}")
+    n_actions = int(getattr(est, "n_actions", N_ACTIONS))
+    if arr.size and arr[:, 1].max() >= n_actions:
+        raise OrlError(f"X column 'action' must be in 0..{n_actions - 1}")
     if reset:
         est.n_features_in_ = arr.shape[1]
         names = _feature_names(X)
@@ -176,8 +177,9 @@ def check_y(est, y, n: int) -> np.ndarray:
         raise OrlError(
             f"Found input variables with inconsistent numbers of samples: [{n}, {len(arr)}]"
         )
-    if arr.size and (np.any(arr % 1) or arr.min() < 0 or arr.max() >= N_OUTCOMES):
-        raise OrlError(f"y must hold outcome indices 0..{N_OUTCOMES - 1}")
+    K = int(getattr(est, "n_outcomes", N_OUTCOMES))
+    if arr.size and (np.any(arr % 1) or arr.min() < 0 or arr.max() >= K):
+        raise OrlError(f"y must hold outcome indices 0..{K - 1}")
     return arr.astype(np.int64)
 
 

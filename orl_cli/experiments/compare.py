@@ -36,7 +36,7 @@ def cv_loglik(dataset, method, seed=None, folds: int = CV_FOLDS) -> float:
     X, y, total = dataset.X, dataset.y, 0.0
     for test in np.array_split(order, folds):
         train = np.setdiff1d(order, test)
-        est = m.make(dataset.observations, n_tasks=dataset.regions.n_tasks, seed=seed)
+        est = m.make(dataset.observations, dataset.regions.n_tasks, seed=seed, world=dataset.world)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             est.fit(X[train], y[train])

@@ -145,7 +145,8 @@ class Learner:
         self.exact = method_label(method) == TRUE_MODEL
         self.est, self.min_n, self.warm_start = None, 1, False
         if not self.exact:
-            self.est = parse_method(method).make(observations, n_tasks=regions.n_tasks, seed=seed)
+            m = parse_method(method)
+            self.est = m.make(observations, n_tasks=regions.n_tasks, seed=seed, world=world)
             self.warm_start = warm_start and "warm_start" in self.est.get_params()
             self.min_n = int(getattr(self.est, "n_folds", 1))  # CV needs a transition a fold
 
