@@ -86,6 +86,16 @@ def data(
     regions: str | None = typer.Option(
         None, help="Regions: state (default), pair, block:K, ,none:F (e.g. block:3,none:0.2)."
     ),
+    from_csv: Path | None = typer.Option(
+        None, "--from-csv", help="Take the transitions of a CSV log instead (any discrete MDP)."
+    ),
+    csv_truth: Path | None = typer.Option(
+        None, "--truth", help="--from-csv: the true model, CSV (state, action, next_state, prob)."
+    ),
+    csv_observations: Path | None = typer.Option(
+        None, "--observations", help="--from-csv: features per state, CSV (state, f0, f1, ...)."
+    ),
+    start: str | None = typer.Option(None, help="--from-csv: the start state's id."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
@@ -94,7 +104,8 @@ def data(
     Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
     (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
     the Gymnasium environment itself, put in each drawn pair's state. --regions groups the
-    pairs into observed regions other than one per state (paper section 3.2).
+    pairs into observed regions other than one per state (paper section 3.2). With --from-csv
+    the MDP (states, actions, outcome classes) comes from a CSV log and its --truth.
 
     \b
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
@@ -108,7 +119,14 @@ def data(
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
     gather = collector(collect, epsilon)
     check_seed(seed, "--seed")
-    if from_gym is not None:
+    if from_csv is not None:
+        from orl_cli.datasets.csvsource import csv_dataset
+
+        g = 0.99 if gamma is None else gamma
+        ds = csv_dataset(from_csv, csv_truth, csv_observations, gamma=g, start=start)
+    elif csv_truth is not None or csv_observations is not None or start is not None:
+        raise OrlError("--truth, --observations and --start go with --from-csv")
+    elif from_gym is not None:
         if layout is not None or random_size is not None:
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
         if collect != "uniform":
@@ -153,7 +171,8 @@ def data(
         return
     err.print(
         f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
-        f"({obs_dim}-D {obs_kind}){f', {free} pairs in no region' if free else ''} to {out_dir}"
+        f"({ds.observations.shape[1]}-D {'from the CSV' if from_csv else obs_kind})"
+        f"{f', {free} pairs in no region' if free else ''} to {out_dir}"
     )
 
 
@@ -399,7 +418,7 @@ def export_cmd(
         return
     out.print(
         f"wrote the {to} export of model {model} to {out_file}: {mdp.n_states} states "
-        f"(absorbing {mdp.absorbing}, S at {mdp.start}), 4 actions",
+        f"(absorbing {mdp.absorbing}, S at {mdp.start}), {len(mdp.actions)} actions",
         highlight=False,
         soft_wrap=True,
     )

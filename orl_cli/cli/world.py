@@ -10,6 +10,7 @@ import typer
 from rich.markup import escape
 from rich.text import Text
 
+from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_seed
 
 from .app import (
@@ -88,6 +89,8 @@ def world_show(
     w = world_from_options(layout, random_size, layout_seed, gamma, fail_slippery, fail_normal)
     with busy(err, w, "planning the optimal policy"):
         best = optimal_value(w)
+    if not hasattr(w, "width"):  # a tabular MDP: no map to draw
+        return _show_mdp(w, best, png, as_json)
     info = {
         "name": w.name,
         "height": w.height,
@@ -121,6 +124,34 @@ def world_show(
     out.print(
         f"size {w.height}x{w.width}, {kind}, gamma {w.gamma}, "
         f"optimal value {info['optimal_value']:.4f}"
+    )
+
+
+def _show_mdp(w, best: float, png, as_json: bool) -> None:
+    if png is not None:
+        raise OrlError("--png draws grid worlds; this world is a tabular MDP")
+    info = {
+        "name": w.name,
+        "kind": "mdp",
+        "n_states": w.n_states,
+        "n_learnable_states": w.n_learnable,
+        "actions": list(w.action_names),
+        "outcomes": list(w.outcome_names),
+        "start": w.start,
+        "optimal_value": best,
+        "gamma": w.gamma,
+        "fingerprint": w.fingerprint,
+    }
+    if as_json:
+        print(json.dumps(info, indent=2))
+        return
+    out.print(
+        Text(
+            f"{w.name or 'MDP'}: {w.n_states} states ({w.n_learnable} learnable), "
+            f"{w.n_actions} actions ({', '.join(w.action_names)}), {w.n_outcomes} outcome "
+            f"classes ({'; '.join(w.outcome_names)}), start {w.start}, gamma {w.gamma}, "
+            f"optimal value {best:.4f}"
+        )
     )
 
 
@@ -165,8 +196,12 @@ def gym_kwargs(
 @gym_app.command("import")
 @user_errors
 def gym_import(
-    env_id: str = typer.Argument(..., help="FrozenLake-v1 or CliffWalking-v1.", metavar="ENV"),
-    out_file: Path = typer.Option(..., "--out", help="World TOML file to write."),
+    env_id: str = typer.Argument(
+        ..., help="FrozenLake-v1, CliffWalking-v1 or Taxi-v4.", metavar="ENV"
+    ),
+    out_file: Path = typer.Option(
+        ..., "--out", help="World file to write: TOML for the grids, JSON for Taxi."
+    ),
     map_name: str | None = typer.Option(
         None, help="FrozenLake: 4x4 or 8x8 (Gymnasium's maps), or NxN (a random map)."
     ),
@@ -178,8 +213,12 @@ def gym_import(
         None, "--slippery/--no-slippery", help="The environment's is_slippery (default: its own)."
     ),
     gamma: float = typer.Option(0.99, help="Discount factor of the world."),
+    start: int | None = typer.Option(
+        None, help="Taxi: the start state values are given from (default: its first)."
+    ),
 ):
-    """Build an orl terrain world from a Gymnasium grid environment.
+    """Build an orl world from a Gymnasium environment: a terrain world of a grid, a tabular
+    MDP of Taxi (6 actions, outcome classes from its decoded state).
 
     Its true model is the environment's own P (every state, action, next state, probability,
     reward and end), so orl's values are value iteration on P.
@@ -191,6 +230,14 @@ def gym_import(
     from orl_cli.world.files import world_to_toml
 
     check_seed(map_seed, "--map-seed")
-    w = world_from_gym(env_id, gamma=gamma, **gym_kwargs(map_name, slippery, desc, map_seed))
-    write_text(out_file, world_to_toml(w))
-    err.print(f"wrote {out_file} ({w.height}x{w.width}, {w.n_learnable} learnable states)")
+    kwargs = gym_kwargs(map_name, slippery, desc, map_seed)
+    w = world_from_gym(env_id, gamma=gamma, start=start, **kwargs)
+    if not hasattr(w, "width"):  # a tabular MDP: its tables as JSON
+        if out_file.suffix.lower() != ".json":
+            raise OrlError(f"--out {out_file}: {env_id} is no grid: write a .json world file")
+        write_text(out_file, json.dumps(w.to_dict()))
+        size = f"{w.n_states} states, {w.n_actions} actions, {w.n_outcomes} outcome classes"
+    else:
+        write_text(out_file, world_to_toml(w))
+        size = f"{w.height}x{w.width}"
+    err.print(Text(f"wrote {out_file} ({size}, {w.n_learnable} learnable states)"))

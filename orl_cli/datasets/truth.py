@@ -22,6 +22,8 @@ def resolve_truth(directory: str | Path, world, truth: str | Path | None):
     own = Path(directory) / TRUTH_FILE
     if truth is None and own.exists():
         return read_model(own, world)[0], str(own)
+    if truth is None and getattr(world, "meta", {}).get("truth", "given") != "given":
+        return None, "none"  # a CSV log's world without a truth: its tables are the data's
     return world.true_outcome_probs, "world"
 
 

@@ -46,8 +46,11 @@ def setting_content(spec) -> dict:
     else:
         content.pop("dataset")
     content["gamma"] = world.gamma
-    content["fail_slippery"] = world.fail_slippery
-    content["fail_normal"] = world.fail_normal
+    if hasattr(world, "fail_slippery"):  # a grid's (a tabular MDP's numbers are its tables)
+        content["fail_slippery"] = world.fail_slippery
+        content["fail_normal"] = world.fail_normal
+    else:
+        del content["fail_slippery"], content["fail_normal"]
     if content["collect"] == "uniform":  # the paper's collection: fingerprints as before
         del content["collect"], content["collect_epsilon"]
     if not spec.regions:  # one region per state, as before the key: fingerprints stay

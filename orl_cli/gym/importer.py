@@ -21,7 +21,10 @@ from orl_cli.errors import OrlError
 from orl_cli.world.terrains import Terrain
 from orl_cli.world.worlds import World
 
-SUPPORTED = ("FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1")  # Gymnasium 1.x refuses v0
+GRIDS = ("FrozenLake-v1", "FrozenLake8x8-v1", "CliffWalking-v1")  # Gymnasium 1.x refuses v0
+TABULAR = ("Taxi-v4",)  # any discrete MDP with unwrapped.P, its own outcome classes
+SUPPORTED = GRIDS + TABULAR
+TAXI_ACTIONS = ("south", "north", "east", "west", "pickup", "dropoff")
 GYM_MAPS = ("4x4", "8x8")  # FrozenLake's own map names; NxN else: a seeded random map
 FROZEN_ACTIONS = (3, 1, 0, 2)  # gym: LEFT 0, DOWN 1, RIGHT 2, UP 3
 CLIFF_ACTIONS = (0, 2, 3, 1)  # gym: UP 0, RIGHT 1, DOWN 2, LEFT 3
@@ -85,9 +88,10 @@ def _square(map_name: str) -> int:
 def _family(env_id: str) -> str:
     if env_id not in SUPPORTED:
         raise OrlError(
-            f"{env_id!r} is not a grid environment orl can import: use one of "
-            f"{', '.join(SUPPORTED)}"
+            f"{env_id!r} is not an environment orl can import: use one of {', '.join(SUPPORTED)}"
         )
+    if env_id.startswith("Taxi"):
+        return "taxi"
     return "frozen" if env_id.startswith("FrozenLake") else "cliff"
 
 
@@ -98,9 +102,14 @@ def _kwargs(env) -> dict:
     return json.loads(json.dumps(spec_kwargs, default=list))
 
 
-def world_from_gym(env_id: str, gamma: float = 0.99, **kwargs) -> World:
-    """The orl terrain world of a Gymnasium grid environment (see the module docstring)."""
+def world_from_gym(env_id: str, gamma: float = 0.99, start: int | None = None, **kwargs):
+    """The orl world of a Gymnasium environment (see the module docstring): a terrain world
+    for the grids, a ``TabularWorld`` for the others (``start``: their start state)."""
     env, family = make_env(env_id, **kwargs)
+    if family == "taxi":
+        return taxi_world(env, env_id, gamma, start)
+    if start is not None:
+        raise OrlError("--start is for environments without a grid (Taxi): a grid's S is its own")
     if family == "frozen":
         layout, terrains, actions = _frozen_lake(env)
     else:
@@ -166,6 +175,104 @@ def _cliff_walking(env):
         Terrain("goal", "G", terminal=True, reward=-1.0, colour="#f3d36b"),
     )
     return rows, terrains, CLIFF_ACTIONS
+
+
+def taxi_world(env, env_id: str, gamma: float, start: int | None = None):
+    """Taxi as a ``TabularWorld``: outcome classes from its decoded state (the taxi's move,
+    the passenger's pickup or dropoff), the environment's own ``P`` as the truth."""
+
+    def what_happens(s: int, s2: int):
+        r, c, p, _ = env.decode(s)
+        r2, c2, p2, _ = env.decode(s2)
+        passenger = "same" if p == p2 else ("in" if p2 == 4 else "out")
+        return (r2 - r, c2 - c, passenger)
+
+    def label(key) -> str:
+        dr, dc, passenger = key
+        move = {(0, 0): "stay", (1, 0): "south", (-1, 0): "north", (0, 1): "east"}
+        label = move.get((dr, dc), "west" if (dr, dc) == (0, -1) else f"move{dr:+d}{dc:+d}")
+        return label if passenger == "same" else f"{label}, passenger {passenger}"
+
+    return world_from_p(
+        env.P,
+        env.initial_state_distrib,
+        what_happens,
+        label,
+        gamma=gamma,
+        start=start,
+        action_names=TAXI_ACTIONS,
+        observe=lambda s: int(env.decode(s)[2] == 4),  # 1: the passenger is in the taxi
+        name=env_id.split("-")[0].lower(),
+        source={"gym": env_id, "kwargs": _kwargs(env), "actions": list(range(6))},
+    )
+
+
+def world_from_p(
+    P, initial, what_happens, label, *, gamma, start, action_names, observe=None, **info
+):
+    """A ``TabularWorld`` of a Gymnasium ``P`` (``P[s][a]`` = [(prob, s', reward, done)]):
+    outcome classes are the distinct ``what_happens(s, s')``; learnable states those reached
+    from the start distribution without an end; a class that cannot happen in a state leads
+    back to it with probability 0. Rewards are the expected rewards of each outcome;
+    ``observe(s)`` gives a state's observation class (default: one class for all)."""
+    from orl_cli.world.mdp import TabularWorld
+
+    S, A = len(P), len(P[0])
+    starts = np.flatnonzero(np.asarray(initial) > 0)
+    if start is None:
+        start = int(starts[0])
+    elif not (0 <= int(start) < S) or initial[int(start)] <= 0:
+        raise OrlError(
+            f"--start {start}: not a start state of the environment (ids {starts[:5]}...)"
+        )
+    learnable = _reachable(P, starts)
+    keys = sorted(
+        {what_happens(s, s2) for s in learnable for a in range(A) for _, s2, _, _ in P[s][a]},
+        key=str,
+    )
+    cls = {k: i for i, k in enumerate(keys)}
+    L, K = len(learnable), len(keys)
+    nxt = np.repeat(np.asarray(learnable)[:, None], K, axis=1)
+    probs, pr = np.zeros((L, A, K)), np.zeros((L, A, K))
+    ends = np.zeros((L, K), dtype=bool)
+    for i, s in enumerate(learnable):
+        for a in range(A):
+            for p, s2, r, done in P[s][a]:
+                k = cls[what_happens(s, s2)]
+                nxt[i, k], ends[i, k] = s2, bool(done)
+                probs[i, a, k] += p
+                pr[i, a, k] += p * r
+    rewards = np.where(probs > 0, pr / np.where(probs > 0, probs, 1.0), 0.0)
+    src = info.pop("source")
+    if observe is not None:
+        info["obs_class"] = np.array([observe(s) for s in learnable], dtype=np.int64)
+    return TabularWorld(
+        S,
+        np.asarray(learnable),
+        nxt,
+        probs,
+        rewards,
+        ends,
+        int(start),
+        gamma,
+        tuple(action_names),
+        tuple(label(k) for k in keys),
+        source=json.dumps(src, sort_keys=True),
+        **info,
+    )
+
+
+def _reachable(P, starts) -> list[int]:
+    """States reached from ``starts`` by transitions that do not end the episode, sorted."""
+    seen, todo = set(int(s) for s in starts), [int(s) for s in starts]
+    while todo:
+        s = todo.pop()
+        for a in range(len(P[s])):
+            for p, s2, _, done in P[s][a]:
+                if p > 0 and not done and int(s2) not in seen:
+                    seen.add(int(s2))
+                    todo.append(int(s2))
+    return sorted(seen)
 
 
 def gym_source(world: World) -> dict:

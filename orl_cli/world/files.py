@@ -15,6 +15,7 @@ from orl_cli.utils.limits import is_int
 from orl_cli.utils.resources import data_path
 
 from .layouts import read_layout, read_text, validate_layout, validate_terrain_layout
+from .mdp import TabularWorld, mdp_from_dict
 from .terrains import parse_terrains
 from .worlds import WORLD_SCHEMA_VERSION, World
 
@@ -33,6 +34,10 @@ def load_world(
     path = Path(path) if path is not None else DEFAULT_LAYOUT
     if is_world_file(path):
         world = read_world_file(path)
+        if isinstance(world, TabularWorld):
+            if fail_slippery is not None or fail_normal is not None:
+                raise OrlError(f"{path}: failure probabilities are for the paper's layouts")
+            return world if gamma is None else replace(world, gamma=gamma)
         if world.is_terrain_world:
             if fail_slippery is not None or fail_normal is not None:
                 raise OrlError(
@@ -73,7 +78,10 @@ LEGACY_KEYS = {"schema_version", "layout", "gamma", "fail_slippery", "fail_norma
 
 def world_from_dict(d: dict, source: str = "world.json", text_layout: bool = False) -> World:
     """World from the JSON form written by ``World.to_dict`` (or a world TOML's table, whose
-    layout may be one multi-line string: ``text_layout``)."""
+    layout may be one multi-line string: ``text_layout``); a tabular MDP's (``"kind":
+    "mdp"``, ``mdp.TabularWorld``) as that."""
+    if isinstance(d, dict) and d.get("kind") == "mdp":
+        return mdp_from_dict({k: v for k, v in d.items() if k != "dataset_id"}, source)
     if not isinstance(d, dict) or "layout" not in d:
         raise OrlError(f"{source}: missing key 'layout' (a list of row strings)")
     version = d.get("schema_version", 1)

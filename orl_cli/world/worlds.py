@@ -21,6 +21,7 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_world
 
 from .layouts import validate_layout, validate_terrain_layout
+from .outcomes import first_of_same, merge_onto
 from .terrains import (
     ACTIONS,
     N_ACTIONS,
@@ -218,7 +219,7 @@ class World:
         geo = _geometric_outcome(here, dest, self.width)
         rows = np.arange(len(dest))[:, None]
         ok = (geo >= 0) & (dest[rows, np.maximum(geo, 0)] == dest)
-        first = np.argmax(dest[:, :, None] == dest[:, None, :], axis=2)
+        first = first_of_same(dest)
         return np.where(ok, geo, first)
 
     @cached_property
@@ -254,13 +255,7 @@ class World:
         where outcomes are distinct."""
         if self.outcomes_distinct:
             return probs
-        probs = np.asarray(probs, dtype=float)
-        canon = self.canonical_outcomes
-        merged = np.zeros_like(probs)
-        rows = np.arange(len(probs))
-        for o in range(N_OUTCOMES):
-            np.add.at(merged, (rows, slice(None), canon[:, o]), probs[:, :, o])
-        return merged
+        return merge_onto(np.asarray(probs, dtype=float), self.canonical_outcomes)
 
     @cached_property
     def outcome_rewards(self) -> np.ndarray:
