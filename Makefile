@@ -41,10 +41,11 @@ reproduce: install
 	report=$$?; wait $$figures; drawn=$$?; cat $$log; rm -f $$log; \
 	test $$report -eq 0 && test $$drawn -eq 0
 
-# Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each).
+# Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each), and
+# Gymnasium's Taxi-v4 as a tabular MDP (10 runs).
 BEYOND ?= results/beyond
 beyond: install
-	$(BIN)/orl run terrains-3 frozenlake-8x8 --results $(BEYOND) --jobs $(JOBS)
+	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi --results $(BEYOND) --jobs $(JOBS)
 	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
 
 # The observation-noise calibration (issue 14): Table 1 across five stds, 50 runs each.

@@ -275,14 +275,14 @@ def make_figures(
 
 
 def _paper_world_in(store_dir, world) -> bool:
-    """Whether an offline experiment of the store uses ``world`` (or it has none)."""
+    """Whether an experiment of the store, offline or online, uses ``world`` (or it has none)."""
     from orl_cli.store.results import ResultStore
 
-    from .store import spec_of
+    from .store import world_keys_of
 
     entries = ResultStore(store_dir).manifest().get("experiments", {}).values()
-    specs = [s for s in map(spec_of, entries) if s is not None]
-    if not specs:  # an empty store, or online experiments only: drawn as always
+    specs = [s for s in map(world_keys_of, entries) if s is not None]
+    if not specs:  # an empty store: the paper's figures, as always
         return True
     for spec in specs:
         try:

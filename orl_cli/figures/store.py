@@ -38,6 +38,23 @@ def spec_of(entry: dict):
         return None
 
 
+def world_keys_of(entry: dict):
+    """The world keys (``WorldKeys``) of a manifest entry of either kind, or None."""
+    from orl_cli.experiments.keys import WorldKeys
+
+    d = entry.get("spec") if isinstance(entry, dict) else None
+    if not isinstance(d, dict):
+        return None
+    names = {f.name for f in dataclasses.fields(WorldKeys)}
+    kwargs = {k: v for k, v in d.items() if k in names}
+    if isinstance(d.get("obs_means"), list):
+        kwargs["obs_means"] = tuple(tuple(m) for m in d["obs_means"])
+    try:
+        return WorldKeys(**kwargs)
+    except TypeError:
+        return None
+
+
 def versus_n_figure(rows: pd.DataFrame, metric: str, title: str):
     """One line per method of ``metric`` against N, mean ± std over runs."""
     import matplotlib.pyplot as plt

@@ -36,3 +36,19 @@ def test_paper_world_experiments_keep_figures_1_and_2(tmp_path):
     names = {p.name for p in (tmp_path / "figs").iterdir()}
     assert {"fig1_world.png", "fig2_observations.png", "p_d2_kl_vs_n.png"} <= names
     assert "p_world.png" not in names  # the paper's world: Figure 1 shows it
+
+
+def test_an_online_store_on_another_world_gets_no_paper_world(tmp_path):
+    """Figures 1-2 draw the paper's world only for a store that uses it (issue: a FrozenLake-
+    only online store drew the paper's world as fig1/fig2)."""
+    spec = tmp_path / "fl.toml"
+    spec.write_text(
+        'kind = "online"\nname = "fl"\nworld = "frozenlake-8x8.toml"\nobs_dims = [2]\n'
+        'runs = 1\nmethods = ["Comp(1)"]\nstrategies = ["greedy"]\nsteps = 200\n'
+        "checkpoint_every = 100\nrefit_every = 100\nbase_seed = 1\n"
+    )
+    ok("run", spec, "--results", tmp_path / "s", "-q")
+    res = ok("figures", tmp_path / "s", "--out", tmp_path / "f")
+    names = {p.name for p in (tmp_path / "f").iterdir()}
+    assert "fig1_world.png" not in names and "fig2_observations.png" not in names
+    assert "Figures 1-2 (the paper's world) skipped" in res.stdout + res.stderr
