@@ -62,7 +62,7 @@ AGENT_COLOUR = (220, 20, 60)
 def as_world(world: World | str | Path | None) -> World:
     """A World from a World, None (the paper's default), a world file (layout, world TOML or
     ``world.json``) or a dataset directory (its ``world.json``)."""
-    if world is None or isinstance(world, World):
+    if world is None or hasattr(world, "true_outcome_probs"):  # a grid or a tabular world
         return load_world() if world is None else world
     if isinstance(world, str | Path):
         path = Path(world)
@@ -85,6 +85,10 @@ class GridEnv(gymnasium.Env):
         Truncate an episode after this many steps.
     render_mode : str, optional
         ``"ansi"`` or ``"rgb_array"``.
+    model : ndarray or str or Path, optional
+        Dynamics other than the world's: (n_learnable, A, K) outcome probabilities, or a model
+        file of ``orl fit``, so that any agent can be trained on an estimated model (rewards
+        and ends stay the world's).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -96,6 +100,7 @@ class GridEnv(gymnasium.Env):
         obs_kind: str = "gaussian",
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        model=None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise OrlError(f"render_mode {render_mode!r}: use 'ansi', 'rgb_array' or None")
@@ -108,7 +113,8 @@ class GridEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.observation_space = spaces.Discrete(self.world.n_states)
         self.action_space = spaces.Discrete(self.world.n_actions)
-        cum = np.cumsum(self.world.true_outcome_probs, axis=2)
+        self.probs = self._model(model)
+        cum = np.cumsum(self.probs, axis=2)
         # normalised by the last entry: trailing zero-probability outcomes sit at exactly 1.0,
         # so a uniform draw in [0, 1) never selects them
         self._cum = cum / cum[..., -1:]
@@ -140,7 +146,10 @@ class GridEnv(gymnasium.Env):
         if self._over:
             raise OrlError("the episode has ended: call reset() before step()")
         if not self.action_space.contains(action):
-            raise OrlError(f"action {action!r} is not one of 0..3 (up, down, left, right)")
+            names = ", ".join(self.world.action_names)
+            raise OrlError(
+                f"action {action!r} is not one of 0..{self.world.n_actions - 1} ({names})"
+            )
         w, a = self.world, int(action)
         li = w.learnable_index[self.state]
         o = int(np.searchsorted(self._cum[li, a], self.np_random.random(), side="right"))
@@ -150,8 +159,27 @@ class GridEnv(gymnasium.Env):
         limit = self.max_episode_steps
         truncated = not terminated and limit is not None and self.steps >= limit
         self._over = terminated or truncated
-        info = self._info(prob=float(w.true_outcome_probs[li, a, o]), outcome=o)
+        info = self._info(prob=float(self.probs[li, a, o]), outcome=o)
         return self.state, float(w.outcome_rewards[li, a, o]), terminated, truncated, info
+
+    def _model(self, model) -> np.ndarray:
+        """The dynamics: the world's, an array of its shape, or a model file's."""
+        w = self.world
+        if model is None:
+            return w.true_outcome_probs
+        if isinstance(model, str | Path):
+            from orl_cli.datasets.modelfile import read_model
+
+            return read_model(Path(model), w)[0]
+        probs = np.asarray(model, dtype=float)
+        shape = (w.n_learnable, w.n_actions, w.n_outcomes)
+        if probs.shape != shape or not np.isfinite(probs).all() or (probs < 0).any():
+            raise OrlError(
+                f"model must be finite probabilities of shape {shape}, not {probs.shape}"
+            )
+        if not np.allclose(probs.sum(axis=2), 1.0, atol=1e-9):
+            raise OrlError("model: every (state, action) row must sum to 1")
+        return w.merge_outcomes(probs)
 
     def render(self):
         if self.render_mode == "ansi":

@@ -187,3 +187,25 @@ def test_registered_env_has_a_step_limit():
         _, _, terminated, truncated, _ = env.step(0 if steps % 2 else 1)
         steps += 1
     assert truncated and not terminated and steps == MAX_EPISODE_STEPS
+
+
+def test_an_estimated_model_as_the_environment(tmp_path):
+    """GridEnv(model=...): any agent trains on an estimated model (a file of orl fit, or an
+    array), with the world's rewards and ends."""
+    from helpers import ok
+
+    from orl_cli.datasets.modelfile import read_model
+
+    world = World(("#####", "#S..#", "#...#", "#..G#", "#####"))
+    d = save_dataset(sample_dataset(world, 60, seed=0), tmp_path / "d")
+    ok("fit", d, "-m", "Comp(1)", "--out", d / "m.parquet")
+    env = GridEnv(world, model=d / "m.parquet")
+    np.testing.assert_array_equal(env.probs, read_model(d / "m.parquet", world)[0])
+    sure = np.zeros((world.n_learnable, N_ACTIONS, N_OUTCOMES))
+    sure[:, :, 7] = 1.0  # every action moves down (+1, 0), whatever the world says
+    env = GridEnv(world, model=sure)
+    s, _ = env.reset(seed=0)
+    s2, *_ = env.step(0)  # "up", but this model always moves down
+    assert s2 == s + world.width
+    with pytest.raises(OrlError, match="shape"):
+        GridEnv(world, model=sure[:, :2])
