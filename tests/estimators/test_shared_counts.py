@@ -97,3 +97,33 @@ def test_pairs_in_no_region_keep_their_own_counts(default_world, name):
     shared = est.fit(ds.X, ds.y).shared_counts()
     own = _fit(SingleTask, ds).shared_counts()
     np.testing.assert_array_equal(shared[len(keep) :], own[len(keep) :])
+
+
+def test_mixture_counts_by_hand():
+    """Comp(M)'s shared counts on fixed numbers: N_m = sum_v P(m | phi(v), D_v) n_v (the
+    posterior, as in the M-step), then region u gets sum_m g_um N_m with g the prior gate (eq. 4)
+    or, for Comp-post, the posterior. Region 0 has 2 transitions in one cell, region 1 has 4:
+    N_0 = 0.5*2 + 0.25*4 = 2, N_1 = 0.5*2 + 0.75*4 = 4; prior: 0.9*2 + 0.1*4 = 2.2 and
+    0.2*2 + 0.8*4 = 3.6; posterior: 0.5*2 + 0.5*4 = 3 and 0.25*2 + 0.75*4 = 3.5."""
+    from orl_cli.estimators.components import mixture_counts
+
+    counts = np.zeros((2, 4, 9))
+    counts[0, 0, 0], counts[1, 0, 0] = 2.0, 4.0
+    gate = np.array([[0.9, 0.1], [0.2, 0.8]])
+    posterior = np.array([[0.5, 0.5], [0.25, 0.75]])
+    prior = mixture_counts(counts, gate, posterior, "prior")
+    np.testing.assert_allclose(prior[:, 0, 0], [2.2, 3.6])
+    assert prior.sum() == pytest.approx(2.2 + 3.6)
+    post = mixture_counts(counts, gate, posterior, "posterior")
+    np.testing.assert_allclose(post[:, 0, 0], [3.0, 3.5])
+
+
+def test_comp_shared_counts_are_the_mixture_of_its_own_fit(data):
+    """A fitted Comp(2)'s shared counts, from its gate_ and posterior_ by explicit loops."""
+    for predictive in ("prior", "posterior"):
+        est = _fit(ComponentModel, data, random_state=0, n_components=2, predictive=predictive)
+        U, M = est.posterior_.shape
+        g = est.gate_ if predictive == "prior" else est.posterior_
+        comp = [sum(est.posterior_[v, m] * est.counts_[v] for v in range(U)) for m in range(M)]
+        want = np.array([sum(g[u, m] * comp[m] for m in range(M)) for u in range(U)])
+        np.testing.assert_allclose(est.shared_counts()[:U], want, rtol=1e-10, atol=1e-12)
