@@ -250,8 +250,8 @@ def report_cmd(
     \b
     Example: orl report results/paper --out tables.md --out tables.tex
     """
-    from orl_cli.report.claims import claims_text
     from orl_cli.report.render import FORMATS, format_of, render, terminal_renderables
+    from orl_cli.report.section import claims_text
     from orl_cli.report.tables import report_bundle
 
     if fmt is not None and fmt not in FORMATS:
@@ -269,8 +269,8 @@ def report_cmd(
     )
 
     if as_json:
-        from orl_cli.report.claims import claims_json
         from orl_cli.report.render import tables_json
+        from orl_cli.report.section import claims_json
 
         blob = {"tables": tables_json(tables), **claims_json(df, manifest, published, alpha, test)}
         print(json.dumps(blob, indent=2))

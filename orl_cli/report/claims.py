@@ -2,19 +2,25 @@
 
 Numbers close to the published ones do not make a reproduction if the paper's conclusions do
 not follow from them, so ``orl report`` lists each claim with held / not held and the test
-behind it. The claims (section 5, Tables 1-4):
+behind it. A claim is *held* only when the paper's sentence holds as written; where a weaker
+reading holds (e.g. "not significantly worse than the best" for "the best") the verdict is
+*not held* and the evidence says what does hold. Significance: the table's bolding test
+(``significance.p_value``, two-sided, paired over runs by default) at ``alpha``. The claims
+(section 5, Tables 1-4, Figure 3(a)), in the paper's words:
 
 1. "Comp(2) is performing the best overall with 100 or more samples" (Table 1): at every
-   N >= 100, Comp(2) has the lowest mean KL or is not significantly worse than the method that
-   has (the table's bolding test).
+   N >= 100, Comp(2) has the lowest mean KL. When it has not, the evidence says whether it is
+   at least not significantly worse than the best.
 2. "All ORL methods outperform the Single task ... even with just 50 samples" (Table 1): at
    every N, every method but Single task has a lower mean KL, significantly.
 3. "Comp(CV) is performing almost as well as the best fixed parameter version" (Table 1): at
    every N, Comp(CV)'s mean KL is within 10 % of the best of Comp(1), Comp(2), Comp(3) and
    Sim(fixed), or not significantly worse than it.
-4. ORL values "quite close to the value of optimal policy" while Comp(1) is far below
-   (Table 2): at the largest N, Comp(CV) and Sim(CV) are within 10 % of the optimal value, and
-   at every N >= 100 both are significantly above Comp(1).
+4. "The two ORL methods have similar performance and obtain significantly higher value than
+   unified task ('Comp(1)') and single task. They are quite close to the value of optimal
+   policy" (Table 2), all three parts: (a) at every N, Comp(CV) and Sim(CV) values do not
+   differ significantly; (b) at every N, both are significantly above Comp(1) and Single task;
+   (c) at the largest N, both are within 10 % of the optimal value.
 5. "The similarity-based approach has worsened more than the component-based approach" in 10-D
    (Tables 3 vs 1): at every N >= 100 (the paper's own numbers show it from N = 100 on), the KL
    increase from 2-D to 10-D of Sim(CV) exceeds that of Comp(CV), significantly (paired over
@@ -22,6 +28,10 @@ behind it. The claims (section 5, Tables 1-4):
 6. "If the regularization is not too big the component-based ORL has good performance"
    (Figure 3(a)): at each N, Comp(2)'s KL at the largest reg swept is significantly above its
    smallest KL over the sweep (too big a reg hurts).
+7. "The component-based method slightly outperforms similarity-based method, significantly
+   only for N = 100" (Table 4): at every N >= 100 (the paper's own Table 4 has Sim(CV) ahead at
+   N = 50), Comp(CV)'s mean value is above Sim(CV)'s; the difference is significant at
+   N = 100 and at no larger N.
 
 Experiments are held to the paper's tables by name (paper-2d, paper-10d) or by their spec's
 ``compare_with``.
@@ -32,14 +42,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
 from .significance import p_value
-from .tables import TABLE1_ORDER
 
 FIXED = ("Comp(1)", "Comp(2)", "Comp(3)", "Sim(fixed)")
 CLOSE = 0.10  # "almost as well": within 10 % (claim 3); "quite close to optimal" (claim 4)
+ORL = ("Comp(CV)", "Sim(CV)")
 
 
 @dataclass
@@ -58,9 +67,11 @@ TEXTS = {
     1: "Comp(2) is the best method with N >= 100 (Table 1)",
     2: "all ORL methods beat Single task at every N (Table 1)",
     3: "Comp(CV) is almost as good as the best fixed-parameter method (Table 1)",
-    4: "ORL values are near the optimum while Comp(1) is far below (Table 2)",
+    4: "the two ORL methods have similar values, significantly above Comp(1) and Single task, "
+    "near the optimum (Table 2)",
     5: "Sim degrades more than Comp in 10-D at N >= 100 (Tables 3 vs 1)",
     6: "too large a gating regularisation hurts Comp(2) (Figure 3(a))",
+    7: "Comp beats Sim on value in 10-D, significantly only at N = 100 (Table 4)",
 }
 REG = re.compile(r"Comp\(M=2, reg=([0-9.e+-]+)\)|Comp\(2\)")
 
@@ -93,6 +104,25 @@ def _significant(a, b, alpha, test) -> bool:
     return p is not None and p < alpha
 
 
+def _p(a, b, test) -> str:
+    """'p = 0.0012' (two significant digits), or 'p n/a' when the test is not possible."""
+    p = p_value(a, b, test)
+    return "p n/a" if p is None else f"p = {p:.2g}"
+
+
+def comp2_not_worse(s, alpha, test) -> bool | None:
+    """Claim 1's weaker reading: at every N >= 100 Comp(2) is the best or not significantly
+    worse than the best (the bolding test). None when Comp(2) is missing."""
+    ns = [n for n in _ns(s) if n >= 100]
+    if not ns or not all(("Comp(2)", n) in s for n in ns):
+        return None
+    ok = True
+    for n in ns:
+        best = _best(s, n, [m for m, k in s if k == n])
+        ok &= best == "Comp(2)" or not _significant(s[("Comp(2)", n)], s[(best, n)], alpha, test)
+    return ok
+
+
 def claim_comp2_best(s, alpha, test):
     ns = [n for n in _ns(s) if n >= 100]
     if not ns or not all(("Comp(2)", n) in s for n in ns):
@@ -101,11 +131,24 @@ def claim_comp2_best(s, alpha, test):
     for n in ns:
         best = _best(s, n, [m for m, k in s if k == n])
         c2, b = s[("Comp(2)", n)], s[(best, n)]
-        ok = best == "Comp(2)" or not _significant(c2, b, alpha, test)
-        held &= ok
-        vs = "best" if best == "Comp(2)" else f"best {best} {b.mean():.3f}"
-        parts.append(f"N = {n}: Comp(2) {c2.mean():.3f}, {vs}{'' if ok else ' (significant)'}")
-    return held, "; ".join(parts)
+        if best == "Comp(2)":
+            parts.append(f"N = {n}: Comp(2) {c2.mean():.3f}, the best")
+            continue
+        held = False
+        sig = _significant(c2, b, alpha, test)
+        parts.append(
+            f"N = {n}: Comp(2) {c2.mean():.3f}, best {best} {b.mean():.3f} "
+            f"({_p(c2, b, test)}, {'significant' if sig else 'not significant'})"
+        )
+    if held:
+        return True, "; ".join(parts)
+    weak = comp2_not_worse(s, alpha, test)
+    lead = (
+        "Comp(2) is not the best, but not significantly worse than the best at every N >= 100"
+        if weak
+        else "Comp(2) is not the best, and significantly worse than the best at some N >= 100"
+    )
+    return False, lead + ": " + "; ".join(parts)
 
 
 def claim_orl_beats_single(s, alpha, test):
@@ -140,33 +183,59 @@ def claim_cv_close(s, alpha, test):
         if best is None:
             return None, "needs a fixed-parameter method"
         cv, b = s[("Comp(CV)", n)], s[(best, n)]
-        ok = cv.mean() <= (1 + CLOSE) * b.mean() or not _significant(cv, b, alpha, test)
-        held &= ok
-        parts.append(f"N = {n}: Comp(CV) {cv.mean():.3f} vs {best} {b.mean():.3f}")
+        if cv.mean() <= b.mean():
+            why = "lower"
+        elif cv.mean() <= (1 + CLOSE) * b.mean():
+            why = "within 10 %"
+        elif not _significant(cv, b, alpha, test):
+            why = f"not significantly worse, {_p(cv, b, test)}"
+        else:
+            held, why = False, f"more than 10 % worse, significantly, {_p(cv, b, test)}"
+        parts.append(f"N = {n}: Comp(CV) {cv.mean():.3f} vs {best} {b.mean():.3f} ({why})")
     return held, "; ".join(parts)
 
 
 def claim_values(s, optimal: dict, alpha, test):
+    """Claim 4, the paper's whole sentence on Table 2: similar, above the baselines, near."""
     need = ("Comp(CV)", "Sim(CV)", "Comp(1)")
     ns = [n for n in _ns(s) if all((m, n) in s for m in need)]
     if not ns or not optimal:
         return None, "needs Comp(CV), Sim(CV), Comp(1) values and the optimal value"
+    # (a) "the two ORL methods have similar performance": no significant difference at any N
+    differ = []
+    for n in ns:
+        a, b = s[("Comp(CV)", n)], s[("Sim(CV)", n)]
+        if _significant(a, b, alpha, test):
+            differ.append(f"{n} ({a.mean():.3f} vs {b.mean():.3f}, {_p(a, b, test)})")
+    similar = (
+        "Comp(CV) and Sim(CV) similar (no significant difference) at every N"
+        if not differ
+        else "Comp(CV) and Sim(CV) differ significantly at N = " + ", ".join(differ)
+    )
+    # (b) "significantly higher value than unified task ('Comp(1)') and single task"
+    below = []
+    for n in ns:
+        for base in ("Comp(1)", "Single task"):
+            if (base, n) not in s:
+                continue
+            for m in ORL:
+                a, b = s[(m, n)], s[(base, n)]
+                if not (a.mean() > b.mean() and _significant(a, b, alpha, test)):
+                    below.append(f"{m} not significantly above {base} at N = {n}")
+    bases = "Comp(1) and Single task" if any(k[0] == "Single task" for k in s) else "Comp(1)"
+    above = f"both significantly above {bases} at every N" if not below else "; ".join(below)
+    # (c) "quite close to the value of optimal policy": within 10 % at the largest N
     top = max(ns)
     opt = optimal.get(top)
-    near = {m: s[(m, top)].mean() for m in ("Comp(CV)", "Sim(CV)")}
-    held = all(v >= (1 - CLOSE) * opt for v in near.values()) if opt and opt > 0 else False
-    below = []
-    for n in [n for n in ns if n >= 100]:
-        for m in ("Comp(CV)", "Sim(CV)"):
-            a, b = s[(m, n)], s[("Comp(1)", n)]
-            if not (a.mean() > b.mean() and _significant(a, b, alpha, test)):
-                held = False
-                below.append(f"{m} not above Comp(1) at N = {n}")
+    near = {m: s[(m, top)].mean() for m in ORL}
+    close = all(v >= (1 - CLOSE) * opt for v in near.values()) if opt and opt > 0 else False
     text = (
         f"N = {top}: Comp(CV) {near['Comp(CV)']:.3f}, Sim(CV) {near['Sim(CV)']:.3f}, "
-        f"Comp(1) {s[('Comp(1)', top)].mean():.3f}, optimal {opt:.3f}"
+        f"Comp(1) {s[('Comp(1)', top)].mean():.3f}, optimal {opt:.3f} "
+        f"({'both' if close else 'not both'} within 10 % of it)"
     )
-    return held, text + ("; " + "; ".join(below) if below else "")
+    held = not differ and not below and close
+    return held, f"{similar}; {above}; {text}"
 
 
 def claim_sim_degrades(s2, s10, alpha, test):
@@ -178,9 +247,37 @@ def claim_sim_degrades(s2, s10, alpha, test):
     for n in ns:
         d_sim = s10[("Sim(CV)", n)] - s2[("Sim(CV)", n)]
         d_comp = s10[("Comp(CV)", n)] - s2[("Comp(CV)", n)]
-        ok = d_sim.mean() > d_comp.mean() and _significant(d_sim, d_comp, alpha, test)
-        held &= ok
-        parts.append(f"N = {n}: +{d_sim.mean():.3f} against +{d_comp.mean():.3f}")
+        more = d_sim.mean() > d_comp.mean()
+        sig = _significant(d_sim, d_comp, alpha, test)
+        held &= more and sig
+        verdict = (
+            "Sim more, significantly"
+            if more and sig
+            else ("Sim more, not significantly" if more else "Comp more")
+        )
+        parts.append(
+            f"N = {n}: +{d_sim.mean():.3f} (Sim) against +{d_comp.mean():.3f} (Comp), "
+            f"{_p(d_sim, d_comp, test)}, {verdict}"
+        )
+    return held, "; ".join(parts)
+
+
+def claim_comp_beats_sim_10d(s, alpha, test):
+    """Claim 7 on Table 4: Comp(CV) above Sim(CV) at N >= 100, significantly only at 100."""
+    ns = [n for n in _ns(s) if n >= 100 and all((m, n) in s for m in ORL)]
+    if 100 not in ns:
+        return None, "needs Comp(CV) and Sim(CV) values at N = 100"
+    parts, held = [], True
+    for n in ns:
+        a, b = s[("Comp(CV)", n)], s[("Sim(CV)", n)]
+        above = a.mean() > b.mean()
+        sig = _significant(a, b, alpha, test)
+        held &= above and (sig if n == 100 else not sig)
+        state = "significant" if sig else "not significant"
+        parts.append(
+            f"N = {n}: Comp(CV) {a.mean():.3f} vs Sim(CV) {b.mean():.3f} "
+            f"({_p(a, b, test)}, {state})"
+        )
     return held, "; ".join(parts)
 
 
@@ -239,6 +336,11 @@ def evaluate_claims(df: pd.DataFrame, like: dict[str, str], alpha=0.001, test="p
             if s2 and s10:
                 held, ev = claim_sim_degrades(s2, s10, alpha, test)
                 out.append(Claim(5, TEXTS[5], f"{e2} vs {e10}", held, ev))
+    if "value" in df.columns:
+        for e in ten:
+            val = _samples(df, e, 10, "value")
+            if val:
+                out.append(Claim(7, TEXTS[7], e, *claim_comp_beats_sim_10d(val, alpha, test)))
     return sorted(out, key=lambda c: (c.number, c.experiment))
 
 
@@ -253,7 +355,8 @@ def render_claims(claims: list[Claim], fmt: str, alpha: float, test: str) -> str
         return ""
     how = (
         f"Significance: two-sided {'paired' if test == 'paired' else 'Welch'} t-test, "
-        f"alpha = {alpha:g}."
+        f"alpha = {alpha:g}. A claim is held only when the paper's sentence holds as written; "
+        "a weaker reading that holds is stated in the evidence of a claim not held."
     )
     mark = {True: "held", False: "NOT held", None: "not testable"}
     if fmt == "latex":
@@ -282,89 +385,3 @@ def _tex(text: str) -> str:
     from .render import latex_escape
 
     return latex_escape(text)
-
-
-# --- calibration: the variants of one spec file against the paper ---------------------------
-def calibration_rows(df: pd.DataFrame, manifest: dict, paper: pd.DataFrame | None, alpha, test):
-    """One row per variant experiment held to paper-2d (e.g. calibrate-obs-std0.75): its
-    setting, the mean |ours - paper| over Table 1's cells, Kendall's tau per N, claims 1-3."""
-    from scipy import stats
-
-    rows = []
-    for entry in manifest.get("experiments", {}).values():
-        spec = entry.get("spec", {}) if isinstance(entry, dict) else {}
-        if not spec.get("variant") or spec.get("compare_with") != "paper-2d":
-            continue
-        exp = spec["name"]
-        s = _samples(df, exp, 2, "kl")
-        if not s:
-            continue
-        row = {"experiment": exp, "setting": spec["variant"]}
-        if paper is not None:
-            pub = paper[paper["table"] == 1]
-            pub = {(r.method, int(r.N)): float(r.mean) for r in pub.itertuples()}
-            diffs = [abs(v.mean() - pub[k]) for k, v in s.items() if k in pub]
-            row["mad"] = float(np.mean(diffs)) if diffs else None
-            for n in _ns(s):
-                ms = [m for m in TABLE1_ORDER if (m, n) in s and (m, n) in pub]
-                if len(ms) > 1:
-                    tau = stats.kendalltau(
-                        [s[(m, n)].mean() for m in ms], [pub[(m, n)] for m in ms]
-                    )
-                    row[f"tau_{n}"] = float(tau.statistic)
-        for num, fn in ((1, claim_comp2_best), (2, claim_orl_beats_single), (3, claim_cv_close)):
-            held = fn(s, alpha, test)[0]
-            row[f"claim{num}"] = None if held is None else bool(held)
-        rows.append(row)
-    return sorted(rows, key=lambda r: r["setting"])
-
-
-def render_calibration(rows: list[dict], fmt: str) -> str:
-    if not rows:
-        return ""
-    taus = sorted({k for r in rows for k in r if k.startswith("tau_")}, key=lambda k: int(k[4:]))
-    head = ["setting", "mean abs. diff. (Table 1)", *[f"tau N = {k[4:]}" for k in taus]]
-    head += ["claim 1", "claim 2", "claim 3"]
-    yn = {True: "held", False: "not held", None: "-"}
-    body = []
-    for r in rows:
-        mad = f"{r['mad']:.3f}" if r.get("mad") is not None else "-"
-        cells = [r["setting"], mad, *[f"{r[k]:.2f}" if k in r else "-" for k in taus]]
-        body.append(cells + [yn[r[f"claim{i}"]] for i in (1, 2, 3)])
-    if fmt == "latex":
-        spec = "l" + "r" * (len(head) - 1)
-        lines = [
-            f"\\begin{{tabular}}{{{spec}}}",
-            "\\toprule",
-            " & ".join(head) + r" \\",
-            "\\midrule",
-        ]
-        lines += [" & ".join(_tex(c) for c in b) + r" \\" for b in body]
-        return "\n".join(lines + ["\\bottomrule", "\\end{tabular}"]) + "\n"
-    lines = ["### Calibration: Table 1 against the paper per setting", ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(b) + " |" for b in body]
-    return "\n".join(lines) + "\n"
-
-
-def claims_text(df, manifest, published, fmt: str, alpha: float, test: str) -> str:
-    """The claims and the calibration table of a store, rendered ('' when none apply)."""
-    from .tables import paper_like
-
-    claims = evaluate_claims(df, paper_like(manifest), alpha, test)
-    calib = calibration_rows(df, manifest, published, alpha, test)
-    parts = [render_calibration(calib, fmt), render_claims(claims, fmt, alpha, test)]
-    return "\n".join(p for p in parts if p)
-
-
-def claims_json(df, manifest, published, alpha: float, test: str) -> dict:
-    """The claims and calibration rows as JSON-ready dicts (``orl report --json``)."""
-    from dataclasses import asdict
-
-    from .tables import paper_like
-
-    claims = evaluate_claims(df, paper_like(manifest), alpha, test)
-    return {
-        "claims": [asdict(c) for c in claims],
-        "calibration": calibration_rows(df, manifest, published, alpha, test),
-    }

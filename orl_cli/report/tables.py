@@ -29,7 +29,6 @@ Everything is sorted, nothing depends on time or on the order of the rows in the
 from __future__ import annotations
 
 import math
-import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -38,6 +37,7 @@ from scipy import stats
 from orl_cli.errors import OrlError
 from orl_cli.labels import PAPER_ORDER
 
+from .agreement import kendall_tau, mean_abs_diff
 from .cells import Cell, Table, fmt_n
 from .ordering import order_methods
 from .published import METRICS, PAPER_OPTIMAL_VALUE, PAPER_RUNS, load_published
@@ -302,7 +302,7 @@ def _paper_summary(t: Table, higher: bool) -> list[str]:
             diffs.append((abs(c.mean - c.paper_mean), m, n))
     if not diffs:
         return [f"No cell of this table is in the published Table {t.paper_table}."]
-    mad = sum(d for d, _, _ in diffs) / len(diffs)
+    mad = mean_abs_diff((t.cells[(m, n)].mean, t.cells[(m, n)].paper_mean) for _, m, n in diffs)
     worst = max(diffs, key=lambda x: x[0])
     lines = [
         f"Against the paper (Table {t.paper_table}, {PAPER_RUNS} runs): mean absolute "
@@ -323,9 +323,7 @@ def _paper_summary(t: Table, higher: bool) -> list[str]:
             for b in ms[i + 1 :]
             if (ours[a] - ours[b]) * (theirs[a] - theirs[b]) < 0
         ]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            tau = stats.kendalltau([ours[m] for m in ms], [theirs[m] for m in ms]).statistic
+        tau = kendall_tau([ours[m] for m in ms], [theirs[m] for m in ms])
         taus.append(f"{fmt_n(n)} {'n/a' if math.isnan(tau) else f'{tau:.2f}'}")
         if discordant:
             rank = " < " if not higher else " > "

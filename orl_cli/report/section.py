@@ -1,0 +1,31 @@
+"""The section of ``orl report`` after the tables: the calibration (``calibration.py``) and the
+paper's claims (``claims.py``), rendered or as JSON."""
+
+from __future__ import annotations
+
+from .calibration import calibration_rows, choose, pooled_rows, render_calibration
+from .claims import evaluate_claims, render_claims
+from .tables import paper_like
+
+
+def claims_text(df, manifest, published, fmt: str, alpha: float, test: str) -> str:
+    """The claims and the calibration table of a store, rendered ('' when none apply)."""
+    claims = evaluate_claims(df, paper_like(manifest), alpha, test)
+    calib = calibration_rows(df, manifest, published, alpha, test)
+    pooled = pooled_rows(df, manifest, published, alpha, test)
+    parts = [render_calibration(calib, fmt, pooled), render_claims(claims, fmt, alpha, test)]
+    return "\n".join(p for p in parts if p)
+
+
+def claims_json(df, manifest, published, alpha: float, test: str) -> dict:
+    """The claims and calibration rows as JSON-ready dicts (``orl report --json``)."""
+    from dataclasses import asdict
+
+    claims = evaluate_claims(df, paper_like(manifest), alpha, test)
+    pooled = pooled_rows(df, manifest, published, alpha, test)
+    return {
+        "claims": [asdict(c) for c in claims],
+        "calibration": calibration_rows(df, manifest, published, alpha, test),
+        "calibration_pooled": pooled,
+        "calibration_choice": (choose(pooled) or {}).get("setting"),
+    }
