@@ -25,6 +25,7 @@ WORLDS = DOCS / "worlds.md"  # the make beyond tables
 REPORT = ROOT / "results" / "paper" / "report.md"
 TIES_REPORT = ROOT / "results" / "ties" / "report.md"  # make ties: paper-2d, random ties
 CALIBRATE_REPORT = ROOT / "results" / "calibrate" / "report.md"
+HELDOUT_REPORT = ROOT / "results" / "calibrate-heldout" / "report.md"
 BEYOND_REPORT = ROOT / "results" / "beyond" / "report.md"
 
 
@@ -141,6 +142,20 @@ def test_paper_calibration_table_is_the_committed_report():
     assert is_part_of(found[0], CALIBRATE_REPORT), f"recopy it from {CALIBRATE_REPORT}: {found[0]}"
 
 
+def test_paper_heldout_calibration_is_the_committed_report():
+    """The held-out calibration (issue 20): the pooled table, the criterion line and the choice
+    as the committed report gives them, on seeds disjoint from the reporting seed."""
+    (block,) = marked(PAPER, "HELDOUT")
+    found = tables(block)
+    assert len(found) == 1 and len(found[0]) == 2 + 5, "the pooled table, one row per std"
+    assert is_part_of(found[0], HELDOUT_REPORT), f"recopy it from {HELDOUT_REPORT}: {found[0]}"
+    (line,) = [x for x in block.splitlines() if x.startswith("Criterion")]
+    assert line in HELDOUT_REPORT.read_text(encoding="utf-8")
+    assert "disjoint from the reporting seed 20140101" in line
+    chosen = re.search(r"Chosen: obs_std=([0-9.]+)\.", line).group(1)
+    assert f"chooses **{chosen}**" in PAPER.read_text(encoding="utf-8")
+
+
 def test_paper_claims_table_is_the_reports_claims():
     """Each claim's verdict is the report's, and every number of its evidence is in that claim."""
     (block,) = marked(PAPER, "CLAIMS")
@@ -150,7 +165,7 @@ def test_paper_claims_table_is_the_reports_claims():
         if m:
             claims[m.group(1)] = (m.group(2).lower(), m.group(3))
     rows = table_rows(block)[1:]
-    assert {r.split("|")[1].strip().split(".")[0] for r in rows} == set(claims) == set("123456")
+    assert {r.split("|")[1].strip().split(".")[0] for r in rows} == set(claims) == set("1234567")
     for row in rows:
         claim, verdict, evidence = (c.strip() for c in row.strip("|").split("|"))
         held, text = claims[claim.split(".")[0]]
