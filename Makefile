@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate online ties bench bench-online clean
+.PHONY: install test lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
 install: $(STAMP)
 
@@ -53,6 +53,13 @@ calibrate: install
 	$(BIN)/orl run calibrate-obs --results $(CALIBRATE) --jobs $(JOBS)
 	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
 	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
+
+# The observation std calibrated on held-out seeds (issue 20): base seeds 1 and 2, 25 runs each,
+# disjoint from paper-2d's reporting seed; the criterion is declared in the spec files.
+HELDOUT ?= results/calibrate-heldout
+calibrate-heldout: install
+	$(BIN)/orl run calibrate-heldout-a calibrate-heldout-b --results $(HELDOUT) --jobs $(JOBS)
+	$(BIN)/orl report $(HELDOUT) --out $(HELDOUT)/report.md
 
 # Table 2 with the seeded random tie-break (issue 13): paper-2d again, near-ties of every plan
 # broken at random instead of by the lowest action index (its own store: another fingerprint).
