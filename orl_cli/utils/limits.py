@@ -10,6 +10,7 @@ the limit is 80% of the memory available now (``MemAvailable``, capped by ``ulim
 
 from __future__ import annotations
 
+import math
 import operator
 import os
 import re
@@ -142,6 +143,58 @@ def check_dataset(n: int, n_regions: int, obs_dim: int) -> None:
     """Refuse sampling a dataset that could not fit."""
     what = f"a dataset of {n} transitions and {n_regions} regions x {obs_dim} observations"
     check_memory(dataset_bytes(n, n_regions, obs_dim), what)
+
+
+# --- numbers float64 and the planner can compute ------------------------------------------
+MAGNITUDE_MAX = 1e100  # rewards, observations, their means and spreads: their squares, and
+# sums of any number of them, fit in float64 (up to 1.8e308), so no value or fit turns NaN
+GAMMA_MAX = 0.999999  # 1 - 1e-6: (I - gamma P) stays well conditioned for the exact solve
+PLAN_TIE_TOL = 1e-9  # planning.solve.TIE_TOL (tests/test_bad_inputs_more.py keeps them equal)
+PLAN_ACCURACY = 1e-3  # the largest error of a planned value, relative to the largest |reward|
+
+
+def check_magnitude(value: float, what: str, fix: str = "rescale the world") -> float:
+    """``value`` if it is finite and at most MAGNITUDE_MAX in magnitude, else a one-line error."""
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float64
+        v = math.inf
+    if not (abs(v) <= MAGNITUDE_MAX):  # also NaN
+        raise OrlError(
+            f"{what} = {v:g} is too large to compute with in float64: give a finite number "
+            f"of magnitude at most {MAGNITUDE_MAX:g} ({fix})"
+        )
+    return v
+
+
+def gamma_bound(reward_scale: float) -> float:
+    """The largest gamma whose plans are exact to PLAN_ACCURACY x ``reward_scale`` (the largest
+    |reward|): near-ties within PLAN_TIE_TOL can cost up to PLAN_TIE_TOL / (1 - gamma) of
+    value, and the exact solve needs 1 - gamma >= 1 - GAMMA_MAX. Negative: no gamma is."""
+    if reward_scale <= 0:
+        return GAMMA_MAX
+    return min(GAMMA_MAX, 1.0 - PLAN_TIE_TOL / (PLAN_ACCURACY * reward_scale))
+
+
+def check_gamma(gamma: float, reward_scale: float = 1.0) -> float:
+    """A discount factor planning solves correctly for rewards up to ``reward_scale``."""
+    bound = gamma_bound(reward_scale)
+    if not 0.0 <= gamma < 1.0:
+        fix = f": give gamma <= {bound:.10g}" if bound >= 0 else ""
+        raise OrlError(f"gamma = {gamma} must satisfy 0 <= gamma < 1{fix}")
+    if bound < 0:
+        least = PLAN_TIE_TOL / PLAN_ACCURACY
+        raise OrlError(
+            f"the rewards (largest magnitude {reward_scale:g}) are too small to plan with: "
+            f"plans break ties within {PLAN_TIE_TOL:g}, so give rewards of magnitude "
+            f"{least:g} or more (scale them up)"
+        )
+    if gamma > bound:
+        raise OrlError(
+            f"gamma = {gamma} is too close to 1 to plan with exactly (rewards up to "
+            f"{reward_scale:g}): give gamma <= {bound:.10g}"
+        )
+    return float(gamma)
 
 
 # --- workers -------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from orl_cli.errors import OrlError
-from orl_cli.utils.limits import check_world
+from orl_cli.utils.limits import check_gamma, check_world
 
 from .layouts import validate_layout, validate_terrain_layout
 from .terrains import (
@@ -42,7 +42,8 @@ class World:
     layout : tuple of str
         Rows of the map, one character per cell.
     gamma : float
-        Discount factor, 0 <= gamma < 1.
+        Discount factor, 0 <= gamma <= ``utils.limits.gamma_bound`` (0.999999 for rewards
+        of magnitude 1 or more).
     fail_slippery, fail_normal : float
         The paper's world (``terrains`` None): probability that a move fails (the robot
         stays) on slippery / normal cells.
@@ -74,8 +75,7 @@ class World:
         for label, p in (("fail_slippery", self.fail_slippery), ("fail_normal", self.fail_normal)):
             if not 0.0 <= p <= 1.0:
                 raise OrlError(f"{label} = {p} is not a probability: give a value in [0, 1]")
-        if not 0.0 <= self.gamma < 1.0:
-            raise OrlError(f"gamma = {self.gamma} must satisfy 0 <= gamma < 1")
+        check_gamma(self.gamma, max((abs(t.reward) for t in self.terrain_set), default=0.0))
 
     @property
     def is_terrain_world(self) -> bool:

@@ -1,0 +1,157 @@
+"""Every bad input is a clean error (issue 22, the surfaces added last: terrain files, gym and
+CSV sources, truth and reward files, ``orl learn``, paths, specs): exit status 2, one line on
+stderr starting 'error:', no traceback, nothing written. Where an input is accepted at the edge
+of a range (gamma, magnitudes), the number computed there is checked against a closed form.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from helpers import CORRIDOR
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_bad_inputs import _dataset, _spec_with, check_clean_error, runner
+
+from orl_cli.cli.app import app
+from orl_cli.planning.solve import TIE_TOL
+from orl_cli.utils.limits import GAMMA_MAX, PLAN_TIE_TOL, gamma_bound
+
+TOO_CLOSE = "too close to 1"
+TERRAIN = '''schema_version = 2
+name = "t"
+gamma = {gamma}
+layout = """
+#####
+#S.G#
+#####
+"""
+[terrains.floor]
+char = "."
+moves = {{ forward = 0.7, stay = 0.3 }}
+[terrains.start]
+char = "S"
+like = "floor"
+start = true
+[terrains.edge]
+char = "#"
+terminal = true
+reward = {edge}
+[terrains.goal]
+char = "G"
+terminal = true
+reward = {goal}
+'''
+
+
+def _file(tmp, name, text):
+    path = tmp / "in" / name
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def _layout(tmp):
+    return _file(tmp, "corridor.txt", "\n".join(CORRIDOR) + "\n")
+
+
+def _terrain(tmp, gamma=0.99, goal=1.0, edge=-1.0):
+    return _file(tmp, "t.toml", TERRAIN.format(gamma=gamma, goal=goal, edge=edge))
+
+
+def _edited_world(ds, **changes):
+    """A dataset whose world.json was edited by hand."""
+    path = ds / "world.json"
+    data = json.loads(path.read_text())
+    data.update(changes)
+    path.write_text(json.dumps(data))
+    return ds
+
+
+# --- class 1: gamma near 1 -------------------------------------------------------------------
+NEAR_ONE = "0.9999999999"
+GAMMA_CASES = {
+    "world show": lambda t: ["world", "show", "--gamma", NEAR_ONE],
+    "world show 1 - 1e-7": lambda t: ["world", "show", "--gamma", "0.9999999"],
+    "world show layout": lambda t: ["world", "show", _layout(t), "--gamma", NEAR_ONE],
+    "data": lambda t: ["data", "--out", t / "out", "--gamma", NEAR_ONE],
+    "learn": lambda t: ["learn", "--steps", "10", "--gamma", NEAR_ONE],
+    "eval, edited world.json": lambda t: ["eval", _edited_world(_dataset(t), gamma=1 - 1e-10)],
+    "compare, edited world.json": lambda t: [
+        "compare",
+        _edited_world(_dataset(t), gamma=1 - 1e-10),
+        "-m",
+        "Single task",
+    ],
+    "terrain file": lambda t: ["world", "show", _terrain(t, gamma=NEAR_ONE)],
+    "terrain, small rewards": lambda t: ["world", "show", _terrain(t, 0.99999, 1e-3, -1e-3)],
+    "terrain, tiny rewards": lambda t: ["world", "show", _terrain(t, 0.5, 1e-8, 0.0)],
+    "spec gamma": lambda t: ["run", _spec_with(t, gamma=NEAR_ONE), "--results", t / "s"],
+    "spec vary gamma": lambda t: [
+        "run",
+        _spec_with(t, vary=f"{{ gamma = [0.9, {NEAR_ONE}] }}"),
+        "--results",
+        t / "s",
+    ],
+}
+
+
+def test_class1_the_bound_is_the_planners_tie_tolerance():
+    assert PLAN_TIE_TOL == TIE_TOL
+    assert gamma_bound(1.0) == GAMMA_MAX == 0.999999
+    assert gamma_bound(1e-3) == pytest.approx(0.999)
+    assert gamma_bound(0.0) == GAMMA_MAX
+
+
+@pytest.mark.parametrize("case", list(GAMMA_CASES))
+def test_class1_gamma_too_close_to_1_is_refused_with_the_bound(tmp_path, case):
+    args = GAMMA_CASES[case](tmp_path)
+    line = check_clean_error(tmp_path, args)
+    assert TOO_CLOSE in line or "too small to plan with" in line, line
+    if TOO_CLOSE in line:
+        assert "give gamma <= 0.99" in line, line
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(gap=st.floats(min_value=1e-300, max_value=1 - GAMMA_MAX, exclude_max=True))
+def test_class1_any_gamma_beyond_the_bound_is_refused(tmp_path, gap):
+    gamma = 1.0 - gap
+    if gamma <= GAMMA_MAX:
+        return
+    line = check_clean_error(tmp_path, ["world", "show", "--gamma", repr(gamma)])
+    assert "give gamma <= 0.999999" in line, line
+
+
+def _corridor_value(gamma: float, p: float) -> float:
+    """S -> . -> G with moves that fail (stay) with probability p: reward 1 on reaching G."""
+    step = (1 - p) / (1 - p * gamma)
+    return gamma * step * step
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    gamma=st.one_of(
+        st.floats(min_value=0.0, max_value=GAMMA_MAX),
+        st.floats(min_value=0.999, max_value=GAMMA_MAX),
+        st.just(GAMMA_MAX),
+    ),
+    p=st.one_of(st.floats(min_value=0.0, max_value=0.99), st.just(0.0), st.just(0.99)),
+)
+def test_class1_accepted_gamma_gives_the_exact_optimal_value(tmp_path, gamma, p):
+    args = ["world", "show", _layout(tmp_path), "--gamma", repr(gamma), "--fail-normal", repr(p)]
+    res = runner.invoke(app, [str(a) for a in args] + ["--json"])
+    assert res.exit_code == 0, res.output
+    got = json.loads(res.stdout)["optimal_value"]
+    assert got == pytest.approx(_corridor_value(gamma, p), rel=1e-9, abs=1e-12)
+
+
+def test_class1_the_paper_world_at_the_bound_is_not_zero():
+    """The issue's case: the optimum at gamma = 1 - 1e-9 was 0.0 (a tie chose a loop)."""
+    res = runner.invoke(app, ["world", "show", "--gamma", repr(GAMMA_MAX), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["optimal_value"] == pytest.approx(1.0, abs=1e-3)
