@@ -155,3 +155,112 @@ def test_class1_the_paper_world_at_the_bound_is_not_zero():
     res = runner.invoke(app, ["world", "show", "--gamma", repr(GAMMA_MAX), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["optimal_value"] == pytest.approx(1.0, abs=1e-3)
+
+
+# --- class 2: finite numbers too large for float64 --------------------------------------------
+def _with_column(ds, table, column, value):
+    """A dataset whose ``table`` has ``column`` set to ``value`` (every row)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = ds / table
+    t = pq.read_table(path)
+    col = pa.array([value] * t.num_rows, type=pa.float64())
+    t = (
+        t.set_column(t.column_names.index(column), column, col)
+        if column in t.column_names
+        else (t.append_column(column, col))
+    )
+    pq.write_table(t, path)
+    return ds
+
+
+HUGE = ["1e308", "1.7976931348623157e308", "1e101", "-1e200"]
+MAGNITUDE_CASES = {
+    **{f"data --obs-means {v}": ("data", "--obs-means", f"{v},1:4,4") for v in HUGE},
+    **{f"data --obs-std {v}": ("data", "--obs-std", v) for v in HUGE if v[0] != "-"},
+    **{f"terrain reward {v}": ("terrain", v) for v in HUGE},
+    "terrain edge reward": lambda t: [
+        "data",
+        "--layout",
+        _terrain(t, edge="-1e308"),
+        "--out",
+        t / "o",
+    ],
+    "terrain observation mean": lambda t: [
+        "world",
+        "show",
+        _file(
+            t,
+            "o.toml",
+            TERRAIN.format(gamma=0.99, goal=1, edge=-1).replace(
+                'char = "."\n', 'char = "."\nobservation = { mean = [1e300, 1.0] }\n'
+            ),
+        ),
+    ],
+    "terrain observation std": lambda t: [
+        "data",
+        "--layout",
+        _file(
+            t,
+            "o.toml",
+            TERRAIN.format(gamma=0.99, goal=1, edge=-1).replace(
+                'char = "."\n', 'char = "."\nobservation = { std = 1e300 }\n'
+            ),
+        ),
+        "--out",
+        t / "o",
+    ],
+    "dataset reward column": lambda t: [
+        "eval",
+        _with_column(_dataset(t), "transitions.parquet", "reward", 1e308),
+        "--rewards",
+        "data",
+    ],
+    "dataset observation": lambda t: [
+        "compare",
+        _with_column(_dataset(t), "observations.parquet", "obs_0", 1e200),
+        "-m",
+        "Single task",
+    ],
+    "spec obs_std": lambda t: ["run", _spec_with(t, obs_std="1e308"), "--results", t / "s"],
+}
+
+
+@pytest.mark.parametrize("case", list(MAGNITUDE_CASES))
+def test_class2_numbers_float64_cannot_compute_with_are_refused(tmp_path, case):
+    make = MAGNITUDE_CASES[case]
+    if callable(make):
+        args = make(tmp_path)
+    elif make[0] == "data":
+        args = ["data", "--out", tmp_path / "out", *make[1:]]
+    elif make[0] == "terrain":
+        args = ["world", "show", _terrain(tmp_path, goal=make[1])]
+    line = check_clean_error(tmp_path, args)
+    assert "1e+100" in line or "too large" in line, line
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(exponent=st.floats(min_value=100.0001, max_value=308.25))
+def test_class2_any_reward_beyond_the_limit_is_refused(tmp_path, exponent):
+    check_clean_error(
+        tmp_path, ["world", "show", _terrain(tmp_path, goal=repr(10**exponent))], "1e+100"
+    )
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(exponent=st.floats(min_value=-6, max_value=100))
+def test_class2_accepted_rewards_give_the_exact_value(tmp_path, exponent):
+    """Rewards up to the limit: the corridor's value (moves succeed with probability 0.7) is
+    the reward times the closed form, finite, valid JSON."""
+    reward = 10**exponent
+    res = runner.invoke(
+        app, ["world", "show", str(_terrain(tmp_path, goal=repr(reward))), "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    got = json.loads(res.stdout)["optimal_value"]
+    assert got == pytest.approx(reward * _corridor_value(0.99, 0.3), rel=1e-9)

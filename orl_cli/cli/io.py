@@ -22,6 +22,23 @@ from orl_cli.utils.plaintext import is_utf8, printable
 BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
 
 
+def json_text(obj) -> str:
+    """``obj`` as JSON text (indent 2): JSON has no NaN, so a NaN float is null."""
+    import json
+    import math
+
+    def clean(x):
+        if isinstance(x, float) and math.isnan(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        return x
+
+    return json.dumps(clean(obj), indent=2)
+
+
 class PipeSafeConsole(Console):
     """rich's Console, but a reader that closes the pipe early is not a failure: rich's
     default exits 1 (``orl run --list | head -1``), this exits 0."""

@@ -30,7 +30,7 @@ from .app import (
     user_errors,
     world_from_options,
 )
-from .io import busy, path_option
+from .io import busy, json_text, path_option
 from .ties import rule_info, rule_suffix, tie_rule, tie_seed_option, ties_option
 from .world import gym_kwargs
 
@@ -149,7 +149,7 @@ def data(
             "world": ds.world.name,
             "world_fingerprint": ds.world.fingerprint,
         }
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     err.print(
         f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
@@ -200,7 +200,7 @@ def fit(
     info = {"method": m.label, "params": params, **fit_summary(est)}
     info.update({"n": ds.n, "fit_seconds": seconds, "out": str(out_file)})
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(fit_line(info), highlight=False, soft_wrap=True)
 
@@ -273,7 +273,7 @@ def evaluate(
     if as_json:
         policy = plan_policy(ds.world, probs, planner, planned_rewards, None, *rule)
         info["policy"] = policy.action_names()
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     if p_true is None:
         cv = f", CV log-likelihood {info['cv_loglik']:.4f}" if "cv_loglik" in info else ""
@@ -341,7 +341,7 @@ def plan_cmd(
         "png": None if png is None else str(png),
     }
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     drawn = f" and {png}" if png is not None else ""
     known = "no true model known" if p_true is None else f"{true_value:.4f} on the truth"
@@ -395,7 +395,7 @@ def export_cmd(
         "out": str(out_file),
     }
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(
         f"wrote the {to} export of model {model} to {out_file}: {mdp.n_states} states "
@@ -465,7 +465,7 @@ def compare_cmd(
             **rule_info(*rule),
             "methods": rows,
         }
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary))
         return
     from rich.table import Table
 

@@ -17,6 +17,7 @@ from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
 
 from .app import app, err, out, progress_bar, tick, user_errors, write_text
+from .io import json_text
 from .ties import tie_rule
 
 
@@ -72,7 +73,7 @@ def run(
             | {"tasks": sum(len(v.tasks()) for v in load_specs(p))}
             for p in shipped_specs()
         ]
-        print(json.dumps(rows, indent=2))
+        print(json_text(rows))
         return
     if list_specs:
         for path in shipped_specs():
@@ -199,7 +200,7 @@ def results_summary(
     for message in (m for r in rows for m in r["unusable"]):  # not counted as done
         err.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
     if as_json:
-        print(json.dumps(rows, indent=2))
+        print(json_text(rows))
         return
     from rich.table import Table
 
@@ -273,7 +274,7 @@ def report_cmd(
         from orl_cli.report.render import tables_json
 
         blob = {"tables": tables_json(tables), **claims_json(df, manifest, published, alpha, test)}
-        print(json.dumps(blob, indent=2))
+        print(json_text(blob))
         return
 
     def extra(f: str) -> str:

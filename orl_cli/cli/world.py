@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from .app import (
     world_from_options,
     write_text,
 )
-from .io import busy
+from .io import busy, json_text
 
 CELL_STYLE = {
     "#": "bold white on grey30",
@@ -109,7 +108,7 @@ def world_show(
         save_figure(world_figure(w), png)
         err.print(f"wrote {png}", highlight=False)
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(_render(w), end="")
     out.print(escape(_legend(w)), highlight=False)

@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 from orl_cli.errors import OrlError
 from orl_cli.utils.arrow import column_as_float
 from orl_cli.utils.atomic import fsync_dir, umask, write_text_atomic
-from orl_cli.utils.limits import check_dataset, check_seed
+from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
@@ -340,6 +340,11 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     r = column_as_float(col)
     if col.null_count or not np.isfinite(r).all():
         raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
+    if len(r) and np.abs(r).max() > MAGNITUDE_MAX:
+        raise OrlError(
+            f"{path}: column 'reward' has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the rewards down"
+        )
     return r
 
 
@@ -378,6 +383,12 @@ def _load_observations(path: Path) -> np.ndarray:
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")
+    if data.size and np.abs(data).max() > MAGNITUDE_MAX:
+        bad = cols[int(np.flatnonzero((np.abs(data) > MAGNITUDE_MAX).any(axis=0))[0])]
+        raise OrlError(
+            f"{path}: column {bad!r} has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the observations down"
+        )
     data = data[np.argsort(region)]
     return data.astype(np.int64) if discrete else data
 

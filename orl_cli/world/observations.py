@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orl_cli.errors import OrlError
+from orl_cli.utils.limits import check_magnitude
 
 GAUSS_MEANS = np.array([[1.0, 1.0], [4.0, 4.0]])  # row = class (0 normal, 1 slippery)
 # The std of the classes, chosen by the calibration experiment (calibrate-obs, docs/paper.md
@@ -44,6 +45,8 @@ class GaussianClasses:
             )
         if not (np.isfinite(self.std) and self.std > 0):
             raise OrlError(f"observation std {self.std!r} must be a positive number")
+        for x in (*m.ravel().tolist(), self.std):
+            check_magnitude(x, "observation mean or std", "scale the observations down")
 
     @property
     def is_pre_calibration(self) -> bool:

@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from orl_cli.errors import OrlError
-from orl_cli.utils.limits import check_gamma, check_world
+from orl_cli.utils.limits import check_gamma, check_magnitude, check_world
 
 from .layouts import validate_layout, validate_terrain_layout
 from .terrains import (
@@ -75,6 +75,10 @@ class World:
         for label, p in (("fail_slippery", self.fail_slippery), ("fail_normal", self.fail_normal)):
             if not 0.0 <= p <= 1.0:
                 raise OrlError(f"{label} = {p} is not a probability: give a value in [0, 1]")
+        for t in self.terrain_set:  # what float64 cannot compute with is refused here
+            check_magnitude(t.reward, f"terrain {t.name!r}: reward", "scale the rewards down")
+            for x in (*t.obs_mean, *t.obs_std):
+                check_magnitude(x, f"terrain {t.name!r}: observation", "scale it down")
         check_gamma(self.gamma, max((abs(t.reward) for t in self.terrain_set), default=0.0))
 
     @property
