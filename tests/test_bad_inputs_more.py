@@ -264,3 +264,124 @@ def test_class2_accepted_rewards_give_the_exact_value(tmp_path, exponent):
     assert res.exit_code == 0, res.output
     got = json.loads(res.stdout)["optimal_value"]
     assert got == pytest.approx(reward * _corridor_value(0.99, 0.3), rel=1e-9)
+
+
+# --- class 3: options silently ignored, information silently lost -----------------------------
+TERRAINS_3 = "terrains-3.toml"
+WALLED = TERRAIN.format(gamma=0.99, goal=1, edge=-1).replace("#S.G#", "#S%G#") + (
+    '[terrains.wall]\nchar = "%"\nblocking = true\n'
+)
+NO_END = TERRAIN.format(gamma=0.99, goal=1, edge=-1).replace(
+    "terminal = true", "moves = { forward = 1.0 }"
+)
+
+
+def _world_file(name):
+    from importlib.resources import files
+
+    return str(files("orl_cli") / "data" / "worlds" / name)
+
+
+def _gym(*args):
+    pytest.importorskip("gymnasium")
+    return lambda t: ["data", "--from-gym", "FrozenLake-v1", "--out", t / "out", *args]
+
+
+IGNORED_CASES = {
+    "gym --fail-slippery": _gym("--fail-slippery", "0.5"),
+    "gym --fail-normal": _gym("--fail-normal", "0.2"),
+    "gym --obs-std": _gym("--obs-std", "2"),
+    "gym --obs-means": _gym("--obs-means", "1,1:2,2"),
+    "gym all four": _gym(
+        "--obs-std", "2", "--obs-means", "0,0:9,9", "--fail-normal", "0", "--fail-slippery", "1"
+    ),
+    "gym --obs-dim 1": _gym("--obs-dim", "1"),
+    "terrain data --obs-dim 1": lambda t: [
+        "data",
+        "--layout",
+        _world_file(TERRAINS_3),
+        "--obs-dim",
+        "1",
+        "--out",
+        t / "out",
+    ],
+    "terrain learn --obs-dim 1": lambda t: [
+        "learn",
+        "--world",
+        _world_file(TERRAINS_3),
+        "--obs-dim",
+        "1",
+        "--steps",
+        "10",
+    ],
+    "terrain spec obs_dims = [1, 2]": lambda t: [
+        "run",
+        _spec_with(t, world=f'"{_world_file(TERRAINS_3)}"', obs_dims="[2, 1]"),
+        "--results",
+        t / "s",
+    ],
+    "unreachable goal: world show": lambda t: ["world", "show", _file(t, "w.toml", WALLED)],
+    "unreachable goal: data": lambda t: [
+        "data",
+        "--layout",
+        _file(t, "w.toml", WALLED),
+        "--out",
+        t / "out",
+    ],
+    "unreachable goal: learn": lambda t: [
+        "learn",
+        "--world",
+        _file(t, "w.toml", WALLED),
+        "--steps",
+        "10",
+    ],
+    "unreachable goal: spec": lambda t: [
+        "run",
+        _spec_with(t, world=f'"{_file(t, "w.toml", WALLED)}"'),
+        "--results",
+        t / "s",
+    ],
+    "no terminal: world show": lambda t: ["world", "show", _file(t, "w.toml", NO_END)],
+    "no terminal: data": lambda t: [
+        "data",
+        "--layout",
+        _file(t, "w.toml", NO_END),
+        "--out",
+        t / "o",
+    ],
+}
+
+
+@pytest.mark.parametrize("case", list(IGNORED_CASES))
+def test_class3_options_that_would_be_ignored_or_lose_information_are_refused(tmp_path, case):
+    line = check_clean_error(tmp_path, IGNORED_CASES[case](tmp_path))
+    assert any(
+        word in line
+        for word in (
+            "leave them out with --from-gym",
+            "informative dimensions",
+            "terminal",
+            "can be reached",
+        )
+    ), line
+
+
+def test_class3_the_same_map_as_a_layout_is_refused_too(tmp_path):
+    walled = _file(tmp_path, "w.txt", "#####\n#S#G#\n#####\n")
+    check_clean_error(tmp_path, ["world", "show", walled], "cannot be reached")
+
+
+def test_class3_a_goal_reached_through_a_teleport_is_accepted(tmp_path):
+    """Reachability follows the world's dynamics, not only neighbouring cells: S, a gate that
+    teleports past a wall onto L, then G; the corridor's value."""
+    text = TERRAIN.format(gamma=0.99, goal=1, edge=-1)
+    text = text.replace("#####\n#S.G#\n#####", "#######\n#ST%LG#\n#######") + (
+        '[terrains.wall]\nchar = "%"\nblocking = true\n'
+        '[terrains.gate]\nchar = "T"\nteleport = "L"\n'
+        '[terrains.landing]\nchar = "L"\nlike = "floor"\n'
+    )
+    res = runner.invoke(app, ["world", "show", str(_file(tmp_path, "t.toml", text)), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["optimal_value"] == pytest.approx(
+        _corridor_value(0.99, 0.3), rel=1e-9
+    )

@@ -99,6 +99,9 @@ def learn(
     )
     check_seed(seed, "--seed")
     w = world_from_options(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    from orl_cli.datasets.dataset import check_obs_dim
+
+    check_obs_dim(w, obs_dim)  # before the progress bar: the error is the only line
     progress, bar = progress_bar(
         quiet or as_json,
         f"{config.label}, {strategy}",

@@ -113,6 +113,18 @@ def data(
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
         if collect != "uniform":
             raise OrlError("--collect goes with orl's worlds: leave it out with --from-gym")
+        given = (
+            ("--fail-slippery", fail_slippery),
+            ("--fail-normal", fail_normal),
+            ("--obs-std", obs_std),
+            ("--obs-means", obs_means),
+        )
+        unused = [flag for flag, value in given if value is not None]
+        if unused:
+            raise OrlError(
+                f"{' and '.join(unused)}: the environment sets its own dynamics and "
+                "observations (orl's layouts take these options): leave them out with --from-gym"
+            )
         from orl_cli.gym.importer import gym_dataset
 
         kwargs = gym_kwargs(map_name, slippery)

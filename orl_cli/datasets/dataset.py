@@ -129,6 +129,7 @@ def draw_observations(
             "a terrain world sets the observation distribution of each terrain in its file: "
             "drop the observation means/std options"
         )
+    check_obs_dim(world, obs_dim)
     tab = world.tables
     return sample_observations(
         regions.region_class(world),
@@ -139,6 +140,19 @@ def draw_observations(
         stds=tab.obs_std,
         levels=tab.obs_levels,
     )
+
+
+def check_obs_dim(world: World, obs_dim: int) -> int:
+    """A terrain world's observations keep every informative dimension its terrains declare
+    (fewer would make terrains that differ only there indistinguishable)."""
+    if world.is_terrain_world:
+        k = int(world.tables.obs_mean.shape[1])
+        if obs_dim < k:
+            raise OrlError(
+                f"observation dimension {obs_dim} is below the {k} informative dimensions the "
+                f"world's terrains declare: give an observation dimension of {k} or more"
+            )
+    return obs_dim
 
 
 def region_map(world: World, regions, ss: np.random.SeedSequence) -> RegionMap:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from orl_cli.datasets.dataset import check_obs_dim
 from orl_cli.errors import OrlError
 from orl_cli.estimators.memory import fit_bytes
 from orl_cli.labels import TRUE_MODEL
@@ -42,6 +43,12 @@ def check_spec(spec, jobs: int = 1) -> None:
     if spec.random_size is not None:
         check_world(spec.random_size, spec.random_size, f"{spec.name}: the random world")
     world = spec.world()
+    if not getattr(spec, "dataset", ""):  # a dataset's observations are as they are
+        for dim in spec.obs_dims:
+            try:
+                check_obs_dim(world, dim)
+            except OrlError as exc:
+                raise OrlError(f"{spec.name}: obs_dims: {exc}") from None
     u, d = world.n_learnable, max(spec.obs_dims)
     levels = 3 if spec.obs_kind == "discrete" else 0
     fitted = [label for label in spec.methods if label != TRUE_MODEL]  # an online agent's

@@ -80,6 +80,36 @@ class World:
             for x in (*t.obs_mean, *t.obs_std):
                 check_magnitude(x, f"terrain {t.name!r}: observation", "scale it down")
         check_gamma(self.gamma, max((abs(t.reward) for t in self.terrain_set), default=0.0))
+        if self.terrains is not None and self.layout:
+            self._check_goal_reachable()
+
+    def _check_goal_reachable(self) -> None:
+        """A terrain world, as a layout: an end cell of the best reward (its goal) can be
+        entered from S under its dynamics; else every plan's value is 0."""
+        if not self.terminal.any():
+            raise OrlError(
+                "no cell of the map is terminal, so episodes never end: give the "
+                "goal's terrain 'terminal = true'"
+            )
+        possible = self._raw_probs.sum(axis=1) > 0  # (n_learnable, outcomes), any action
+        nxt, ends = self.outcome_next_state, self.outcome_terminal
+        best = self.rewards[self.terminal].max()
+        seen = np.zeros(self.n_states, dtype=bool)
+        seen[self.start] = True
+        frontier = np.array([self.learnable_index[self.start]])
+        while frontier.size:
+            go = possible[frontier]
+            entered = nxt[frontier][go & ends[frontier]]
+            if (self.rewards[entered] == best).any():
+                return
+            step = nxt[frontier][go & ~ends[frontier]]
+            step = np.unique(step[~seen[step]])
+            seen[step] = True
+            frontier = self.learnable_index[step]
+        raise OrlError(
+            f"no end cell of the best reward ({best:g}, the goal) can be reached from "
+            "the start: open a way to it"
+        )
 
     @property
     def is_terrain_world(self) -> bool:
