@@ -12,7 +12,7 @@ import pytest
 from helpers import CORRIDOR
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_bad_inputs import _dataset, _spec_with, check_clean_error, runner
+from test_bad_inputs import _dataset, _spec, _spec_with, check_clean_error, runner
 
 from orl_cli.cli.app import app
 from orl_cli.planning.solve import TIE_TOL
@@ -385,3 +385,40 @@ def test_class3_a_goal_reached_through_a_teleport_is_accepted(tmp_path):
     assert json.loads(res.stdout)["optimal_value"] == pytest.approx(
         _corridor_value(0.99, 0.3), rel=1e-9
     )
+
+
+# --- class 4: rich markup in paths and names -------------------------------------------------
+MARKUP_NAMES = ["runs[/old]", "runs[x]", "[bold red]loud", "a[/]b", "[link=file:///etc]x"]
+
+
+@pytest.mark.parametrize("name", MARKUP_NAMES)
+def test_class4_paths_with_markup_are_printed_as_they_are(tmp_path, name):
+    out = tmp_path / name  # a name with '/' is a directory inside: still the text given
+    res = runner.invoke(app, ["data", "-n", "20", "--out", str(out)])
+    assert res.exit_code == 0, (res.output, res.exception)
+    assert str(out) in res.stderr, res.stderr
+    model = out / "m.parquet"
+    for args in (["fit", out, "--out", model], ["plan", out, "--out", out / "p.parquet"]):
+        res = runner.invoke(app, [str(a) for a in args])
+        assert res.exit_code == 0, (res.output, res.exception)
+        assert "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("name", MARKUP_NAMES)
+def test_class4_errors_quote_markup_paths_as_they_are(tmp_path, name):
+    missing = tmp_path / "none" / name
+    line = check_clean_error(tmp_path, ["fit", missing, "--out", tmp_path / "m.parquet"])
+    assert str(missing) in line, line
+    line = check_clean_error(tmp_path, ["world", "show", missing])
+    assert str(missing) in line, line
+
+
+def test_class4_a_spec_name_with_markup_is_shown_as_is(tmp_path):
+    spec = _spec(tmp_path, name="[bold]s.toml")
+    store = tmp_path / "st[/b]"
+    res = runner.invoke(app, ["run", str(spec), "--results", str(store), "-q"])
+    assert res.exit_code == 0, res.output
+    assert str(store) in res.stderr, res.stderr
+    res = runner.invoke(app, ["results", str(store)])
+    assert res.exit_code == 0 and "Traceback" not in res.output, res.output
+    assert "st[/b]" in res.stdout, res.stdout

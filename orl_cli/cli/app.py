@@ -13,7 +13,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_seed
@@ -41,15 +41,24 @@ gym_app = typer.Typer(
 app.add_typer(gym_app, name="gym")
 
 
-out = PipeSafeConsole()
-err = Console(stderr=True)
+# No console markup: every path, name and message is printed as the text it is ('runs[/x]')
+out = PipeSafeConsole(markup=False)
+err = Console(stderr=True, markup=False)
+
+
+def labelled(label: str, style: str, text) -> Text:
+    """``label`` in ``style`` then ``text`` as plain printable text (one line per message)."""
+    return Text.assemble((label, style), " ", printable(text))
+
+
+def warn(text) -> None:
+    """One ``warning: ...`` line on stderr."""
+    err.print(labelled("warning:", "yellow", text), highlight=False, soft_wrap=True)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     """Library warnings as one ``warning: ...`` line on stderr (no source line)."""
-    err.print(
-        f"[yellow]warning:[/yellow] {escape(printable(message))}", highlight=False, soft_wrap=True
-    )
+    warn(message)
 
 
 def user_errors(fn):
@@ -69,9 +78,7 @@ def user_errors(fn):
                 warnings.showwarning = _show_warning
                 return fn(*args, **kwargs)
         except OrlError as exc:
-            err.print(
-                f"[red]error:[/red] {escape(printable(exc))}", highlight=False, soft_wrap=True
-            )
+            err.print(labelled("error:", "red", exc), highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except BrokenPipeError:  # the reader has all it wanted (orl run --list | head -1)
             quiet_stdout()
@@ -166,10 +173,10 @@ def progress_bar(quiet: bool, name: str, status: str = "{task.fields[rate]}", to
     )
 
     progress = Progress(
-        TextColumn("{task.description}"),
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn(status),
+        TextColumn(status, markup=False),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),

@@ -10,7 +10,6 @@ import json
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
 from orl_cli.errors import OrlError
 from orl_cli.labels import VALID_FORMS
@@ -26,6 +25,7 @@ from .app import (
     out,
     progress_bar,
     user_errors,
+    warn,
     world_from_options,
 )
 from .ties import tie_rule
@@ -183,4 +183,4 @@ def _learn_summary(run, as_json: bool, ties: str = "first") -> None:
     for line in lines:
         out.print(line, highlight=False)
     for w in run.warnings:
-        err.print(f"[yellow]warning:[/yellow] {escape(w)}", highlight=False)
+        warn(w)

@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.errors import OrlError
@@ -28,6 +27,7 @@ from .app import (
     rewards_option,
     rewards_text,
     user_errors,
+    warn,
     world_from_options,
 )
 from .io import busy, json_text, path_option
@@ -208,7 +208,7 @@ def fit(
     params = est.chosen_params()
     write_model(out_file, ds.world, probs, m.label, params)
     for w in caught:
-        err.print(f"[yellow]warning:[/yellow] {escape(str(w.message))}", highlight=False)
+        warn(w.message)
     info = {"method": m.label, "params": params, **fit_summary(est)}
     info.update({"n": ds.n, "fit_seconds": seconds, "out": str(out_file)})
     if as_json:

@@ -9,14 +9,13 @@ import time
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
 
-from .app import app, err, out, progress_bar, tick, user_errors, write_text
+from .app import app, err, out, progress_bar, tick, user_errors, warn, write_text
 from .io import json_text
 from .ties import tie_rule
 
@@ -198,7 +197,7 @@ def results_summary(
         raise OrlError(f"{results} is not a result store (no manifest.json): run 'orl run' first")
     rows = store.summary(verify=verify)
     for message in (m for r in rows for m in r["unusable"]):  # not counted as done
-        err.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
+        warn(message)
     if as_json:
         print(json_text(rows))
         return
@@ -318,6 +317,6 @@ def figures_cmd(
     check_seed(seed, "--seed")
     rep = make_figures(results, out_dir, fmt=fmt, seed=seed)
     for note in rep.notes:
-        err.print(f"note: {escape(note)}", highlight=False, soft_wrap=True)
+        err.print(f"note: {printable(note)}", highlight=False, soft_wrap=True)
     for path in rep.written:
         out.print(f"wrote {path}", highlight=False, soft_wrap=True)

@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.utils.limits import check_seed
@@ -111,7 +110,7 @@ def world_show(
         print(json_text(info))
         return
     out.print(_render(w), end="")
-    out.print(escape(_legend(w)), highlight=False)
+    out.print(_legend(w), highlight=False)
     kind = (
         f"{w.n_learnable} learnable states"
         if w.is_terrain_world
