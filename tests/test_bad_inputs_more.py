@@ -422,3 +422,156 @@ def test_class4_a_spec_name_with_markup_is_shown_as_is(tmp_path):
     res = runner.invoke(app, ["results", str(store)])
     assert res.exit_code == 0 and "Traceback" not in res.output, res.output
     assert "st[/b]" in res.stdout, res.stdout
+
+
+# --- class 5: long names -----------------------------------------------------------------------
+def _name(size: int, char: str, suffix: str = "") -> str:
+    """A file name of exactly ``size`` bytes in UTF-8 (``char`` of 1 or 2 bytes, then suffix)."""
+    room = size - len(suffix)
+    width = len(char.encode())
+    return char * (room // width) + "a" * (room % width) + suffix
+
+
+@settings(
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(size=st.integers(min_value=241, max_value=255), char=st.sampled_from(["a", "é"]))
+def test_class5_any_legal_name_length_is_written(tmp_path, size, char):
+    """The temporary name beside a file is 14 bytes longer: it is cut to stay legal."""
+    work = tmp_path / f"{size}-{len(char.encode())}"
+    work.mkdir()
+    ds = work / _name(size, char)
+    commands = [
+        ["data", "-n", "20", "--out", ds],
+        ["fit", ds, "-m", "Single task", "--out", work / _name(size, char, ".parquet")],
+        ["plan", ds, "--out", work / _name(size, char, ".p.parquet")],
+        ["export", ds, "--to", "npz", "--out", work / _name(size, char, ".npz")],
+        ["world", "show", "--png", work / _name(size, char, ".png")],
+    ]
+    for args in commands:
+        res = runner.invoke(app, [str(a) for a in args])
+        assert res.exit_code == 0, (args[0], size, res.output, res.exception)
+    assert not [p for p in work.rglob("*") if p.name.endswith(".tmp")]
+    assert len(list(work.iterdir())) == 5
+
+
+LONG = "x" * 256
+LONG_CASES = {
+    "data --out": lambda t: ["data", "--out", t / LONG],
+    "data --out inside": lambda t: ["data", "--out", t / LONG / "d"],
+    "fit --out": lambda t: ["fit", _dataset(t), "--out", t / (LONG + ".parquet")],
+    "plan --out": lambda t: ["plan", _dataset(t), "--out", t / LONG],
+    "export --out": lambda t: ["export", _dataset(t), "--to", "npz", "--out", t / LONG],
+    "world show --png": lambda t: ["world", "show", "--png", t / (LONG + ".png")],
+    "run --results": lambda t: ["run", _spec(t), "--results", t / LONG],
+    "report --out": lambda t: ["report", t / "none", "--out", t / (LONG + ".md")],
+    "eval dataset": lambda t: ["eval", t / ("é" * 200)],
+}
+
+
+@pytest.mark.parametrize("case", list(LONG_CASES))
+def test_class5_a_name_no_file_system_takes_is_one_line(tmp_path, case):
+    check_clean_error(tmp_path, LONG_CASES[case](tmp_path), "give a shorter name")
+
+
+# --- class 6: read-only destinations and special files -----------------------------------------
+@pytest.fixture
+def read_only(tmp_path, monkeypatch):
+    """``tmp_path / "ro"``, a directory that behaves as on a read-only file system."""
+    import errno
+    import os
+    import tempfile
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real_access, real_mkstemp = os.access, tempfile.mkstemp
+
+    def inside(p):
+        return p is not None and os.path.abspath(p).startswith(str(ro))
+
+    def access(p, mode, *a, **k):
+        return False if inside(p) and mode & os.W_OK else real_access(p, mode, *a, **k)
+
+    def mkstemp(*a, dir=None, **k):
+        if inside(dir):
+            raise OSError(errno.EROFS, "Read-only file system")
+        return real_mkstemp(*a, dir=dir, **k)
+
+    monkeypatch.setattr(os, "access", access)
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    return ro
+
+
+READ_ONLY_CASES = {
+    "plan --out": lambda t, ro: ["plan", _dataset(t), "--out", ro / "p.parquet"],
+    "plan --png": lambda t, ro: [
+        "plan",
+        _dataset(t),
+        "--out",
+        t / "p.parquet",
+        "--png",
+        ro / "p.png",
+    ],
+    "export --out": lambda t, ro: ["export", _dataset(t), "--to", "npz", "--out", ro / "e.npz"],
+    "world show --png": lambda t, ro: ["world", "show", "--png", ro / "w.png"],
+    "fit --out": lambda t, ro: ["fit", _dataset(t), "-m", "Single task", "--out", ro / "m.pq"],
+    "learn --out": lambda t, ro: ["learn", "--steps", "20", "--out", ro / "l.parquet"],
+}
+
+
+@pytest.mark.parametrize("case", list(READ_ONLY_CASES))
+def test_class6_a_read_only_destination_is_one_line_before_any_work(tmp_path, read_only, case):
+    line = check_clean_error(tmp_path, READ_ONLY_CASES[case](tmp_path, read_only))
+    assert "cannot write" in line, line
+
+
+def _fifo(path):
+    import os
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.unlink(missing_ok=True)
+    os.mkfifo(path)
+    return path
+
+
+FIFO_CASES = {
+    "truth.parquet": lambda t: ["eval", _fifo(_dataset(t) / "truth.parquet").parent],
+    "world.json": lambda t: ["eval", _fifo(_dataset(t) / "world.json").parent],
+    "transitions.parquet": lambda t: ["eval", _fifo(_dataset(t) / "transitions.parquet").parent],
+    "model file": lambda t: ["eval", _dataset(t), "--model", _fifo(t / "in" / "m.parquet")],
+    "layout": lambda t: ["world", "show", _fifo(t / "in" / "w.txt")],
+    "world toml": lambda t: ["world", "show", _fifo(t / "in" / "w.toml")],
+    "spec": lambda t: ["run", _fifo(t / "in" / "s.toml"), "--results", t / "s"],
+}
+
+
+@pytest.mark.parametrize("case", list(FIFO_CASES))
+def test_class6_a_fifo_is_never_opened(tmp_path, case):
+    line = check_clean_error(tmp_path, FIFO_CASES[case](tmp_path))
+    assert "regular file" in line or "not found: give a TOML file" in line, line
+
+
+def test_class6_an_existing_dataset_directory_is_staged_inside_it(tmp_path, monkeypatch):
+    """A mount point cannot be renamed over: the files are staged in the directory itself."""
+    import tempfile
+
+    out = tmp_path / "mnt"
+    out.mkdir()
+    seen = []
+    real = tempfile.mkdtemp
+
+    def mkdtemp(*a, dir=None, **k):
+        seen.append(dir)
+        return real(*a, dir=dir, **k)
+
+    monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp)
+    for _ in range(2):  # empty, then holding a dataset
+        res = runner.invoke(app, ["data", "-n", "20", "--out", str(out)])
+        assert res.exit_code == 0, res.output
+    assert seen == [out, out]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "observations.parquet",
+        "regions.parquet",
+        "transitions.parquet",
+        "world.json",
+    ]

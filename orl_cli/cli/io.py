@@ -58,6 +58,22 @@ def check_paths(kwargs: dict) -> None:
                     f"{option} {printable(path)}: the path is not valid UTF-8; rename it or "
                     "choose another"
                 )
+            if isinstance(path, Path):
+                _check_name_lengths(path, name)
+
+
+def _check_name_lengths(path: Path, name: str) -> None:
+    """Every component of ``path`` within NAME_MAX bytes (else no file system takes it)."""
+    from orl_cli.utils.atomic import NAME_MAX
+
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            option = "--" + name.removesuffix("_file").removesuffix("_dir").replace("_", "-")
+            raise OrlError(
+                f"{option}: the name {printable(part[:40])}... has {size} bytes, more than a "
+                f"file name may have ({NAME_MAX}): give a shorter name"
+            )
 
 
 def path_option(text: str, option: str) -> Path:

@@ -102,6 +102,10 @@ def learn(
     from orl_cli.datasets.dataset import check_obs_dim
 
     check_obs_dim(w, obs_dim)  # before the progress bar: the error is the only line
+    if out_file is not None:
+        from orl_cli.utils.atomic import check_writable
+
+        check_writable(out_file)  # before the agent runs, not after
     progress, bar = progress_bar(
         quiet or as_json,
         f"{config.label}, {strategy}",

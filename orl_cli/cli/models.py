@@ -12,6 +12,7 @@ from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.labels import VALID_FORMS, params_text
+from orl_cli.utils.atomic import check_writable
 from orl_cli.utils.caught import recorded_warnings
 from orl_cli.utils.limits import check_seed
 
@@ -201,6 +202,7 @@ def fit(
         )
     m = parse_method(methods[0])
     ds = load_dataset(directory)
+    check_writable(out_file, "model file")  # before the fit
     t0 = time.perf_counter()
     with recorded_warnings() as caught, busy(err, ds.world, f"fitting {m.label}"):
         probs, est = fit_dataset(ds, m, seed=seed)
@@ -333,6 +335,7 @@ def plan_cmd(
 
     if png is not None:
         check_figure_path(png)  # before any work
+    check_writable(out_file, "policy file")
     rule = tie_rule(ties, tie_seed)
     ds, probs, p_true, planned_rewards, origin = _dataset_and_model(
         directory, model, truth, rewards
@@ -397,6 +400,7 @@ def export_cmd(
     from orl_cli.planning.export import write_export
 
     ds, probs, _, planned_rewards, origin = _dataset_and_model(directory, model, truth, rewards)
+    check_writable(out_file)  # before the dense arrays are built
     origin["rewards"] = rewards_text(planned_rewards)
     mdp = write_export(out_file, ds.world, probs, to, max_bytes, planned_rewards, origin)
     info = {

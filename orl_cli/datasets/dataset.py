@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.arrow import column_as_float
-from orl_cli.utils.atomic import fsync_dir, umask, write_text_atomic
+from orl_cli.utils.atomic import fsync_dir, temp_prefix, umask, write_text_atomic
 from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
 from orl_cli.world.files import world_from_dict
@@ -239,23 +239,27 @@ def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
 def save_dataset(ds: Dataset, out: str | Path) -> Path:
     """Write the dataset's files into directory ``out``, all or nothing.
 
-    The files are written (and fsynced) into a temporary sibling directory first. A new or
-    empty ``out`` is that directory renamed into place; an existing dataset has each of its
-    files replaced in turn, and files of the old dataset that the new one lacks removed. A
-    crash between those replacements leaves files of two datasets, which ``load_dataset``
-    refuses by their ``orl.dataset_id``; it never accepts a mix.
+    The files are written (and fsynced) into a temporary directory first: beside a new
+    ``out``, then renamed into place; inside an existing one (which may be a mount point,
+    that no rename can replace), then each file moved over the old one in turn, and files of
+    the old dataset that the new one lacks removed. A crash between those replacements leaves
+    files of two datasets, which ``load_dataset`` refuses by their ``orl.dataset_id``; it
+    never accepts a mix.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OrlError(f"cannot write dataset into {out}: it exists and is not a directory")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        inside = out.is_dir()  # stage where the files go: the same file system
+        where = out if inside else out.parent
+        prefix = ".stage." if inside else temp_prefix(out)
+        stage = Path(tempfile.mkdtemp(dir=where, prefix=prefix, suffix=".tmp"))
     except OSError as exc:
         raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
     try:
         _write_dataset_files(ds, stage)
-        _move_dataset(stage, out)
+        _move_dataset(stage, out, inside)
     except OSError as exc:
         raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
     finally:
@@ -274,10 +278,10 @@ def _write_dataset_files(ds: Dataset, stage: Path) -> None:
     write_text_atomic(stage / "world.json", json.dumps(world, indent=2) + "\n")
 
 
-def _move_dataset(stage: Path, out: Path) -> None:
-    """Move the staged files into ``out``: one rename when out is new (or empty)."""
-    if not out.exists() or not any(out.iterdir()):
-        os.replace(stage, out)  # an empty directory is replaced whole
+def _move_dataset(stage: Path, out: Path, inside: bool) -> None:
+    """Move the staged files into ``out``: one rename when out is new."""
+    if not inside:
+        os.replace(stage, out)
         fsync_dir(out.parent)
         return
     new = {p.name for p in stage.iterdir()}
@@ -292,6 +296,8 @@ def _load_world(path: Path) -> tuple[World, str | None]:
     """The dataset's world and its ``dataset_id`` (None in a hand-made world.json)."""
     if not path.exists():
         raise OrlError(f"{path}: file not found")
+    if not path.is_file():  # a FIFO's read would block for ever
+        raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as exc:

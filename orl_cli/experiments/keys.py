@@ -202,6 +202,8 @@ def int_list_key(v, key: str, path: Path, minimum: int) -> tuple[int, ...]:
 
 def read_toml(spec: str | Path) -> tuple[Path, dict]:
     path = resolve_spec_path(str(spec))
+    if path.exists() and not path.is_file():  # a FIFO's read would block for ever
+        raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
         return path, tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:

@@ -31,7 +31,11 @@ PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
 
 def save(fig, path: Path) -> Path:
     fmt = path.suffix.lstrip(".")
-    fd, tmp = mkstemp_beside(path)
+    try:  # a read-only file system refuses the temporary file already
+        fd, tmp = mkstemp_beside(path)
+    except OSError as exc:
+        plt.close(fig)
+        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
     os.close(fd)
     try:
         fig.savefig(

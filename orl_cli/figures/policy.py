@@ -8,6 +8,7 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.planning.policy import Policy
+from orl_cli.utils.atomic import check_writable
 from orl_cli.world.terrains import ACTION_DELTAS
 from orl_cli.world.worlds import World
 
@@ -22,9 +23,7 @@ def check_figure_path(path: Path) -> Path:
     path = Path(path)
     if path.suffix not in FIGURE_SUFFIXES:
         raise OrlError(f"{path}: a policy figure must end in .png or .pdf")
-    if not path.parent.is_dir():
-        raise OrlError(f"cannot write {path}: directory {path.parent} does not exist")
-    return path
+    return check_writable(path)
 
 
 def policy_figure(world: World, policy: Policy, title: str | None = None):

@@ -184,7 +184,10 @@ def write_export(
         raise OrlError(f"cannot write {path}: directory {path.parent} does not exist")
     mdp = dense_mdp(world, outcome_probs, max_bytes, rewards)
     arrays = export_arrays(mdp, fmt, {**(meta or {}), "world": world.fingerprint})
-    fd, tmp = mkstemp_beside(path)
+    try:  # a read-only file system refuses the temporary file already
+        fd, tmp = mkstemp_beside(path)
+    except OSError as exc:
+        raise OrlError(f"cannot write {path}: {exc.strerror}") from None
     try:
         with os.fdopen(fd, "wb") as fh:  # a file object: savez keeps the name as given
             np.savez_compressed(fh, **arrays)

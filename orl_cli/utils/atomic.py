@@ -28,13 +28,63 @@ def umask() -> int:
     return old
 
 
+TEMP_EXTRA = len(".") + len(".") + 8 + len(".tmp")  # mkstemp's ".NAME.XXXXXXXX.tmp"
+NAME_MAX = 255  # bytes of one file name on Linux file systems, unless pathconf says otherwise
+
+
+def name_max(directory: Path) -> int:
+    try:
+        return int(os.pathconf(directory, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return NAME_MAX
+
+
+def temp_prefix(path: Path) -> str:
+    """``.NAME.`` for a temporary name beside ``path``, NAME cut (at a character) so that the
+    temporary name is no longer than a file name may be: a legal 255-byte name stays legal."""
+    room = name_max(path.parent) - TEMP_EXTRA
+    raw = os.fsencode(path.name)
+    if len(raw) > room:
+        raw = raw[: max(room, 1)]
+        while len(raw) > 1:
+            try:
+                raw.decode("utf-8")
+                break
+            except UnicodeDecodeError:
+                raw = raw[:-1]
+    return f".{os.fsdecode(raw)}."
+
+
+def check_writable(path: Path, what: str = "") -> Path:
+    """Refuse (one line) a file whose directory cannot take it (missing, read-only file
+    system, no permission) before any work: nothing is created to find out."""
+    from orl_cli.errors import OrlError
+
+    path = Path(path)
+    parent = path.parent
+    label = f"{what} {path}" if what else str(path)
+    if not parent.is_dir():
+        raise OrlError(f"cannot write {label}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        reason = "read-only file system" if _read_only(parent) else "permission denied"
+        raise OrlError(f"cannot write {label}: {reason} in {parent}; choose another place")
+    return path
+
+
+def _read_only(directory: Path) -> bool:
+    try:
+        return bool(os.statvfs(directory).f_flag & os.ST_RDONLY)
+    except (OSError, AttributeError):
+        return False
+
+
 def mkstemp_beside(path: Path) -> tuple[int, str]:
     """A temporary file next to ``path`` (for os.replace) with the mode open() would give it.
 
     mkstemp creates files 0600; results, reports and figures are meant to be shared like any
     other file, so the umask decides, as for a plain open().
     """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path), suffix=".tmp")
     # a filesystem that refuses chmod keeps 0600: safe, and no reason to fail the write
     with contextlib.suppress(OSError):
         os.chmod(tmp, 0o666 & ~umask())

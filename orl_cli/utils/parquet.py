@@ -63,6 +63,8 @@ def read_parquet(path: str | Path) -> pa.Table:
         raise OrlError(f"{path}: file not found")
     if path.is_dir():  # pyarrow would read it as a (here empty) partitioned dataset
         raise OrlError(f"{path}: is a directory, not a Parquet file")
+    if not path.is_file():  # a FIFO would block the read where no signal reaches it
+        raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:  # not pq.read_table: it goes through pyarrow.dataset, which imports pandas (~0.4 s)
         with pq.ParquetFile(path) as f:
             table = f.read()

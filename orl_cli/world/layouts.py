@@ -112,6 +112,8 @@ def _check_reachable(layout, source: str) -> None:
 def read_text(path: Path, what: str) -> str:
     """A world's text file, its size checked before it is read; one-line errors."""
     try:
+        if path.exists() and not path.is_file():  # a FIFO's read would block for ever
+            raise OrlError(f"cannot read {what} {path}: not a regular file; give a file")
         check_layout_file(path.stat().st_size, f"{what} {path}")
         return path.read_text()
     except OSError as exc:
