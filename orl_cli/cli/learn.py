@@ -10,7 +10,6 @@ import json
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 
 from orl_cli.errors import OrlError
 from orl_cli.labels import VALID_FORMS
@@ -26,6 +25,7 @@ from .app import (
     out,
     progress_bar,
     user_errors,
+    warn,
     world_from_options,
 )
 from .ties import tie_rule
@@ -99,6 +99,13 @@ def learn(
     )
     check_seed(seed, "--seed")
     w = world_from_options(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    from orl_cli.datasets.dataset import check_obs_dim
+
+    check_obs_dim(w, obs_dim)  # before the progress bar: the error is the only line
+    if out_file is not None:
+        from orl_cli.utils.atomic import check_writable
+
+        check_writable(out_file)  # before the agent runs, not after
     progress, bar = progress_bar(
         quiet or as_json,
         f"{config.label}, {strategy}",
@@ -180,4 +187,4 @@ def _learn_summary(run, as_json: bool, ties: str = "first") -> None:
     for line in lines:
         out.print(line, highlight=False)
     for w in run.warnings:
-        err.print(f"[yellow]warning:[/yellow] {escape(w)}", highlight=False)
+        warn(w)

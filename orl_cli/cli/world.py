@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.errors import OrlError
@@ -26,7 +24,7 @@ from .app import (
     world_from_options,
     write_text,
 )
-from .io import busy
+from .io import busy, json_text
 
 CELL_STYLE = {
     "#": "bold white on grey30",
@@ -112,10 +110,10 @@ def world_show(
         save_figure(world_figure(w), png)
         err.print(f"wrote {png}", highlight=False)
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(_render(w), end="")
-    out.print(escape(_legend(w)), highlight=False)
+    out.print(_legend(w), highlight=False)
     kind = (
         f"{w.n_learnable} learnable states"
         if w.is_terrain_world

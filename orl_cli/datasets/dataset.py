@@ -25,8 +25,8 @@ import pyarrow.parquet as pq
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.arrow import column_as_float
-from orl_cli.utils.atomic import fsync_dir, umask, write_text_atomic
-from orl_cli.utils.limits import check_dataset, check_seed
+from orl_cli.utils.atomic import fsync_dir, temp_prefix, umask, write_text_atomic
+from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
@@ -136,6 +136,7 @@ def draw_observations(
             "a terrain world sets the observation distribution of each terrain in its file: "
             "drop the observation means/std options"
         )
+    check_obs_dim(world, obs_dim)
     tab = world.tables
     return sample_observations(
         regions.region_class(world),
@@ -146,6 +147,19 @@ def draw_observations(
         stds=tab.obs_std,
         levels=tab.obs_levels,
     )
+
+
+def check_obs_dim(world: World, obs_dim: int) -> int:
+    """A terrain world's observations keep every informative dimension its terrains declare
+    (fewer would make terrains that differ only there indistinguishable)."""
+    if world.is_terrain_world:
+        k = int(world.tables.obs_mean.shape[1])
+        if obs_dim < k:
+            raise OrlError(
+                f"observation dimension {obs_dim} is below the {k} informative dimensions the "
+                f"world's terrains declare: give an observation dimension of {k} or more"
+            )
+    return obs_dim
 
 
 def region_map(world: World, regions, ss: np.random.SeedSequence) -> RegionMap:
@@ -232,23 +246,27 @@ def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
 def save_dataset(ds: Dataset, out: str | Path) -> Path:
     """Write the dataset's files into directory ``out``, all or nothing.
 
-    The files are written (and fsynced) into a temporary sibling directory first. A new or
-    empty ``out`` is that directory renamed into place; an existing dataset has each of its
-    files replaced in turn, and files of the old dataset that the new one lacks removed. A
-    crash between those replacements leaves files of two datasets, which ``load_dataset``
-    refuses by their ``orl.dataset_id``; it never accepts a mix.
+    The files are written (and fsynced) into a temporary directory first: beside a new
+    ``out``, then renamed into place; inside an existing one (which may be a mount point,
+    that no rename can replace), then each file moved over the old one in turn, and files of
+    the old dataset that the new one lacks removed. A crash between those replacements leaves
+    files of two datasets, which ``load_dataset`` refuses by their ``orl.dataset_id``; it
+    never accepts a mix.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OrlError(f"cannot write dataset into {out}: it exists and is not a directory")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        inside = out.is_dir()  # stage where the files go: the same file system
+        where = out if inside else out.parent
+        prefix = ".stage." if inside else temp_prefix(out)
+        stage = Path(tempfile.mkdtemp(dir=where, prefix=prefix, suffix=".tmp"))
     except OSError as exc:
         raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
     try:
         _write_dataset_files(ds, stage)
-        _move_dataset(stage, out)
+        _move_dataset(stage, out, inside)
     except OSError as exc:
         raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
     finally:
@@ -267,10 +285,10 @@ def _write_dataset_files(ds: Dataset, stage: Path) -> None:
     write_text_atomic(stage / "world.json", json.dumps(world, indent=2) + "\n")
 
 
-def _move_dataset(stage: Path, out: Path) -> None:
-    """Move the staged files into ``out``: one rename when out is new (or empty)."""
-    if not out.exists() or not any(out.iterdir()):
-        os.replace(stage, out)  # an empty directory is replaced whole
+def _move_dataset(stage: Path, out: Path, inside: bool) -> None:
+    """Move the staged files into ``out``: one rename when out is new."""
+    if not inside:
+        os.replace(stage, out)
         fsync_dir(out.parent)
         return
     new = {p.name for p in stage.iterdir()}
@@ -285,6 +303,8 @@ def _load_world(path: Path) -> tuple[World, str | None]:
     """The dataset's world and its ``dataset_id`` (None in a hand-made world.json)."""
     if not path.exists():
         raise OrlError(f"{path}: file not found")
+    if not path.is_file():  # a FIFO's read would block for ever
+        raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -348,6 +368,11 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     r = column_as_float(col)
     if col.null_count or not np.isfinite(r).all():
         raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
+    if len(r) and np.abs(r).max() > MAGNITUDE_MAX:
+        raise OrlError(
+            f"{path}: column 'reward' has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the rewards down"
+        )
     return r
 
 
@@ -386,6 +411,12 @@ def _load_observations(path: Path) -> np.ndarray:
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")
+    if data.size and np.abs(data).max() > MAGNITUDE_MAX:
+        bad = cols[int(np.flatnonzero((np.abs(data) > MAGNITUDE_MAX).any(axis=0))[0])]
+        raise OrlError(
+            f"{path}: column {bad!r} has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the observations down"
+        )
     data = data[np.argsort(region)]
     return data.astype(np.int64) if discrete else data
 
