@@ -4,6 +4,9 @@ the CLI runner's helpers and a sweep's Ctrl-C. Tests import it as ``from helpers
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from orl_cli.cli import app
@@ -43,6 +46,38 @@ def stop_after(k: int):
             raise KeyboardInterrupt
 
     return on_task
+
+
+# --- waiting for events, not for time ------------------------------------------------------
+SAFETY_NET = 300.0  # seconds: only a hung child ever waits this long, however loaded the machine
+
+
+def wait_for(event, proc=None, timeout: float = SAFETY_NET, what: str = "the event") -> bool:
+    """Poll ``event()`` (a file appeared, a count reached, a process gone) until it holds;
+    stop early, False, when ``proc`` (a Popen) has exited first. The timeout is a safety net
+    that fails the test, never the way it decides."""
+    deadline = time.monotonic() + timeout
+    while not event():
+        if proc is not None and proc.poll() is not None:
+            return bool(event())
+        assert time.monotonic() < deadline, f"{what} did not happen within {timeout:.0f} s"
+        time.sleep(0.02)
+    return True
+
+
+def process_identity(pid: int):
+    """(pid, start time) of a live, non-zombie process, else None: a pid of a process that has
+    ended may be given to another one (pid_max is often 32768), its start time tells them apart."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return None if fields[0] == "Z" else (pid, int(fields[19]))
+
+
+def alive(identity) -> bool:
+    """The process of ``process_identity`` is still running (not another one with its pid)."""
+    return identity is not None and process_identity(identity[0]) == identity
 
 
 # A small terrain world: ice slides sideways, mud holds, a wall bounces, a cliff teleports to S.

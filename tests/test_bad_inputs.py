@@ -483,7 +483,7 @@ def test_class5_a_reader_that_closes_the_pipe_early_is_no_error(args):
     )
     proc.stdout.close()  # the reader is gone before orl writes
     stderr = proc.stderr.read().decode()
-    assert proc.wait(timeout=60) == 0, stderr
+    assert proc.wait(timeout=300) == 0, stderr
     assert stderr == ""
 
 

@@ -240,7 +240,7 @@ def test_readme_tour_runs_verbatim_in_a_fresh_clone(tmp_path):
     shell = shutil.which("bash") or "sh"
     for command in commands:
         done = subprocess.run(
-            [shell, "-c", command], cwd=clone, env=env, capture_output=True, text=True, timeout=120
+            [shell, "-c", command], cwd=clone, env=env, capture_output=True, text=True, timeout=600
         )
         assert done.returncode == 0, (command, done.stdout[-2000:], done.stderr[-2000:])
 

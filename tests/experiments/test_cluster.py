@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from helpers import SAFETY_NET, wait_for
 from typer.testing import CliRunner
 
 import orl_cli.cli.sweeps as cli_sweeps
@@ -127,11 +128,15 @@ def _free_scheduler(tmp_path) -> tuple[subprocess.Popen, str]:
     """``dask scheduler`` on a free port of 127.0.0.1 (it writes the one it took)."""
     info = tmp_path / "scheduler.json"
     proc = _dask(tmp_path, "scheduler", "--host", "127.0.0.1", "--port", "0")
-    deadline = time.time() + 60
-    while time.time() < deadline and not info.exists():
-        assert proc.poll() is None, "dask scheduler exited"
-        time.sleep(0.1)
-    return proc, json.loads(info.read_text())["address"]
+
+    def address():  # the scheduler writes its file in place: it may exist and still be empty
+        try:
+            return json.loads(info.read_text()).get("address")
+        except (OSError, ValueError):
+            return None
+
+    assert wait_for(address, proc, what="dask scheduler writing its address"), "it exited"
+    return proc, address()
 
 
 def _dask(tmp_path, command, *args) -> subprocess.Popen:
@@ -170,10 +175,10 @@ def test_external_scheduler_and_workers_give_the_loky_store(tmp_path):
         store = tmp_path / "ext"
         cmd = [sys.executable, "-m", "orl_cli", "run", *specs, "--results", str(store), "-q"]
         cmd += ["--backend", "dask", "--scheduler", address]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=SAFETY_NET)
         assert res.returncode == 0, res.stderr
         assert "Traceback" not in res.stderr
-        again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        again = subprocess.run(cmd, capture_output=True, text=True, timeout=SAFETY_NET)
         assert again.returncode == 0 and again.stderr.count("0 tasks computed") == 2
     finally:
         for proc in (worker, scheduler):
@@ -207,16 +212,16 @@ def test_workers_added_to_a_grown_cluster_serve_no_http_either():
     import urllib.request
 
     with DaskCluster(jobs=2) as c:
-        c.connect(1).wait_for_workers(1, timeout=60)
+        c.connect(1).wait_for_workers(1, timeout=SAFETY_NET)
         client = c.connect(5)  # grown to 2 workers
-        client.wait_for_workers(2, timeout=60)
+        client.wait_for_workers(2, timeout=SAFETY_NET)
         workers = client.scheduler_info()["workers"]
         assert len(workers) == 2
         for address, w in workers.items():
             assert address.startswith("tcp://127.0.0.1:")
             port = w["services"]["dashboard"]  # the HTTP server every worker starts
             with pytest.raises(urllib.error.HTTPError) as info:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=5)
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=60)
             info.value.close()
             assert info.value.code == 404
 
@@ -247,11 +252,9 @@ def test_losing_the_external_scheduler_mid_sweep_keeps_the_finished_tasks(tmp_pa
         cmd + ["--backend", "dask", "--scheduler", address], stderr=subprocess.PIPE, text=True
     )
     try:
-        deadline = time.time() + 120
-        while time.time() < deadline and len(list(store.rglob("*.parquet"))) < 2:
-            time.sleep(0.05)
+        wait_for(lambda: len(list(store.rglob("*.parquet"))) >= 2, proc, what="2 tasks stored")
         _stop(scheduler)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=SAFETY_NET)
     finally:
         _stop(worker)
         _stop(scheduler)
@@ -262,5 +265,5 @@ def test_losing_the_external_scheduler_mid_sweep_keeps_the_finished_tasks(tmp_pa
         assert proc.returncode == 2, err
         assert err.startswith("error: the dask cluster lost a task") and err.count("\n") == 1
         assert "Traceback" not in err
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # resume on loky
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=SAFETY_NET)  # on loky
     assert res.returncode == 0 and f"{done} already stored" in res.stderr

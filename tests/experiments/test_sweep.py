@@ -8,14 +8,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from helpers import stop_after
+from helpers import SAFETY_NET, stop_after, wait_for
 from typer.testing import CliRunner
 
 from orl_cli.cli.app import app
@@ -154,11 +153,9 @@ def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    deadline = time.time() + 60
-    while time.time() < deadline and len(list(store.rglob("*.parquet"))) < 2:
-        time.sleep(0.05)
+    wait_for(lambda: len(list(store.rglob("*.parquet"))) >= 2, proc, what="2 tasks stored")
     proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=60)
+    _, stderr = proc.communicate(timeout=SAFETY_NET)
     done = len(list(store.rglob("*.parquet")))
     if proc.returncode == 0:  # finished before the signal landed: nothing to resume
         assert done == 12
@@ -166,7 +163,7 @@ def test_sigint_keeps_finished_tasks_and_resume_completes(spec_file, tmp_path):
         assert proc.returncode == 130
         assert "resume" in stderr and "Traceback" not in stderr
     assert not [p for p in store.rglob("*") if p.name.endswith(".tmp")]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=SAFETY_NET)
     assert res.returncode == 0
     assert f"{done} already stored" in res.stderr
     full = tmp_path / "full"

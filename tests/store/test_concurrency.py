@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from helpers import SAFETY_NET, alive, process_identity, wait_for
 
 from orl_cli.experiments.specs import load_spec
 from orl_cli.experiments.sweep import run_sweep, stable_columns
@@ -83,7 +84,7 @@ def test_a_second_run_of_a_spec_waits_for_the_first_ones_tasks(tmp_path):
     a = _spec(tmp_path, "a", runs=4)
     store = tmp_path / "s"
     procs = [subprocess.Popen(_orl(a, "--results", store), stderr=subprocess.PIPE, text=True)]
-    time.sleep(0.5)
+    wait_for((store / "manifest.json").exists, procs[0], what="the first run opening the store")
     procs.append(subprocess.Popen(_orl(a, "--results", store), stderr=subprocess.PIPE, text=True))
     errs = [p.communicate(timeout=300)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs
@@ -93,8 +94,10 @@ def test_a_second_run_of_a_spec_waits_for_the_first_ones_tasks(tmp_path):
 
 
 # --- signals ----------------------------------------------------------------------------------
-def _descendants(pid: int) -> set[int]:
-    """Every live descendant of pid, from /proc (children of children included)."""
+def _descendants(pid: int) -> set:
+    """Every live descendant of pid, from /proc (children of children included), each as its
+    ``process_identity``: a descendant that has ended is never confused with a new process
+    that got its pid while the test waits."""
     parents = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
@@ -106,15 +109,7 @@ def _descendants(pid: int) -> set[int]:
     while frontier:
         frontier = {p for p, pp in parents.items() if pp in frontier} - out
         out |= frontier
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+    return {i for i in map(process_identity, out) if i is not None}
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
@@ -125,18 +120,20 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
     store = tmp_path / "s"
     cmd = _orl(a, "--results", store, "--jobs", "2")
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    wait_for = rng.randint(0, 4)  # finished task files before the signal, then a little more
-    deadline, kids = time.time() + 120, set()
-    while time.time() < deadline and proc.poll() is None:  # the sweep has opened the store
-        kids |= _descendants(proc.pid)
-        if (store / "manifest.json").exists():
-            if len(list(store.glob("a/main/*.parquet"))) >= wait_for:
-                break
-        time.sleep(0.02)
-    time.sleep(rng.uniform(0, 0.5))
+    wait_for_files = rng.randint(0, 4)  # finished task files before the signal, then a little
+    kids = set()
+
+    def opened_and_stored() -> bool:  # the sweep has opened the store and stored enough
+        kids.update(_descendants(proc.pid))
+        return (store / "manifest.json").exists() and (
+            len(list(store.glob("a/main/*.parquet"))) >= wait_for_files
+        )
+
+    wait_for(opened_and_stored, proc, what="the sweep storing its tasks")
+    time.sleep(rng.uniform(0, 0.5))  # the random point: any outcome below is a pass
     kids |= _descendants(proc.pid)
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=SAFETY_NET)
     if sig == signal.SIGTERM:
         # 0: it finished before the signal; -15: the signal came during the interpreter's own
         # clean-up after the sweep had ended (Python gives SIGTERM back its default action
@@ -147,15 +144,12 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
             assert "run the same command again to resume" in err and "Traceback" not in err
     else:
         assert proc.returncode == -signal.SIGKILL
-    deadline = time.time() + 30  # workers poll for their parent twice a second
-    while time.time() < deadline and any(_alive(k) for k in kids):
-        time.sleep(0.1)
-    assert not [k for k in kids if _alive(k)], "orphan processes"
+    # workers poll for their parent twice a second; then loky's tracker removes the folders
+    wait_for(lambda: not any(alive(k) for k in kids), what="the workers ending")
+    assert not [k for k in kids if alive(k)], "orphan processes"
     shm = Path("/dev/shm")
-    deadline = time.time() + 30  # loky's tracker removes the folders once the workers are gone
-    while time.time() < deadline and list(shm.glob(f"joblib_memmapping_folder_{proc.pid}_*")):
-        time.sleep(0.1)
-    assert not list(shm.glob(f"joblib_memmapping_folder_{proc.pid}_*"))
+    folders = f"joblib_memmapping_folder_{proc.pid}_*"
+    wait_for(lambda: not list(shm.glob(folders)), what="loky removing its folders")
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert not list(store.rglob("*.tmp"))
@@ -172,11 +166,9 @@ def test_ctrl_c_on_the_dask_backend_prints_one_message(tmp_path):
     store = tmp_path / "s"
     cmd = _orl(a, "--results", store, "--backend", "dask", "--jobs", "2")
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list(store.glob("a/main/*.parquet"))) < 2:
-        time.sleep(0.05)
+    wait_for(lambda: len(list(store.glob("a/main/*.parquet"))) >= 2, proc, what="2 tasks stored")
     os.killpg(proc.pid, signal.SIGINT)  # what the terminal does on Ctrl-C
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=SAFETY_NET)
     if proc.returncode == 0:  # finished first: nothing to check
         return
     assert proc.returncode == 130, err

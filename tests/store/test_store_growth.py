@@ -296,7 +296,7 @@ def test_a_kill_while_a_task_grows_leaves_its_old_rows(tmp_path):
     script = tmp_path / "kill.py"
     script.write_text(textwrap.dedent(KILL_WHILE_GROWING))
     proc = subprocess.run(
-        [sys.executable, script, new, store], capture_output=True, timeout=120, env=os.environ
+        [sys.executable, script, new, store], capture_output=True, timeout=300, env=os.environ
     )
     assert proc.returncode == -9, proc.stderr
     assert _files(store) == before  # every task file as it was, byte for byte

@@ -342,6 +342,6 @@ def test_dask_local_cluster_has_no_dashboard_and_listens_on_localhost_only():
         port = sched.http_server._sockets[next(iter(sched.http_server._sockets))].getsockname()[1]
         for route in ("/status", "/info/main/workers.html", "/health", "/json/identity.json"):
             with pytest.raises(urllib.error.HTTPError) as info:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}{route}", timeout=5)
+                urllib.request.urlopen(f"http://127.0.0.1:{port}{route}", timeout=60)
             assert info.value.code == 404
             info.value.close()  # else its socket's ResourceWarning lands in a later test's rows
