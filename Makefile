@@ -7,7 +7,7 @@ WARM := $(VENV)/.em-compiled
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate online ties bench bench-online clean
+.PHONY: install test lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
 install: $(STAMP) $(WARM)
 
@@ -49,10 +49,11 @@ reproduce: install
 	report=$$?; wait $$figures; drawn=$$?; cat $$log; rm -f $$log; \
 	test $$report -eq 0 && test $$drawn -eq 0
 
-# Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each).
+# Beyond the paper: the three-terrain world and Gymnasium's FrozenLake 8x8 (20 runs each), and
+# Gymnasium's Taxi-v4 as a tabular MDP (10 runs).
 BEYOND ?= results/beyond
 beyond: install
-	$(BIN)/orl run terrains-3 frozenlake-8x8 --results $(BEYOND) --jobs $(JOBS)
+	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi --results $(BEYOND) --jobs $(JOBS)
 	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
 
 # The observation-noise calibration (issue 14): Table 1 across five stds, 50 runs each.
@@ -61,6 +62,13 @@ calibrate: install
 	$(BIN)/orl run calibrate-obs --results $(CALIBRATE) --jobs $(JOBS)
 	$(BIN)/orl report $(CALIBRATE) --out $(CALIBRATE)/report.md
 	$(BIN)/orl figures $(CALIBRATE) --out $(CALIBRATE)
+
+# The observation std calibrated on held-out seeds (issue 20): base seeds 1 and 2, 25 runs each,
+# disjoint from paper-2d's reporting seed; the criterion is declared in the spec files.
+HELDOUT ?= results/calibrate-heldout
+calibrate-heldout: install
+	$(BIN)/orl run calibrate-heldout-a calibrate-heldout-b --results $(HELDOUT) --jobs $(JOBS)
+	$(BIN)/orl report $(HELDOUT) --out $(HELDOUT)/report.md
 
 # Table 2 with the seeded random tie-break (issue 13): paper-2d again, near-ties of every plan
 # broken at random instead of by the lowest action index (its own store: another fingerprint).

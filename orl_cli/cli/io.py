@@ -22,6 +22,23 @@ from orl_cli.utils.plaintext import is_utf8, printable
 BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
 
 
+def json_text(obj) -> str:
+    """``obj`` as JSON text (indent 2): JSON has no NaN, so a NaN float is null."""
+    import json
+    import math
+
+    def clean(x):
+        if isinstance(x, float) and math.isnan(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        return x
+
+    return json.dumps(clean(obj), indent=2)
+
+
 class PipeSafeConsole(Console):
     """rich's Console, but a reader that closes the pipe early is not a failure: rich's
     default exits 1 (``orl run --list | head -1``), this exits 0."""
@@ -41,6 +58,22 @@ def check_paths(kwargs: dict) -> None:
                     f"{option} {printable(path)}: the path is not valid UTF-8; rename it or "
                     "choose another"
                 )
+            if isinstance(path, Path):
+                _check_name_lengths(path, name)
+
+
+def _check_name_lengths(path: Path, name: str) -> None:
+    """Every component of ``path`` within NAME_MAX bytes (else no file system takes it)."""
+    from orl_cli.utils.atomic import NAME_MAX
+
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            option = "--" + name.removesuffix("_file").removesuffix("_dir").replace("_", "-")
+            raise OrlError(
+                f"{option}: the name {printable(part[:40])}... has {size} bytes, more than a "
+                f"file name may have ({NAME_MAX}): give a shorter name"
+            )
 
 
 def path_option(text: str, option: str) -> Path:

@@ -9,14 +9,14 @@ import time
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
 
-from .app import app, err, out, progress_bar, tick, user_errors, write_text
+from .app import app, err, out, progress_bar, tick, user_errors, warn, write_text
+from .io import json_text
 from .ties import tie_rule
 
 
@@ -72,7 +72,7 @@ def run(
             | {"tasks": sum(len(v.tasks()) for v in load_specs(p))}
             for p in shipped_specs()
         ]
-        print(json.dumps(rows, indent=2))
+        print(json_text(rows))
         return
     if list_specs:
         for path in shipped_specs():
@@ -197,9 +197,9 @@ def results_summary(
         raise OrlError(f"{results} is not a result store (no manifest.json): run 'orl run' first")
     rows = store.summary(verify=verify)
     for message in (m for r in rows for m in r["unusable"]):  # not counted as done
-        err.print(f"[yellow]warning:[/yellow] {escape(message)}", highlight=False, soft_wrap=True)
+        warn(message)
     if as_json:
-        print(json.dumps(rows, indent=2))
+        print(json_text(rows))
         return
     from rich.table import Table
 
@@ -250,8 +250,8 @@ def report_cmd(
     \b
     Example: orl report results/paper --out tables.md --out tables.tex
     """
-    from orl_cli.report.claims import claims_text
     from orl_cli.report.render import FORMATS, format_of, render, terminal_renderables
+    from orl_cli.report.section import claims_text
     from orl_cli.report.tables import report_bundle
 
     if fmt is not None and fmt not in FORMATS:
@@ -269,11 +269,11 @@ def report_cmd(
     )
 
     if as_json:
-        from orl_cli.report.claims import claims_json
         from orl_cli.report.render import tables_json
+        from orl_cli.report.section import claims_json
 
         blob = {"tables": tables_json(tables), **claims_json(df, manifest, published, alpha, test)}
-        print(json.dumps(blob, indent=2))
+        print(json_text(blob))
         return
 
     def extra(f: str) -> str:
@@ -317,6 +317,6 @@ def figures_cmd(
     check_seed(seed, "--seed")
     rep = make_figures(results, out_dir, fmt=fmt, seed=seed)
     for note in rep.notes:
-        err.print(f"note: {escape(note)}", highlight=False, soft_wrap=True)
+        err.print(f"note: {printable(note)}", highlight=False, soft_wrap=True)
     for path in rep.written:
         out.print(f"wrote {path}", highlight=False, soft_wrap=True)

@@ -15,7 +15,8 @@
   drawn once per env seed, exactly those of ``sample_dataset(world, n, seed)`` (and
   ``orl data --seed``), so an agent's observations match an orl dataset of the same seed.
 - ``max_episode_steps``: truncate after that many steps (``gymnasium.make`` takes the same
-  argument itself and wraps the env in ``TimeLimit``).
+  argument itself and wraps the env in ``TimeLimit``; ``orl/Grid-v0`` is registered with
+  ``MAX_EPISODE_STEPS``, 1000, as Gymnasium registers FrozenLake with its own limit).
 - Rendering: ``"ansi"`` (the layout, the agent's cell in brackets) and ``"rgb_array"``.
 
 Gymnasium is an optional extra (``pip install 'orl[gym]'``). Gymnasium 1.x has no plugin entry
@@ -39,8 +40,8 @@ except ImportError:  # a one-line error naming the fix, not a traceback into gym
     raise OrlError("orl_cli.gym.env needs Gymnasium: pip install 'orl[gym]'") from None
 
 from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
+from orl_cli.world.environment import MAX_EPISODE_STEPS  # noqa: E402
 from orl_cli.world.files import load_world  # noqa: E402
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 ENV_ID = "orl/Grid-v0"
@@ -61,7 +62,7 @@ AGENT_COLOUR = (220, 20, 60)
 def as_world(world: World | str | Path | None) -> World:
     """A World from a World, None (the paper's default), a world file (layout, world TOML or
     ``world.json``) or a dataset directory (its ``world.json``)."""
-    if world is None or isinstance(world, World):
+    if world is None or hasattr(world, "true_outcome_probs"):  # a grid or a tabular world
         return load_world() if world is None else world
     if isinstance(world, str | Path):
         path = Path(world)
@@ -84,6 +85,10 @@ class GridEnv(gymnasium.Env):
         Truncate an episode after this many steps.
     render_mode : str, optional
         ``"ansi"`` or ``"rgb_array"``.
+    model : ndarray or str or Path, optional
+        Dynamics other than the world's: (n_learnable, A, K) outcome probabilities, or a model
+        file of ``orl fit``, so that any agent can be trained on an estimated model (rewards
+        and ends stay the world's).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -95,6 +100,7 @@ class GridEnv(gymnasium.Env):
         obs_kind: str = "gaussian",
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        model=None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise OrlError(f"render_mode {render_mode!r}: use 'ansi', 'rgb_array' or None")
@@ -106,8 +112,9 @@ class GridEnv(gymnasium.Env):
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
         self.observation_space = spaces.Discrete(self.world.n_states)
-        self.action_space = spaces.Discrete(N_ACTIONS)
-        cum = np.cumsum(self.world.true_outcome_probs, axis=2)
+        self.action_space = spaces.Discrete(self.world.n_actions)
+        self.probs = self._model(model)
+        cum = np.cumsum(self.probs, axis=2)
         # normalised by the last entry: trailing zero-probability outcomes sit at exactly 1.0,
         # so a uniform draw in [0, 1) never selects them
         self._cum = cum / cum[..., -1:]
@@ -139,7 +146,10 @@ class GridEnv(gymnasium.Env):
         if self._over:
             raise OrlError("the episode has ended: call reset() before step()")
         if not self.action_space.contains(action):
-            raise OrlError(f"action {action!r} is not one of 0..3 (up, down, left, right)")
+            names = ", ".join(self.world.action_names)
+            raise OrlError(
+                f"action {action!r} is not one of 0..{self.world.n_actions - 1} ({names})"
+            )
         w, a = self.world, int(action)
         li = w.learnable_index[self.state]
         o = int(np.searchsorted(self._cum[li, a], self.np_random.random(), side="right"))
@@ -149,8 +159,27 @@ class GridEnv(gymnasium.Env):
         limit = self.max_episode_steps
         truncated = not terminated and limit is not None and self.steps >= limit
         self._over = terminated or truncated
-        info = self._info(prob=float(w.true_outcome_probs[li, a, o]), outcome=o)
+        info = self._info(prob=float(self.probs[li, a, o]), outcome=o)
         return self.state, float(w.outcome_rewards[li, a, o]), terminated, truncated, info
+
+    def _model(self, model) -> np.ndarray:
+        """The dynamics: the world's, an array of its shape, or a model file's."""
+        w = self.world
+        if model is None:
+            return w.true_outcome_probs
+        if isinstance(model, str | Path):
+            from orl_cli.datasets.modelfile import read_model
+
+            return read_model(Path(model), w)[0]
+        probs = np.asarray(model, dtype=float)
+        shape = (w.n_learnable, w.n_actions, w.n_outcomes)
+        if probs.shape != shape or not np.isfinite(probs).all() or (probs < 0).any():
+            raise OrlError(
+                f"model must be finite probabilities of shape {shape}, not {probs.shape}"
+            )
+        if not np.allclose(probs.sum(axis=2), 1.0, atol=1e-9):
+            raise OrlError("model: every (state, action) row must sum to 1")
+        return w.merge_outcomes(probs)
 
     def render(self):
         if self.render_mode == "ansi":
@@ -213,7 +242,9 @@ class GridEnv(gymnasium.Env):
 def register_envs() -> None:
     """Register ``orl/Grid-v0`` (once) with Gymnasium's registry."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="orl_cli.gym.env:GridEnv")
+        gymnasium.register(
+            id=ENV_ID, entry_point="orl_cli.gym.env:GridEnv", max_episode_steps=MAX_EPISODE_STEPS
+        )
 
 
 register_envs()

@@ -18,10 +18,13 @@ from functools import cached_property
 import numpy as np
 
 from orl_cli.errors import OrlError
-from orl_cli.utils.limits import check_world
+from orl_cli.utils.limits import check_gamma, check_magnitude, check_world
 
 from .layouts import validate_layout, validate_terrain_layout
+from .outcomes import first_of_same, merge_onto
 from .terrains import (
+    ACTIONS,
+    N_ACTIONS,
     N_OUTCOMES,
     Terrain,
     paper_terrains,
@@ -42,7 +45,8 @@ class World:
     layout : tuple of str
         Rows of the map, one character per cell.
     gamma : float
-        Discount factor, 0 <= gamma < 1.
+        Discount factor, 0 <= gamma <= ``utils.limits.gamma_bound`` (0.999999 for rewards
+        of magnitude 1 or more).
     fail_slippery, fail_normal : float
         The paper's world (``terrains`` None): probability that a move fails (the robot
         stays) on slippery / normal cells.
@@ -74,8 +78,41 @@ class World:
         for label, p in (("fail_slippery", self.fail_slippery), ("fail_normal", self.fail_normal)):
             if not 0.0 <= p <= 1.0:
                 raise OrlError(f"{label} = {p} is not a probability: give a value in [0, 1]")
-        if not 0.0 <= self.gamma < 1.0:
-            raise OrlError(f"gamma = {self.gamma} must satisfy 0 <= gamma < 1")
+        for t in self.terrain_set:  # what float64 cannot compute with is refused here
+            check_magnitude(t.reward, f"terrain {t.name!r}: reward", "scale the rewards down")
+            for x in (*t.obs_mean, *t.obs_std):
+                check_magnitude(x, f"terrain {t.name!r}: observation", "scale it down")
+        check_gamma(self.gamma, max((abs(t.reward) for t in self.terrain_set), default=0.0))
+        if self.terrains is not None and self.layout:
+            self._check_goal_reachable()
+
+    def _check_goal_reachable(self) -> None:
+        """A terrain world, as a layout: an end cell of the best reward (its goal) can be
+        entered from S under its dynamics; else every plan's value is 0."""
+        if not self.terminal.any():
+            raise OrlError(
+                "no cell of the map is terminal, so episodes never end: give the "
+                "goal's terrain 'terminal = true'"
+            )
+        possible = self._raw_probs.sum(axis=1) > 0  # (n_learnable, outcomes), any action
+        nxt, ends = self.outcome_next_state, self.outcome_terminal
+        best = self.rewards[self.terminal].max()
+        seen = np.zeros(self.n_states, dtype=bool)
+        seen[self.start] = True
+        frontier = np.array([self.learnable_index[self.start]])
+        while frontier.size:
+            go = possible[frontier]
+            entered = nxt[frontier][go & ends[frontier]]
+            if (self.rewards[entered] == best).any():
+                return
+            step = nxt[frontier][go & ~ends[frontier]]
+            step = np.unique(step[~seen[step]])
+            seen[step] = True
+            frontier = self.learnable_index[step]
+        raise OrlError(
+            f"no end cell of the best reward ({best:g}, the goal) can be reached from "
+            "the start: open a way to it"
+        )
 
     @property
     def is_terrain_world(self) -> bool:
@@ -158,6 +195,19 @@ class World:
         return len(self.learnable_states)
 
     @cached_property
+    def observation_class(self) -> np.ndarray:
+        """(n_learnable,) observation class of each learnable state: slippery (1) or not (0)
+        in the paper's world, the class of its terrain's observation distribution else."""
+        if not self.is_terrain_world:
+            return self.slippery[self.learnable_states].astype(np.int64)
+        return self.tables.obs_class[self.terrain_of[self.learnable_states]].astype(np.int64)
+
+    # --- the MDP's sizes: a grid world is the instance A = 4 actions, K = 9 displacements ---
+    n_actions = N_ACTIONS
+    n_outcomes = N_OUTCOMES
+    action_names = ACTIONS
+
+    @cached_property
     def rewards(self) -> np.ndarray:
         """Reward for entering each cell (the paper's world: +1 goal, -1 edge, 0 otherwise)."""
         return self.tables.reward[self.terrain_of]
@@ -203,7 +253,7 @@ class World:
         geo = _geometric_outcome(here, dest, self.width)
         rows = np.arange(len(dest))[:, None]
         ok = (geo >= 0) & (dest[rows, np.maximum(geo, 0)] == dest)
-        first = np.argmax(dest[:, :, None] == dest[:, None, :], axis=2)
+        first = first_of_same(dest)
         return np.where(ok, geo, first)
 
     @cached_property
@@ -239,13 +289,7 @@ class World:
         where outcomes are distinct."""
         if self.outcomes_distinct:
             return probs
-        probs = np.asarray(probs, dtype=float)
-        canon = self.canonical_outcomes
-        merged = np.zeros_like(probs)
-        rows = np.arange(len(probs))
-        for o in range(N_OUTCOMES):
-            np.add.at(merged, (rows, slice(None), canon[:, o]), probs[:, :, o])
-        return merged
+        return merge_onto(np.asarray(probs, dtype=float), self.canonical_outcomes)
 
     @cached_property
     def outcome_rewards(self) -> np.ndarray:
