@@ -11,6 +11,13 @@ the same time); another commit runs from a temporary ``git worktree`` with this 
 
     .venv/bin/python benchmarks/reproduce_time.py                     # this checkout, once
     .venv/bin/python benchmarks/reproduce_time.py --ref e74c212 --repeats 3
+    .venv/bin/python benchmarks/reproduce_time.py --em numpy --em compiled --cold-cache
+
+``--em ENGINE`` (repeatable) runs this checkout once per EM engine (``ORL_EM``, inherited by
+every worker) instead of once, and says whether their report.md files are byte-identical (or
+how many lines differ). ``--cold-cache`` empties numba's cache of the compiled loop before
+each compiled run and times its compile (``make install``'s warm step) with it, as on a fresh
+clone.
 
 Results go to ``benchmarks/results.json`` (key ``reproduce``).
 """
@@ -47,12 +54,28 @@ def timed(cmd, env=None, cwd=ROOT) -> float:
     return time.perf_counter() - t0
 
 
-def ours(store: Path) -> dict:
+CACHE = ROOT / "orl_cli" / "estimators" / "__pycache__"
+
+
+def compile_cold() -> float:
+    """Empty numba's cache of the compiled loop, then compile it as ``make install`` does."""
+    for f in list(CACHE.glob("em_compiled.*.nbi")) + list(CACHE.glob("em_compiled.*.nbc")):
+        f.unlink()
+    return timed([sys.executable, "-m", "orl_cli.estimators.em_compiled"])
+
+
+def ours(store: Path, engine: str | None = None, cold: bool = False) -> dict:
     """This checkout's ``make reproduce``, and its sweep alone (from the run's own lines)."""
+    env = dict(os.environ)
+    if engine is not None:
+        env["ORL_EM"] = engine
     t0 = time.perf_counter()
+    if cold and engine == "compiled":
+        compile_cold()
     out = subprocess.run(
         ["make", "reproduce", f"RESULTS={store}"],
         cwd=ROOT,
+        env=env,
         check=True,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -85,6 +108,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ref", action="append", default=[], help="another commit to time")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--em", action="append", default=[], choices=["numpy", "compiled"])
+    ap.add_argument("--cold-cache", action="store_true")
+    ap.add_argument("--keep", type=Path, help="copy each run's report.md into this directory")
     ap.add_argument("--no-save", action="store_true")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="orl-reproduce-"))
@@ -98,14 +124,27 @@ def main(argv=None):
                 check=True,
                 capture_output=True,
             )
-        runs: dict = {"HEAD": []} | {ref: [] for ref in args.ref}
+        heads = [f"HEAD:{e}" for e in args.em] or ["HEAD"]
+        runs: dict = {h: [] for h in heads} | {ref: [] for ref in args.ref}
+        reports: dict = {}
         for k in range(args.repeats):
-            for name in runs:
-                store = tmp / f"store-{name}-{k}"
+            names = list(runs) if k % 2 == 0 else list(runs)[::-1]  # alternate the order
+            for name in names:
+                store = tmp / f"store-{name.replace(':', '-')}-{k}"
                 cpu = cpu_seconds()
-                r = ours(store) if name == "HEAD" else theirs(trees[name], store)
+                if name.startswith("HEAD"):
+                    engine = name.split(":")[1] if ":" in name else None
+                    r = ours(store, engine, args.cold_cache)
+                else:
+                    r = theirs(trees[name], store)
                 r["cpu_s"] = cpu_seconds() - cpu
                 runs[name].append(r)
+                reports.setdefault(name, []).append((store / "report.md").read_bytes())
+                if args.keep:
+                    args.keep.mkdir(parents=True, exist_ok=True)
+                    (args.keep / f"report-{name.replace(':', '-')}-{k}.md").write_bytes(
+                        reports[name][-1]
+                    )
                 shutil.rmtree(store, ignore_errors=True)
                 print(
                     f"{name:>8} repeat {k}: total {r['total_s']:.1f} s, sweeps {r['run_s']:.1f} s"
@@ -127,8 +166,20 @@ def main(argv=None):
             f"sweeps {s['median']:.1f} s ({s['min']:.1f}-{s['max']:.1f}), "
             f"CPU {r['cpu_s']['median']:.1f} s"
         )
+    first = reports[next(iter(reports))][0]
+    same = {
+        name: [rep == first for rep in reps] for name, reps in reports.items()
+    }  # byte-identical to the first run's report.md
+    lines = {
+        name: [
+            sum(a != b for a, b in zip(first.splitlines(), rep.splitlines(), strict=False))
+            for rep in reps
+        ]
+        for name, reps in reports.items()
+    }
+    print(f"report.md identical to the first run's: {same}; differing lines: {lines}")
     if not args.no_save:
-        save_entry("reproduce", {"versions": res})
+        save_entry("reproduce", {"versions": res, "report_md_identical": same})
     return 0
 
 

@@ -649,7 +649,6 @@ if __name__ == "__main__":
 
     t0 = time.process_time()
     warm_cache()
-    print(
-        f"em_compiled: kernel compiled or loaded from the cache in {time.process_time() - t0:.1f} s CPU"
-    )
+    cpu = time.process_time() - t0
+    print(f"em_compiled: kernel compiled or loaded from the cache in {cpu:.1f} s CPU")
     sys.exit(0)

@@ -5,15 +5,18 @@ observations), at max_iter, warm-started, and on degenerate data."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from orl_cli.datasets.dataset import sample_dataset
 from orl_cli.errors import OrlError
-from orl_cli.estimators import ComponentCV, ComponentModel
+from orl_cli.estimators import ComponentCV, ComponentModel, parse_method
 from orl_cli.estimators import components as C
 from orl_cli.estimators.components import em_fit
 from orl_cli.planning.metrics import kl_divergence
+from orl_cli.world.files import load_world
 
 pytest.importorskip("numba")
 from orl_cli.estimators.em_compiled import vexp  # noqa: E402
@@ -21,19 +24,30 @@ from orl_cli.estimators.em_compiled import vexp  # noqa: E402
 TOL = 1e-10
 
 
-def _both(monkeypatch, make, ds):
-    """The estimator fitted on the NumPy loop, then on the compiled one."""
+def _on_both(monkeypatch, fit):
+    """fit() on the NumPy loop, then on the compiled one (which must have run)."""
+    import orl_cli.estimators.em_compiled as E
+
+    calls, run = [], E.run
+    monkeypatch.setattr(E, "run", lambda *a, **k: calls.append(1) or run(*a, **k))
     out = []
     for engine in ("numpy", "compiled"):
         monkeypatch.setenv("ORL_EM", engine)
-        out.append(make().fit(ds.X, ds.y))
+        n = len(calls)
+        out.append(fit())
+        assert (len(calls) > n) == (engine == "compiled")
     return out
+
+
+def _both(monkeypatch, make, ds):
+    """The estimator fitted on the NumPy loop, then on the compiled one."""
+    return _on_both(monkeypatch, lambda: make().fit(ds.X, ds.y))
 
 
 def _kl(est, ds):
     w = ds.world
     p = est.predict_proba(ds.pair_tasks()).reshape(w.true_outcome_probs.shape)
-    return kl_divergence(w.true_outcome_probs, p)
+    return kl_divergence(w.true_outcome_probs, p, w)
 
 
 def _same_fit(a, b, ds):
@@ -62,12 +76,63 @@ def test_compiled_fit_is_the_numpy_fit(default_world, monkeypatch, dim, seed, me
     _same_fit(*_both(monkeypatch, make, ds), ds)
 
 
+WORLDS = Path(__file__).resolve().parents[2] / "orl_cli" / "data" / "worlds"
+
+
+@pytest.mark.parametrize("world", ["frozenlake-8x8.toml", "terrains-3.toml", "taxi-v4.json"])
+@pytest.mark.parametrize("method", ["Comp(2)", "Comp(CV)"])
+def test_the_shipped_worlds(world, method, monkeypatch):
+    """The Beyond experiments' worlds: other actions, outcomes and next-state merging."""
+    w = load_world(WORLDS / world)
+    ds = sample_dataset(w, 200, 4)
+    spec = parse_method(method)
+
+    def make():
+        return spec.make(ds.observations, n_tasks=ds.regions.n_tasks, seed=4, world=w)
+
+    _same_fit(*_both(monkeypatch, make, ds), ds)
+
+
+def _other_sizes(A, K, seed, n=400, regions=12):
+    """Two kinds of region with opposite outcome laws over A actions and K outcomes."""
+    rng = np.random.default_rng(seed)
+    kind = np.arange(regions) % 2
+    obs = np.column_stack([kind * 2.0, -kind]) + rng.normal(0, 0.5, (regions, 2))
+    laws = rng.dirichlet(np.full(K, 0.5), size=2)
+    task = rng.integers(0, regions, n)
+    action = rng.integers(0, A, n)
+    y = np.array([rng.choice(K, p=laws[kind[t]]) for t in task])
+    return obs, np.column_stack([task, action]), y
+
+
+@pytest.mark.parametrize("A, K", [(6, 3), (2, 7), (4, 9)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_any_number_of_outcomes(A, K, seed, monkeypatch):
+    """The compiled loop sizes its tables by n_outcomes as the NumPy loop does."""
+    obs, X, y = _other_sizes(A, K, seed)
+    kw = dict(n_tasks=len(obs), seed=seed, n_actions=A, n_outcomes=K)
+    for method in ("Comp(3)", "Comp(CV)"):
+        spec = parse_method(method)
+        a, b = _on_both(monkeypatch, lambda: spec.make(obs, **kw).fit(X, y))  # noqa: B023
+        assert a.chosen_params() == b.chosen_params()
+        assert (a.n_iter_, a.converged_) == (b.n_iter_, b.converged_)
+        assert a.table_.shape == (len(obs), A, K)
+        np.testing.assert_allclose(b.table_, a.table_, rtol=0, atol=TOL)
+    counts = np.stack([a.counts_.reshape(len(obs), A * K)] * 2)
+    counts[1, ::3] = 0.0
+    args = (counts, obs, 2, [1e-3, 1.0])
+    _same_result(
+        _fit("numpy", *args, seed=seed, record=True, n_outcomes=K),
+        _fit("compiled", *args, seed=seed, record=True, n_outcomes=K),
+    )
+
+
 def _counts(default_world, seed, dim, folds=3):
     """(F, U, n_cells) counts of a few 'folds' (the data with some regions held out) and obs."""
     ds = sample_dataset(default_world, 200, seed, obs_dim=dim)
     est = ComponentModel(observations=ds.observations, n_tasks=ds.regions.n_tasks)
     obs, X, y = est._prepare(ds.X, ds.y)
-    counts = C.task_counts(X[:, 0], X[:, 1], y, est.n_tasks_)
+    counts = est._counts(X, y)
     U = len(obs)
     c = np.stack([counts[:U].reshape(U, -1)] * folds)
     for f in range(1, folds):
@@ -80,8 +145,12 @@ def _same_result(a: C.EMResult, b: C.EMResult, history=True, alpha=True):
     which the tables do not pin down where reg = 0 leaves it flat, to 1e-8 unless not)."""
     np.testing.assert_array_equal(a.n_iter, b.n_iter)
     np.testing.assert_array_equal(a.converged, b.converged)
-    for name in ("beta", "log_gate", "posterior"):
+    for name in ("beta", "posterior"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=TOL)
+    # the gate as probabilities to 1e-10; its logs, which reach -17 where a component is
+    # unlikely, to 1e-10 relative
+    np.testing.assert_allclose(np.exp(b.log_gate), np.exp(a.log_gate), rtol=0, atol=TOL)
+    np.testing.assert_allclose(b.log_gate, a.log_gate, rtol=TOL, atol=TOL)
     np.testing.assert_allclose(b.region_tables("prior"), a.region_tables("prior"), atol=TOL)
     np.testing.assert_allclose(b.lower_bound, a.lower_bound, rtol=TOL)
     if alpha:

@@ -1,0 +1,185 @@
+"""The compiled EM loop (``em_compiled.py``) against the NumPy loop, side by side (issue 21).
+
+On the benchmark datasets (default world, N = 200, 2-D and 10-D observations, seeds
+0..k-1), each round fits every dataset with Comp(2) and Comp(CV) on both engines, the engine
+order alternating between rounds, so the machine's load hits both alike. Per method: the
+median time per fit with min-max (CPU time of this process, one thread, and wall), the
+per-dataset ratio NumPy / compiled, and whether the two fits agree (same chosen parameters
+and iteration counts, largest table difference). Also: ``exp`` in ns per element (NumPy's
+against the compiled loop's polynomial) and the one-off cost of the compiled loop in a fresh
+process (import of numba plus loading the cached kernel, as every sweep worker pays it).
+
+    .venv/bin/python benchmarks/em_engines.py [--datasets 5] [--rounds 5] [--no-save]
+
+Results go to ``benchmarks/results.json`` (key ``em_engines``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
+
+from results_file import save_entry  # noqa: E402
+
+from orl_cli.datasets.dataset import sample_dataset  # noqa: E402
+from orl_cli.estimators import ComponentCV, ComponentModel  # noqa: E402
+from orl_cli.world.files import load_world  # noqa: E402
+
+ENGINES = ("numpy", "compiled")
+
+
+def cpu_name() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        return next(ln.split(":", 1)[1].strip() for ln in out.splitlines() if "Model name" in ln)
+    except (OSError, StopIteration):
+        return platform.processor() or "unknown"
+
+
+def exp_ns() -> dict:
+    """ns per element of np.exp and of the compiled loop's vexp, 10^6 elements, best of 5."""
+    from orl_cli.estimators.em_compiled import vexp
+
+    n = 10**6
+    x = -30.0 * np.random.default_rng(1).random(n)
+    out, tb, sb = np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)
+    vexp(x, out, tb, sb, n)
+    t_np = min(timeit.repeat(lambda: np.exp(x, out=out), number=20, repeat=5)) / 20
+    t_v = min(timeit.repeat(lambda: vexp(x, out, tb, sb, n), number=20, repeat=5)) / 20
+    return {"numpy_exp_ns": t_np / n * 1e9, "compiled_exp_ns": t_v / n * 1e9}
+
+
+def fresh_process_cost() -> dict:
+    """CPU and wall seconds of a fresh interpreter that imports the compiled loop and runs
+    its small warm-up problem (cache loaded, not compiled, after ``make install``), minus
+    those of one that only imports numpy and orl's estimators."""
+    base = "import numpy, orl_cli.estimators.components"
+    warm = base + "; from orl_cli.estimators.em_compiled import warm_cache; warm_cache()"
+    probe = (
+        "import resource, sys, time; t = time.perf_counter(); exec(sys.argv[1]); "
+        "r = resource.getrusage(resource.RUSAGE_SELF); "
+        "print(r.ru_utime + r.ru_stime, time.perf_counter() - t)"
+    )
+    res = {}
+    for name, code in (("base", base), ("compiled", warm)):
+        runs = []
+        for _ in range(3):
+            out = subprocess.run(
+                [sys.executable, "-c", probe, code], capture_output=True, text=True, check=True
+            )
+            runs.append([float(v) for v in out.stdout.split()])
+        res[name] = np.median(np.array(runs), axis=0)
+    cpu, wall = res["compiled"] - res["base"]
+    return {"extra_cpu_s": float(cpu), "extra_wall_s": float(wall)}
+
+
+def estimator(name: str, ds):
+    kw = dict(observations=ds.observations, n_tasks=ds.regions.n_tasks, random_state=0)
+    return ComponentModel(n_components=2, **kw) if name == "Comp(2)" else ComponentCV(**kw)
+
+
+def fit(name, ds, engine):
+    os.environ["ORL_EM"] = engine
+    c0, t0 = time.process_time(), time.perf_counter()
+    est = estimator(name, ds).fit(ds.X, ds.y)
+    return est, time.process_time() - c0, time.perf_counter() - t0
+
+
+def measure(name: str, data, rounds: int) -> dict:
+    cpu = {e: np.zeros((rounds, len(data))) for e in ENGINES}
+    wall = {e: np.zeros((rounds, len(data))) for e in ENGINES}
+    fits = {}
+    for e in ENGINES:  # warm-up, and the fits compared
+        fits[e] = [fit(name, ds, e)[0] for ds in data]
+    for r in range(rounds):
+        order = ENGINES if r % 2 == 0 else ENGINES[::-1]
+        for i, ds in enumerate(data):
+            for e in order:
+                _, cpu[e][r, i], wall[e][r, i] = fit(name, ds, e)
+    a, b = fits["numpy"], fits["compiled"]
+    same = sum(
+        x.chosen_params() == y.chosen_params() and x.n_iter_ == y.n_iter_
+        for x, y in zip(a, b, strict=True)
+    )
+    diff = max(float(np.abs(x.table_ - y.table_).max()) for x, y in zip(a, b, strict=True))
+    per_ds = np.median(cpu["numpy"], axis=0) / np.median(cpu["compiled"], axis=0)
+    row = {"method": name, "datasets": len(data), "same_choices_and_n_iter": int(same)}
+    for e in ENGINES:
+        per_fit = cpu[e].mean(axis=1)  # one round's mean over the datasets
+        row[f"{e}_cpu_ms"] = {
+            "median": 1e3 * float(np.median(per_fit)),
+            "min": 1e3 * float(per_fit.min()),
+            "max": 1e3 * float(per_fit.max()),
+        }
+        row[f"{e}_wall_ms"] = 1e3 * float(np.median(wall[e].mean(axis=1)))
+    row["ratio_median"] = row["numpy_cpu_ms"]["median"] / row["compiled_cpu_ms"]["median"]
+    row["ratio_per_dataset_min"] = float(per_ds.min())
+    row["ratio_per_dataset_max"] = float(per_ds.max())
+    row["max_table_diff"] = diff
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--datasets", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--no-save", action="store_true")
+    args = ap.parse_args(argv)
+    saved = os.environ.get("ORL_EM")
+    entry = {"cpu": cpu_name(), "load_start": os.getloadavg()[0]}
+    entry["fresh_process"] = fresh_process_cost()
+    print(
+        f"{entry['cpu']}; load {entry['load_start']:.2f}; a fresh process pays "
+        f"{entry['fresh_process']['extra_cpu_s']:.2f} s CPU "
+        f"({entry['fresh_process']['extra_wall_s']:.2f} s wall) for the compiled loop"
+    )
+    rows = []
+    try:
+        with threadpool_limits(limits=1):
+            entry["exp"] = exp_ns()
+            print(
+                f"exp: NumPy {entry['exp']['numpy_exp_ns']:.2f} ns per element, compiled "
+                f"{entry['exp']['compiled_exp_ns']:.2f} ns"
+            )
+            world = load_world()
+            for dim in (2, 10):
+                data = [sample_dataset(world, 200, s, obs_dim=dim) for s in range(args.datasets)]
+                for name in ("Comp(2)", "Comp(CV)"):
+                    r = {"obs_dim": dim, **measure(name, data, args.rounds)}
+                    rows.append(r)
+                    n, c = r["numpy_cpu_ms"], r["compiled_cpu_ms"]
+                    print(
+                        f"{dim:>2}-D {name:<8} NumPy {n['median']:6.1f} ms ({n['min']:.1f}-"
+                        f"{n['max']:.1f}), compiled {c['median']:6.1f} ms ({c['min']:.1f}-"
+                        f"{c['max']:.1f}) CPU per fit: {r['ratio_median']:.2f}x (per dataset "
+                        f"{r['ratio_per_dataset_min']:.2f}-{r['ratio_per_dataset_max']:.2f}); "
+                        f"same choices and n_iter {r['same_choices_and_n_iter']}/{r['datasets']},"
+                        f" tables within {r['max_table_diff']:.1e}"
+                    )
+    finally:
+        if saved is None:
+            os.environ.pop("ORL_EM", None)
+        else:
+            os.environ["ORL_EM"] = saved
+    entry["rows"] = rows
+    if not args.no_save:
+        save_entry("em_engines", entry)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
