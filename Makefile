@@ -89,7 +89,8 @@ bench-online: install
 	$(BIN)/python benchmarks/bench_online.py
 
 # The estimators against straightforward implementations, EM against this machine's
-# arithmetic limit (em_limit.py), then scale (planning against
+# arithmetic limit (em_limit.py), the compiled EM loop against the NumPy one (em_engines.py),
+# then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
 # The dask backend against loky (local cluster, external scheduler + workers, the old cluster
@@ -98,6 +99,7 @@ SCALE ?=
 bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/em_limit.py
+	$(BIN)/python benchmarks/em_engines.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
 
 clean:

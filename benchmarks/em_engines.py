@@ -22,7 +22,6 @@ import platform
 import subprocess
 import sys
 import time
-import timeit
 from pathlib import Path
 
 import numpy as np
@@ -51,16 +50,29 @@ def cpu_name() -> str:
 
 
 def exp_ns() -> dict:
-    """ns per element of np.exp and of the compiled loop's vexp, 10^6 elements, best of 5."""
+    """ns per element (CPU) of np.exp and of the compiled loop's vexp, best of 5: on 2 000
+    elements, in cache as in the loop (M U of one problem is 100-1 000), and on 10^6."""
     from orl_cli.estimators.em_compiled import vexp
 
-    n = 10**6
-    x = -30.0 * np.random.default_rng(1).random(n)
-    out, tb, sb = np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)
-    vexp(x, out, tb, sb, n)
-    t_np = min(timeit.repeat(lambda: np.exp(x, out=out), number=20, repeat=5)) / 20
-    t_v = min(timeit.repeat(lambda: vexp(x, out, tb, sb, n), number=20, repeat=5)) / 20
-    return {"numpy_exp_ns": t_np / n * 1e9, "compiled_exp_ns": t_v / n * 1e9}
+    res = {}
+    for n in (2000, 10**6):
+        x = -30.0 * np.random.default_rng(1).random(n)
+        out, tb, sb = np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64)
+        vexp(x, out, tb, sb, n)
+        reps = max(20, 10**7 // n)
+        calls = {
+            "numpy": lambda x=x, out=out: np.exp(x, out=out),
+            "compiled": lambda x=x, out=out, tb=tb, sb=sb, n=n: vexp(x, out, tb, sb, n),
+        }
+        for name, f in calls.items():
+            best = np.inf
+            for _ in range(5):
+                c0 = time.process_time()
+                for _ in range(reps):
+                    f()
+                best = min(best, (time.process_time() - c0) / reps)
+            res[f"{name}_exp_ns_{n}"] = best / n * 1e9
+    return res
 
 
 def fresh_process_cost() -> dict:
@@ -151,9 +163,11 @@ def main(argv=None):
     try:
         with threadpool_limits(limits=1):
             entry["exp"] = exp_ns()
+            x = entry["exp"]
             print(
-                f"exp: NumPy {entry['exp']['numpy_exp_ns']:.2f} ns per element, compiled "
-                f"{entry['exp']['compiled_exp_ns']:.2f} ns"
+                f"exp, ns per element: NumPy {x['numpy_exp_ns_2000']:.2f} (2 000 elements), "
+                f"{x['numpy_exp_ns_1000000']:.2f} (10^6); compiled {x['compiled_exp_ns_2000']:.2f}"
+                f", {x['compiled_exp_ns_1000000']:.2f}"
             )
             world = load_world()
             for dim in (2, 10):

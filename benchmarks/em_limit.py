@@ -10,9 +10,10 @@ refit) on the benchmark datasets (default world, N = 200, 2-D and 10-D observati
 
 then prices it at this process's own measured peak: one-core ``np.dot`` on 512 x 512 blocks
 (GFLOP/s) and ``np.exp`` on 10^6 elements (per second). The limit is that price; the ratio is
-the measured median fit time over it. Everything else (reductions, the gating's Newton
-systems, the bookkeeping) counts as zero in the limit, so the ratio is an upper bound on what
-a perfect kernel could gain.
+the measured median fit time (CPU) over it, for each EM loop (``ORL_EM=numpy`` and
+``compiled``; the work is counted on the NumPy loop, which does the same iterations).
+Everything else (reductions, the gating's Newton systems, the bookkeeping) counts as zero in
+the limit, so the ratio is an upper bound on what a perfect kernel could gain.
 
     .venv/bin/python benchmarks/em_limit.py [--datasets 5] [--repeats 5] [--no-save]
 
@@ -80,6 +81,9 @@ def peak_rates() -> dict:
     return {"dgemm_gflops": 2 * 512**3 / t / 1e9, "exp_per_s": 10**6 / e}
 
 
+ENGINES = ("numpy", "compiled")
+
+
 def datasets(dim: int, k: int):
     world = load_world()
     return [sample_dataset(world, 200, seed, obs_dim=dim) for seed in range(k)]
@@ -90,21 +94,37 @@ def estimator(name: str, ds):
     return ComponentModel(n_components=2, **kw) if name == "Comp(2)" else ComponentCV(**kw)
 
 
-def measure(name: str, data, repeats: int, rates: dict) -> dict:
+def with_engine(engine: str):
+    """Set ``ORL_EM`` (the EM loop em_fit runs) and return the previous value."""
+    old = os.environ.get("ORL_EM")
+    os.environ["ORL_EM"] = engine
+    return old
+
+
+def measure(name: str, data, repeats: int, rates: dict, engine: str) -> dict:
+    """The work is counted on the NumPy loop (the compiled loop does the same problems,
+    iteration for iteration: tests/estimators/test_em_compiled.py); the time on ``engine``."""
+    old = with_engine("numpy")
     with Work() as w:
         for ds in data:
             estimator(name, ds).fit(ds.X, ds.y)
     flops, exps = w.flops / len(data), w.exps / len(data)
+    with_engine(engine)
     times = []
     for _ in range(repeats):  # interleaved over the datasets: the load hits all alike
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU: the machine is shared
         for ds in data:
             estimator(name, ds).fit(ds.X, ds.y)
-        times.append((time.perf_counter() - t0) / len(data))
+        times.append((time.process_time() - t0) / len(data))
+    if old is None:
+        os.environ.pop("ORL_EM")
+    else:
+        os.environ["ORL_EM"] = old
     limit = flops / (rates["dgemm_gflops"] * 1e9) + exps / rates["exp_per_s"]
     med = float(np.median(times))
     return {
         "method": name,
+        "engine": engine,
         "median_ms": 1e3 * med,
         "min_ms": 1e3 * min(times),
         "max_ms": 1e3 * max(times),
@@ -131,11 +151,11 @@ def main(argv=None):
         rows = []
         for dim in (2, 10):
             data = datasets(dim, args.datasets)
-            for name in ("Comp(2)", "Comp(CV)"):
-                r = {"obs_dim": dim, **measure(name, data, args.repeats, rates)}
+            for name, engine in [(n, e) for n in ("Comp(2)", "Comp(CV)") for e in ENGINES]:
+                r = {"obs_dim": dim, **measure(name, data, args.repeats, rates, engine)}
                 rows.append(r)
                 print(
-                    f"{dim:>2}-D {name:<9} {r['median_ms']:7.1f} ms ({r['min_ms']:.1f}-"
+                    f"{dim:>2}-D {name:<9} {engine:<8} {r['median_ms']:7.1f} ms ({r['min_ms']:.1f}-"
                     f"{r['max_ms']:.1f}); work {r['mflop']:.0f} MFLOP + {r['mexp']:.2f} M exp; "
                     f"limit {r['limit_ms']:.2f} ms; ratio {r['ratio']:.0f}x"
                 )

@@ -100,6 +100,37 @@ def theirs(tree: Path, store: Path) -> dict:
     return {"total_s": run + rep + fig + show, "run_s": run}
 
 
+def rows_of(store: Path) -> dict:
+    """{(experiment, file, method): row} of every task file in a store (pyarrow)."""
+    import pyarrow.parquet as pq
+
+    out = {}
+    for f in sorted(store.rglob("d*-n*-r*.parquet")):
+        for row in pq.read_table(f).to_pylist():
+            out[(row["experiment"], f.name, row["method"])] = row
+    return out
+
+
+def compare_rows(a: dict, b: dict) -> dict:
+    """How two stores' rows differ: the columns that must be equal, and the largest gaps in
+    kl and value (fit_seconds and eval_seconds aside)."""
+    assert a.keys() == b.keys(), "the stores hold different tasks"
+    exact = ("params", "converged", "n_iter", "warnings")
+    res = {"rows": len(a), **{f"{c}_differ": 0 for c in exact}}
+    for col in ("kl", "value"):
+        gaps = [
+            abs(a[k][col] - b[k][col])
+            for k in a
+            if a[k][col] is not None and a[k][col] != b[k][col]
+        ]
+        res[f"{col}_differ"] = len(gaps)
+        res[f"{col}_max_abs_diff"] = max(gaps, default=0.0)
+    for k in a:
+        for c in exact:
+            res[f"{c}_differ"] += a[k][c] != b[k][c]
+    return res
+
+
 def summary(xs: list[float]) -> dict:
     return {"median": float(np.median(xs)), "min": min(xs), "max": max(xs), "all": xs}
 
@@ -110,8 +141,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--em", action="append", default=[], choices=["numpy", "compiled"])
     ap.add_argument("--cold-cache", action="store_true")
-    ap.add_argument("--keep", type=Path, help="copy each run's report.md into this directory")
+    ap.add_argument("--keep", type=Path, help="move each run's result store into this directory")
     ap.add_argument("--no-save", action="store_true")
+    ap.add_argument("--key", default="reproduce", help="results.json key (default reproduce)")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="orl-reproduce-"))
     trees = {}
@@ -127,6 +159,7 @@ def main(argv=None):
         heads = [f"HEAD:{e}" for e in args.em] or ["HEAD"]
         runs: dict = {h: [] for h in heads} | {ref: [] for ref in args.ref}
         reports: dict = {}
+        stores: dict = {}
         for k in range(args.repeats):
             names = list(runs) if k % 2 == 0 else list(runs)[::-1]  # alternate the order
             for name in names:
@@ -140,11 +173,10 @@ def main(argv=None):
                 r["cpu_s"] = cpu_seconds() - cpu
                 runs[name].append(r)
                 reports.setdefault(name, []).append((store / "report.md").read_bytes())
+                stores.setdefault(name, []).append(rows_of(store))
                 if args.keep:
                     args.keep.mkdir(parents=True, exist_ok=True)
-                    (args.keep / f"report-{name.replace(':', '-')}-{k}.md").write_bytes(
-                        reports[name][-1]
-                    )
+                    shutil.move(store, args.keep / store.name)
                 shutil.rmtree(store, ignore_errors=True)
                 print(
                     f"{name:>8} repeat {k}: total {r['total_s']:.1f} s, sweeps {r['run_s']:.1f} s"
@@ -178,8 +210,15 @@ def main(argv=None):
         for name, reps in reports.items()
     }
     print(f"report.md identical to the first run's: {same}; differing lines: {lines}")
+    base = stores[next(iter(stores))][0]
+    rows = {name: [compare_rows(base, r) for r in rs] for name, rs in stores.items()}
+    for name, rs in rows.items():
+        print(f"{name:>8} rows against the first run's: {rs}")
     if not args.no_save:
-        save_entry("reproduce", {"versions": res, "report_md_identical": same})
+        save_entry(
+            args.key,
+            {"versions": res, "report_md_identical": same, "rows": rows, "cold": args.cold_cache},
+        )
     return 0
 
 

@@ -14,8 +14,11 @@ two to the same choices and iteration counts and to 1e-10 on tables.
 The exponentials are a branch-free polynomial (Cody-Waite reduction, degree-12 Taylor, the
 power of two built in the exponent bits) that LLVM vectorises on AVX2 as on AVX-512: NumPy's
 float64 ``exp`` is scalar libm on machines without AVX-512 (about 5.6 ns per element on the
-Zen 3 of the issue, this one about 1.5 ns). Its relative error is below 1e-15; it underflows
-to exactly 0 where libm does (below -745.13).
+Zen 3 of the issue, the polynomial about 1.5 ns). On an AVX-512 machine NumPy's own ``exp`` is
+vectorised and somewhat faster per element (``benchmarks/em_engines.py`` measures both); the
+loop gains there by running each problem to its own end in cache, without NumPy's per-call
+overhead. Its relative error is below 1e-15; it underflows to exactly 0 where libm does
+(below -745.13).
 
 numba is imported only here, and this module only when a softmax EM fit runs (``em_fit``),
 so ``orl --help``, ``orl data`` and ``orl eval`` never load it; compiled code is cached on
