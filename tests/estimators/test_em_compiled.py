@@ -247,3 +247,44 @@ def test_vexp_is_libm_exp_to_rounding():
     np.testing.assert_allclose(out[normal], want[normal], rtol=1e-15, atol=0)
     np.testing.assert_allclose(out[~normal], want[~normal], rtol=0, atol=1e-322)
     np.testing.assert_array_equal(out == 0.0, want == 0.0)  # underflow where libm's does
+
+
+def test_the_performance_page_quotes_the_stored_measurements():
+    """docs/performance.md's compiled-loop numbers are those of benchmarks/results.json."""
+    import json
+
+    root = Path(__file__).resolve().parents[2]
+    res = json.loads((root / "benchmarks" / "results.json").read_text())
+    doc = (root / "docs" / "performance.md").read_text()
+    doc = doc[doc.index("## The compiled EM loop") : doc.index("## What bounds")]
+    eng = res["em_engines"]
+    want = [f"{eng['fresh_process']['extra_cpu_s']:.2f} s CPU"]
+    for n in ("2000", "1000000"):
+        want += [f"{eng['exp'][f'{e}_exp_ns_{n}']:.2f}" for e in ("numpy", "compiled")]
+    for r in eng["rows"]:
+        assert r["same_choices_and_n_iter"] == r["datasets"] == 5
+        n, c = r["numpy_cpu_ms"], r["compiled_cpu_ms"]
+        want += [
+            f"{n['median']:.1f} ms ({n['min']:.1f}–{n['max']:.1f})",
+            f"{c['median']:.1f} ms ({c['min']:.1f}–{c['max']:.1f})",
+            f"{r['ratio_median']:.2f}× (per dataset {r['ratio_per_dataset_min']:.2f}–"
+            f"{r['ratio_per_dataset_max']:.2f})",
+        ]
+    assert max(r["max_table_diff"] for r in eng["rows"]) <= 2.5e-13
+    lim = {(r["obs_dim"], r["method"], r["engine"]): r["ratio"] for r in res["em_limit"]["rows"]}
+    for d, m in [(2, "Comp(CV)"), (10, "Comp(CV)"), (2, "Comp(2)"), (10, "Comp(2)")]:
+        want.append(f"{lim[d, m, 'numpy']:.1f}× → {lim[d, m, 'compiled']:.1f}×")
+    rep = res["reproduce_engines"]["versions"]
+    for k in ("total_s", "cpu_s", "run_s"):
+        for e in ("numpy", "compiled"):
+            x = rep[f"HEAD:{e}"][k]
+            want.append(f"{x['median']:.1f} s ({x['min']:.1f}–{x['max']:.1f})")
+        ratio = rep["HEAD:compiled"][k]["median"] / rep["HEAD:numpy"][k]["median"]
+        want.append(f"{ratio:.2f}×")
+    assert all(all(v) for v in res["reproduce_engines"]["report_md_identical"].values())
+    rows = res["reproduce_engines"]["rows"]["HEAD:compiled"]
+    for r in rows:
+        assert r["rows"] == 5100 and r["value_differ"] == 0
+        assert r["params_differ"] == r["n_iter_differ"] == r["converged_differ"] == 0
+        assert r["kl_max_abs_diff"] < 3e-7
+    assert [w for w in want if w not in doc] == []
