@@ -38,6 +38,7 @@ ONLY_IN = {  # third-party package -> the only place that may import it
     "click": "orl_cli.cli",
     "gymnasium": "orl_cli.gym",
     "minigrid": "orl_cli.gym",
+    "minari": "orl_cli.gym",
     "dask": "orl_cli.experiments.cluster",
     "distributed": "orl_cli.experiments.cluster",
 }

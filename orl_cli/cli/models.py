@@ -130,8 +130,6 @@ def data(
     elif from_gym is not None:
         if layout is not None or random_size is not None:
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
-        if collect != "uniform":
-            raise OrlError("--collect goes with orl's worlds: leave it out with --from-gym")
         given = (
             ("--fail-slippery", fail_slippery),
             ("--fail-normal", fail_normal),
@@ -148,7 +146,9 @@ def data(
 
         kwargs = gym_kwargs(map_name, slippery)
         g = 0.99 if gamma is None else gamma
-        ds = gym_dataset(from_gym, n, seed, obs_dim, obs_kind, gamma=g, regions=grouping, **kwargs)
+        ds = gym_dataset(
+            from_gym, n, seed, obs_dim, obs_kind, g, grouping, collect, epsilon, **kwargs
+        )
     else:
         if map_name is not None or slippery is not None:
             raise OrlError("--map-name and --slippery go with --from-gym")

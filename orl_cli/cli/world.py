@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -195,15 +196,20 @@ def gym_kwargs(
 @user_errors
 def gym_import(
     env_id: str = typer.Argument(
-        ..., help="FrozenLake-v1, CliffWalking-v1 or Taxi-v4.", metavar="ENV"
+        ...,
+        help="FrozenLake-v1, CliffWalking-v1, Taxi-v4 or a MiniGrid static layout.",
+        metavar="ENV",
     ),
     out_file: Path = typer.Option(
-        ..., "--out", help="World file to write: TOML for the grids, JSON for Taxi."
+        ..., "--out", help="World file to write: TOML for the grids, JSON for Taxi, MiniGrid."
     ),
     map_name: str | None = typer.Option(
         None, help="FrozenLake: 4x4 or 8x8 (Gymnasium's maps), or NxN (a random map)."
     ),
-    map_seed: int = typer.Option(0, help="FrozenLake: seed of an NxN random map."),
+    map_seed: int = typer.Option(
+        0,
+        help="FrozenLake: seed of an NxN random map; MiniGrid: the seed its layout is reset with.",
+    ),
     desc: str | None = typer.Option(
         None, help="FrozenLake: the map's rows, e.g. SFFF,FHFH,FFFH,HFFG."
     ),
@@ -214,9 +220,13 @@ def gym_import(
     start: int | None = typer.Option(
         None, help="Taxi: the start state values are given from (default: its first)."
     ),
+    slip: float | None = typer.Option(
+        None, help="MiniGrid: probability that a uniformly drawn action replaces the chosen one."
+    ),
 ):
     """Build an orl world from a Gymnasium environment: a terrain world of a grid, a tabular
-    MDP of Taxi (6 actions, outcome classes from its decoded state).
+    MDP of Taxi (6 actions, outcome classes from its decoded state) or of a MiniGrid static
+    layout (states (cell, direction), actions left/right/forward, optional --slip).
 
     Its true model is the environment's own P (every state, action, next state, probability,
     reward and end), so orl's values are value iteration on P.
@@ -229,7 +239,10 @@ def gym_import(
 
     check_seed(map_seed, "--map-seed")
     kwargs = gym_kwargs(map_name, slippery, desc, map_seed)
-    w = world_from_gym(env_id, gamma=gamma, start=start, **kwargs)
+    if env_id.startswith("MiniGrid-"):
+        w = world_from_gym(env_id, gamma=gamma, slip=slip, layout_seed=map_seed, **kwargs)
+    else:
+        w = world_from_gym(env_id, gamma=gamma, start=start, slip=slip, **kwargs)
     if not hasattr(w, "width"):  # a tabular MDP: its tables as JSON
         if out_file.suffix.lower() != ".json":
             raise OrlError(f"--out {out_file}: {env_id} is no grid: write a .json world file")

@@ -89,6 +89,7 @@ def _family(env_id: str) -> str:
     if env_id not in SUPPORTED:
         raise OrlError(
             f"{env_id!r} is not an environment orl can import: use one of {', '.join(SUPPORTED)}"
+            " or a MiniGrid static layout (MiniGrid-Empty-8x8-v0, ...)"
         )
     if env_id.startswith("Taxi"):
         return "taxi"
@@ -102,9 +103,25 @@ def _kwargs(env) -> dict:
     return json.loads(json.dumps(spec_kwargs, default=list))
 
 
-def world_from_gym(env_id: str, gamma: float = 0.99, start: int | None = None, **kwargs):
+def world_from_gym(
+    env_id: str,
+    gamma: float = 0.99,
+    start: int | None = None,
+    slip: float | None = None,
+    layout_seed: int = 0,
+    **kwargs,
+):
     """The orl world of a Gymnasium environment (see the module docstring): a terrain world
-    for the grids, a ``TabularWorld`` for the others (``start``: their start state)."""
+    for the grids, a ``TabularWorld`` for the others (``start``: their start state; MiniGrid:
+    ``slip`` and the ``layout_seed`` it is reset with, ``gym/minigrid_world.py``)."""
+    from .minigrid_world import is_minigrid, minigrid_world
+
+    if is_minigrid(env_id):
+        if start is not None or kwargs:
+            raise OrlError(f"{env_id}: MiniGrid takes --slip and --map-seed (its layout seed)")
+        return minigrid_world(env_id, gamma, slip or 0.0, layout_seed)
+    if slip is not None:
+        raise OrlError("--slip is for MiniGrid: FrozenLake and CliffWalking slip by --slippery")
     env, family = make_env(env_id, **kwargs)
     if family == "taxi":
         return taxi_world(env, env_id, gamma, start)
@@ -283,21 +300,34 @@ def gym_source(world: World) -> dict:
     return src
 
 
-def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
-    """n transitions from the imported world's own environment, uniform over learnable pairs
-    (the paper's collection): the environment is put in the pair's state and stepped.
+def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float = 0.1):
+    """n transitions from the imported world's own environment. ``uniform`` (the paper's
+    collection): the environment is put in a uniformly drawn learnable pair's state and
+    stepped. ``random-walk`` / ``epsilon-greedy`` (``datasets.collect``): episodes from the
+    environment's own ``reset``, a uniformly random action, or the true model's optimal one
+    with probability 1 - epsilon, reset at an end or after 1000 steps.
 
     Returns (states, actions, next_states, rewards) in orl's state and action ids.
     """
+    from orl_cli.datasets.collect import check_collect
+
+    check_collect(policy, epsilon)
     src = gym_source(world)
+    if "slip" in src:
+        raise OrlError(
+            f"{src['gym']}: MiniGrid's slip is orl's, not the environment's: import it "
+            "(orl gym import) and sample it with orl data --world"
+        )
     env, _ = make_env(src["gym"], **src["kwargs"])
     gym_action = np.asarray(src["actions"])
     rng = np.random.default_rng(seed)
     env.reset(seed=int(rng.integers(2**31)))
     if not hasattr(env, "s"):
         raise OrlError(f"{src['gym']} does not expose its state (env.unwrapped.s)")
-    pair = rng.integers(0, world.n_learnable * 4, size=n)
-    li, a = np.divmod(pair, 4)
+    if policy != "uniform":
+        return _episodes(world, env, gym_action, n, rng, policy, float(epsilon))
+    pair = rng.integers(0, world.n_learnable * world.n_actions, size=n)
+    li, a = np.divmod(pair, world.n_actions)
     states = world.learnable_states[li]
     nxt, rew = np.empty(n, dtype=np.int64), np.empty(n)
     for i in range(n):
@@ -305,6 +335,28 @@ def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
         s2, r, *_ = env.step(int(gym_action[a[i]]))
         nxt[i], rew[i] = s2, r
     return states, a, nxt, rew
+
+
+def _episodes(world, env, gym_action, n, rng, policy, epsilon, max_steps=1000):
+    """Episodic collection from the environment's own reset (see ``collect``)."""
+    expert = None
+    if policy == "epsilon-greedy":
+        from orl_cli.planning.solve import plan, sparse_model
+
+        expert = plan(sparse_model(world, world.true_outcome_probs))
+    s_, a_, s2_ = (np.empty(n, dtype=np.int64) for _ in range(3))
+    r_ = np.empty(n)
+    state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
+    for t in range(n):
+        a = int(rng.integers(world.n_actions))
+        if expert is not None and rng.random() >= epsilon:
+            a = int(expert[world.learnable_index[state]])
+        s2, r, terminated, truncated, _ = env.step(int(gym_action[a]))
+        s_[t], a_[t], s2_[t], r_[t] = state, a, s2, r
+        state, steps = int(s2), steps + 1
+        if terminated or truncated or steps >= max_steps:
+            state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
+    return s_, a_, s2_, r_
 
 
 def gym_dataset(
@@ -315,6 +367,8 @@ def gym_dataset(
     obs_kind: str = "gaussian",
     gamma: float = 0.99,
     regions=None,
+    policy: str = "uniform",
+    epsilon: float = 0.1,
     **kwargs,
 ):
     """A dataset collected from a Gymnasium environment: its imported world, n transitions
@@ -328,5 +382,5 @@ def gym_dataset(
     obs_seed, trans_seed = ss.spawn(2)
     regions = region_map(world, regions, ss)
     obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
-    s, a, s2, r = collect(world, n, trans_seed)
+    s, a, s2, r = collect(world, n, trans_seed, policy, epsilon)
     return Dataset(world, s, a, s2, obs, regions, r)

@@ -140,7 +140,7 @@ def test_cli_gym_import_and_data_from_gym(tmp_path):
     assert ds.rewards is not None and set(np.unique(ds.rewards)) <= {0.0, 1.0}
     ok("fit", tmp_path / "d", "-m", "Sim(CV)", "--out", tmp_path / "m.parquet")
     bad = run("gym", "import", "Taxi-v3", "--out", tmp_path / "t.toml")
-    assert bad.exit_code == 2 and "not a grid environment" in bad.stderr
+    assert bad.exit_code == 2 and "not an environment orl can import" in bad.stderr
     assert not (tmp_path / "t.toml").exists()
 
 
@@ -167,3 +167,27 @@ def test_cli_gym_import_maps_of_any_size(tmp_path):
         assert not (tmp_path / "x.toml").exists()
     res = run("gym", "import", "CliffWalking-v0", "--out", tmp_path / "x.toml")
     assert res.exit_code == 2 and "CliffWalking-v1" in res.stderr
+
+
+def test_episodic_collection_from_the_environment(tmp_path):
+    """--from-gym --collect random-walk / epsilon-greedy: episodes from the environment's own
+    reset, each next state the following step's state until an end; with epsilon 0 on the
+    deterministic lake every action is the optimal policy's, and the goal is reached."""
+    from orl_cli.planning.solve import plan, sparse_model
+
+    world = world_from_gym("FrozenLake-v1", is_slippery=False)
+    s, a, s2, r = collect(world, 400, seed=5, policy="random-walk")
+    ended = world.learnable_index[s2[:-1]] < 0  # entered a hole or the goal
+    assert (s[1:][ended] == world.start).all()  # a new episode starts at S
+    assert (s[1:][~ended] == s2[:-1][~ended]).all() and ended.any()
+    assert set(np.unique(a)) == {0, 1, 2, 3} and s[0] == world.start
+    s, a, s2, r = collect(world, 60, seed=5, policy="epsilon-greedy", epsilon=0.0)
+    expert = plan(sparse_model(world, world.true_outcome_probs))
+    assert (a == expert[world.learnable_index[s]]).all()
+    assert r.sum() == 10  # six steps to the goal: ten episodes in 60 steps, each paid 1
+    taxi = world_from_gym("Taxi-v4")
+    _, a, _, _ = collect(taxi, 300, seed=1, policy="random-walk")
+    assert set(np.unique(a)) == set(range(6))
+    d = tmp_path / "d"
+    ok("data", "--from-gym", "Taxi-v4", "--collect", "random-walk", "-n", "300", "--out", d)
+    assert load_dataset(d).n == 300
