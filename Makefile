@@ -45,7 +45,7 @@ reproduce: install
 # Gymnasium's Taxi-v4 as a tabular MDP (10 runs).
 BEYOND ?= results/beyond
 beyond: install
-	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi --results $(BEYOND) --jobs $(JOBS)
+	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi minigrid --results $(BEYOND) --jobs $(JOBS)
 	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
 
 # The observation-noise calibration (issue 14): Table 1 across five stds, 50 runs each.

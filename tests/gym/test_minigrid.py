@@ -61,7 +61,7 @@ def independent_values(env_id, slip, gamma, tol=1e-13):
         new = {}
         for s, outs in table.items():
 
-            def q(a, outs=outs):
+            def q(a, outs=outs, V=V):
                 exp = 0.0
                 for b, (s2, r, term) in enumerate(outs):
                     p = (1 - slip) * (a == b) + slip / 3
