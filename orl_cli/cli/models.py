@@ -97,6 +97,12 @@ def data(
         None, "--observations", help="--from-csv: features per state, CSV (state, f0, f1, ...)."
     ),
     start: str | None = typer.Option(None, help="--from-csv: the start state's id."),
+    from_minari: str | None = typer.Option(
+        None, "--from-minari", help="Take the episodes of a local Minari dataset (id or directory)."
+    ),
+    actions: str = typer.Option(
+        "gym", help="--from-minari: the action ids' order, gym (Minari's own) or orl."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
@@ -106,7 +112,8 @@ def data(
     (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
     the Gymnasium environment itself, put in each drawn pair's state. --regions groups the
     pairs into observed regions other than one per state (paper section 3.2). With --from-csv
-    the MDP (states, actions, outcome classes) comes from a CSV log and its --truth.
+    the MDP (states, actions, outcome classes) comes from a CSV log and its --truth; with
+    --from-minari from a Minari dataset's episodes, its environment's P the truth.
 
     \b
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
@@ -120,7 +127,33 @@ def data(
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
     gather = collector(collect, epsilon)
     check_seed(seed, "--seed")
-    if from_csv is not None:
+    sources = [
+        f
+        for f, v in (
+            ("--from-csv", from_csv),
+            ("--from-gym", from_gym),
+            ("--from-minari", from_minari),
+        )
+        if v is not None
+    ]
+    if len(sources) > 1:
+        raise OrlError(f"{' and '.join(sources)}: give one source of data")
+    own_world = (
+        ("--world", layout),
+        ("--random-size", random_size),
+        ("--fail-slippery", fail_slippery),
+        ("--fail-normal", fail_normal),
+        ("--obs-std", obs_std),
+        ("--obs-means", obs_means),
+    )
+    if from_minari is not None:
+        collected = (("--collect", None if collect == "uniform" else collect),)
+        _refuse_unused("--from-minari", own_world + collected)
+        from orl_cli.gym.minari_source import minari_dataset
+
+        g = 0.99 if gamma is None else gamma
+        ds = minari_dataset(from_minari, obs_dim, obs_kind, seed, g, grouping, actions)
+    elif from_csv is not None:
         from orl_cli.datasets.csvsource import csv_dataset
 
         g = 0.99 if gamma is None else gamma
@@ -128,20 +161,7 @@ def data(
     elif csv_truth is not None or csv_observations is not None or start is not None:
         raise OrlError("--truth, --observations and --start go with --from-csv")
     elif from_gym is not None:
-        if layout is not None or random_size is not None:
-            raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
-        given = (
-            ("--fail-slippery", fail_slippery),
-            ("--fail-normal", fail_normal),
-            ("--obs-std", obs_std),
-            ("--obs-means", obs_means),
-        )
-        unused = [flag for flag, value in given if value is not None]
-        if unused:
-            raise OrlError(
-                f"{' and '.join(unused)}: the environment sets its own dynamics and "
-                "observations (orl's layouts take these options): leave them out with --from-gym"
-            )
+        _refuse_unused("--from-gym", own_world)
         from orl_cli.gym.importer import gym_dataset
 
         kwargs = gym_kwargs(map_name, slippery)
@@ -187,6 +207,16 @@ def data(
         f"({ds.observations.shape[1]}-D {'from the CSV' if from_csv else obs_kind})"
         f"{f', {free} pairs in no region' if free else ''} to {out_dir}"
     )
+
+
+def _refuse_unused(source: str, given) -> None:
+    """One line for options that a source of its own world and dynamics would ignore."""
+    unused = [flag for flag, value in given if value is not None]
+    if unused:
+        raise OrlError(
+            f"{' and '.join(unused)}: {source} brings its own world, dynamics and data "
+            f"(orl's layouts take these options): leave them out with {source}"
+        )
 
 
 @app.command("fit")
