@@ -59,6 +59,12 @@ def learn(
     warm_start: bool = typer.Option(True, help="Warm-start EM refits from the previous fit."),
     cold_every: int = typer.Option(5, help="With warm starts, every k-th refit is cold."),
     seed: int = typer.Option(0, help="Seed of observations, world answers and the agent."),
+    dataset: Path | None = typer.Option(
+        None,
+        "--dataset",
+        help="A dataset directory: the agent acts in its world and sees its observations "
+        "(e.g. from orl data --from-csv --observations); its transitions are not used.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary and checkpoints."),
     out_file: Path | None = typer.Option(None, "--out", help="Write the checkpoints (Parquet)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
@@ -98,7 +104,16 @@ def learn(
         ties=tie_rule(ties, None)[0],  # the agent's tie stream comes from --seed
     )
     check_seed(seed, "--seed")
-    w = world_from_options(world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal)
+    where = {"obs_dim": obs_dim, "obs_kind": obs_kind}
+    if dataset is not None:
+        w, where = _dataset_world(
+            dataset, world_file, random_size, gamma, fail_slippery, fail_normal
+        )
+        obs_dim = where["obs_dim"]
+    else:
+        w = world_from_options(
+            world_file, random_size, layout_seed, gamma, fail_slippery, fail_normal
+        )
     from orl_cli.datasets.dataset import check_obs_dim
 
     check_obs_dim(w, obs_dim)  # before the progress bar: the error is the only line
@@ -119,8 +134,7 @@ def learn(
             w,
             config,
             seed,
-            obs_dim=obs_dim,
-            obs_kind=obs_kind,
+            **where,
             on_checkpoint=lambda cp: progress.update(
                 bar, completed=cp.step, value=f"{cp.value:.3f}", episodes=cp.episodes
             ),
@@ -131,6 +145,19 @@ def learn(
     if run.interrupted:
         err.print(f"interrupted after {run.checkpoints[-1].step} steps: the summary is partial")
         raise typer.Exit(130)
+
+
+def _dataset_world(directory: Path, *world_options):
+    """A dataset's world and the observations and regions an agent sees in it."""
+    if any(v is not None for v in world_options):
+        raise OrlError(
+            "--dataset brings its own world: leave out --world, --random-size, --gamma, --fail-*"
+        )
+    from orl_cli.datasets.dataset import load_dataset
+
+    ds = load_dataset(directory)
+    obs = ds.observations
+    return ds.world, {"observations": obs, "regions": ds.regions, "obs_dim": obs.shape[1]}
 
 
 def _write_checkpoints(run, path: Path, obs_dim: int, obs_kind: str, seed: int, ties: str):

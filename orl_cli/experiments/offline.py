@@ -189,7 +189,7 @@ def _regions(v, path: Path) -> str:
     return "" if layout.is_default else layout.label
 
 
-def _dataset_keys(raw: dict, path: Path) -> dict:
+def dataset_keys(raw: dict, path: Path) -> dict:
     """A spec on a user's dataset: the directory resolved (beside the spec, else as given),
     its world and observation dimension taken from it."""
     d = raw["dataset"]
@@ -235,7 +235,7 @@ CV_KEYS = {"n_folds", "folds", "cv_folds", "sigmas", "regs", "n_components_grid"
 
 def build_spec(raw: dict, path: Path) -> Spec:
     """An offline spec from its parsed TOML (``kind`` and ``vary`` already removed)."""
-    fill = (lambda r: _dataset_keys(r, path)) if "dataset" in raw else None
+    fill = (lambda r: dataset_keys(r, path)) if "dataset" in raw else None
     d = preamble(
         raw, path, REQUIRED, OPTIONAL, hint=lambda unknown: _cv_hint(unknown, path), fill=fill
     )

@@ -37,7 +37,8 @@ from .keys import (
     ties_key,
     world_keys,
 )
-from .offline import OPTIONAL
+from .offline import OPTIONAL, dataset_keys
+from .userdata import user_data
 
 ONLINE_REQUIRED = ("name", "obs_dims", "runs", "methods", "strategies", "steps", "base_seed")
 ONLINE_OPTIONAL = {
@@ -53,6 +54,7 @@ ONLINE_OPTIONAL = {
     "cold_every": AgentConfig.cold_every,
     "report_steps": [],
     "ties": "first",
+    "dataset": "",
 }
 # presentation and the task list, not a task's numbers: left out of the fingerprint
 NOT_FINGERPRINTED = ("runs", "obs_dims", "description", "source", "name", "report_steps")
@@ -78,6 +80,7 @@ class OnlineSpec(WorldKeys):
     cold_every: int = AgentConfig.cold_every
     report_steps: tuple[int, ...] = ()
     ties: str = "first"  # the agents' tie rule (AgentConfig.ties)
+    dataset: str = ""  # a user's dataset directory: its world, observations and regions
 
     kind = "online"
     task_files = ONLINE_FILES
@@ -116,6 +119,10 @@ class OnlineSpec(WorldKeys):
             content.pop(key)
         if content["ties"] == "first":  # the rule of every online store before the key
             del content["ties"]
+        if self.dataset:  # the observations the agents see: the dataset's content
+            content["dataset"] = user_data(self.dataset)[2]
+        else:
+            del content["dataset"]
         world = self.world()
         content["kind"] = self.kind
         content["world"] = world.fingerprint
@@ -125,6 +132,18 @@ class OnlineSpec(WorldKeys):
         self.classes_in_effect(content, world)
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+    def world(self):
+        if self.dataset:
+            return user_data(self.dataset)[0].world
+        return super().world()
+
+    def observations(self) -> dict:
+        """``run_agent``'s observations and regions: a dataset's own, else drawn by seed."""
+        if not self.dataset:
+            return {"obs_kind": self.obs_kind}
+        ds = user_data(self.dataset)[0]
+        return {"observations": ds.observations, "regions": ds.regions}
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -151,7 +170,8 @@ def run_online_task(spec: OnlineSpec, key) -> list[dict]:
     """One agent run of the spec; one row per checkpoint."""
     obs_dim, i, j, run = key
     ss = online_seed(spec, run)
-    result = run_agent(spec.world(), spec.config(i, j), ss, obs_dim=obs_dim, obs_kind=spec.obs_kind)
+    where = spec.observations()
+    result = run_agent(spec.world(), spec.config(i, j), ss, obs_dim=obs_dim, **where)
     return online_rows(
         result,
         experiment=spec.name,
@@ -190,7 +210,8 @@ def _strategy(name: str) -> str:
 
 def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
     """An online spec from its parsed TOML (``kind`` already removed); one-line errors."""
-    d = preamble(raw, path, ONLINE_REQUIRED, ONLINE_OPTIONAL)
+    fill = (lambda r: dataset_keys(r, path)) if "dataset" in raw else None
+    d = preamble(raw, path, ONLINE_REQUIRED, ONLINE_OPTIONAL, fill=fill)
     keys = world_keys(d, raw, path)
     positive = ("runs", "steps", "refit_every", "checkpoint_every", "max_episode_steps")
     ints = {k: int_key(d[k], k, path, 1, "a positive integer") for k in (*positive, "cold_every")}
@@ -212,6 +233,7 @@ def load_online_spec(path: Path, raw: dict) -> OnlineSpec:
         warm_start=_bool(d["warm_start"], "warm_start", path),
         report_steps=tuple(sorted(report)),
         ties=ties_key(d["ties"], path),
+        dataset=d["dataset"],
         **ints,
     )
     bad = [s for s in spec.report_steps if s > spec.steps or s % spec.checkpoint_every]

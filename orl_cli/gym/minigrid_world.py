@@ -109,7 +109,7 @@ def minigrid_p(env, slip: float) -> tuple[list, int]:
 
 def minigrid_world(env_id: str, gamma: float, slip: float = 0.0, layout_seed: int = 0):
     """The ``TabularWorld`` of a MiniGrid static layout (see the module docstring)."""
-    from .importer import world_from_p
+    from .tabular import world_from_p
 
     slip = check_slip(slip)
     env = minigrid_env(env_id, layout_seed)
