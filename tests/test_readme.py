@@ -184,6 +184,21 @@ def test_worlds_beyond_tables_are_the_committed_report():
         )
 
 
+def test_worlds_taxi_and_minigrid_tables_and_prose_are_the_committed_report():
+    (block,) = marked(WORLDS, "TABULAR")
+    found = tables(block)
+    assert len(found) == 4, "MiniGrid KL, value; Taxi KL, value"
+    for table in found:
+        assert is_part_of(table, BEYOND_REPORT), f"recopy it from {BEYOND_REPORT}: {table}"
+    text = WORLDS.read_text(encoding="utf-8")
+    section = text.split("## Beyond grids: Taxi-v4 and slippery MiniGrid", 1)[1]
+    prose = section.split("<!-- /TABULAR -->", 1)[1].split("\n## ", 1)[0]
+    numbers = re.findall(r"-?(?<![\d.])\d+\.\d{3}(?!\d)", prose)
+    assert len(numbers) >= 8, "the paragraph lost its numbers"
+    cells = BEYOND_REPORT.read_text(encoding="utf-8")
+    assert [x for x in numbers if x not in cells] == []
+
+
 # ---------------------------------------------------------------- the README as a front door
 
 
