@@ -268,8 +268,8 @@ def test_interrupted_overwrite_leaves_a_dataset_that_is_refused_not_a_mix(tmp_pa
     real = os.replace
     count = {"n": 0}
 
-    def full_disk(a, b):
-        if str(b).startswith(str(out)) and not os.path.basename(str(b)).startswith("."):
+    def full_disk(a, b):  # the disk fills while the staged files move into the directory
+        if os.path.dirname(str(b)) == str(out) and not os.path.basename(str(b)).startswith("."):
             count["n"] += 1
             if count["n"] == 2:
                 raise OSError(28, "No space left on device")
