@@ -89,6 +89,7 @@ def _family(env_id: str) -> str:
     if env_id not in SUPPORTED:
         raise OrlError(
             f"{env_id!r} is not an environment orl can import: use one of {', '.join(SUPPORTED)}"
+            " or a MiniGrid static layout (MiniGrid-Empty-8x8-v0, ...)"
         )
     if env_id.startswith("Taxi"):
         return "taxi"
@@ -102,9 +103,25 @@ def _kwargs(env) -> dict:
     return json.loads(json.dumps(spec_kwargs, default=list))
 
 
-def world_from_gym(env_id: str, gamma: float = 0.99, start: int | None = None, **kwargs):
+def world_from_gym(
+    env_id: str,
+    gamma: float = 0.99,
+    start: int | None = None,
+    slip: float | None = None,
+    layout_seed: int = 0,
+    **kwargs,
+):
     """The orl world of a Gymnasium environment (see the module docstring): a terrain world
-    for the grids, a ``TabularWorld`` for the others (``start``: their start state)."""
+    for the grids, a ``TabularWorld`` for the others (``start``: their start state; MiniGrid:
+    ``slip`` and the ``layout_seed`` it is reset with, ``gym/minigrid_world.py``)."""
+    from .minigrid_world import is_minigrid, minigrid_world
+
+    if is_minigrid(env_id):
+        if start is not None or kwargs:
+            raise OrlError(f"{env_id}: MiniGrid takes --slip and --map-seed (its layout seed)")
+        return minigrid_world(env_id, gamma, slip or 0.0, layout_seed)
+    if slip is not None:
+        raise OrlError("--slip is for MiniGrid: FrozenLake and CliffWalking slip by --slippery")
     env, family = make_env(env_id, **kwargs)
     if family == "taxi":
         return taxi_world(env, env_id, gamma, start)
@@ -193,6 +210,8 @@ def taxi_world(env, env_id: str, gamma: float, start: int | None = None):
         label = move.get((dr, dc), "west" if (dr, dc) == (0, -1) else f"move{dr:+d}{dc:+d}")
         return label if passenger == "same" else f"{label}, passenger {passenger}"
 
+    from .tabular import world_from_p
+
     return world_from_p(
         env.P,
         env.initial_state_distrib,
@@ -207,74 +226,6 @@ def taxi_world(env, env_id: str, gamma: float, start: int | None = None):
     )
 
 
-def world_from_p(
-    P, initial, what_happens, label, *, gamma, start, action_names, observe=None, **info
-):
-    """A ``TabularWorld`` of a Gymnasium ``P`` (``P[s][a]`` = [(prob, s', reward, done)]):
-    outcome classes are the distinct ``what_happens(s, s')``; learnable states those reached
-    from the start distribution without an end; a class that cannot happen in a state leads
-    back to it with probability 0. Rewards are the expected rewards of each outcome;
-    ``observe(s)`` gives a state's observation class (default: one class for all)."""
-    from orl_cli.world.mdp import TabularWorld
-
-    S, A = len(P), len(P[0])
-    starts = np.flatnonzero(np.asarray(initial) > 0)
-    if start is None:
-        start = int(starts[0])
-    elif not (0 <= int(start) < S) or initial[int(start)] <= 0:
-        raise OrlError(
-            f"--start {start}: not a start state of the environment (ids {starts[:5]}...)"
-        )
-    learnable = _reachable(P, starts)
-    keys = sorted(
-        {what_happens(s, s2) for s in learnable for a in range(A) for _, s2, _, _ in P[s][a]},
-        key=str,
-    )
-    cls = {k: i for i, k in enumerate(keys)}
-    L, K = len(learnable), len(keys)
-    nxt = np.repeat(np.asarray(learnable)[:, None], K, axis=1)
-    probs, pr = np.zeros((L, A, K)), np.zeros((L, A, K))
-    ends = np.zeros((L, K), dtype=bool)
-    for i, s in enumerate(learnable):
-        for a in range(A):
-            for p, s2, r, done in P[s][a]:
-                k = cls[what_happens(s, s2)]
-                nxt[i, k], ends[i, k] = s2, bool(done)
-                probs[i, a, k] += p
-                pr[i, a, k] += p * r
-    rewards = np.where(probs > 0, pr / np.where(probs > 0, probs, 1.0), 0.0)
-    src = info.pop("source")
-    if observe is not None:
-        info["obs_class"] = np.array([observe(s) for s in learnable], dtype=np.int64)
-    return TabularWorld(
-        S,
-        np.asarray(learnable),
-        nxt,
-        probs,
-        rewards,
-        ends,
-        int(start),
-        gamma,
-        tuple(action_names),
-        tuple(label(k) for k in keys),
-        source=json.dumps(src, sort_keys=True),
-        **info,
-    )
-
-
-def _reachable(P, starts) -> list[int]:
-    """States reached from ``starts`` by transitions that do not end the episode, sorted."""
-    seen, todo = set(int(s) for s in starts), [int(s) for s in starts]
-    while todo:
-        s = todo.pop()
-        for a in range(len(P[s])):
-            for p, s2, _, done in P[s][a]:
-                if p > 0 and not done and int(s2) not in seen:
-                    seen.add(int(s2))
-                    todo.append(int(s2))
-    return sorted(seen)
-
-
 def gym_source(world: World) -> dict:
     """The Gymnasium provenance of an imported world, or a one-line OrlError."""
     src = json.loads(world.source) if world.source else {}
@@ -283,21 +234,34 @@ def gym_source(world: World) -> dict:
     return src
 
 
-def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
-    """n transitions from the imported world's own environment, uniform over learnable pairs
-    (the paper's collection): the environment is put in the pair's state and stepped.
+def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float = 0.1):
+    """n transitions from the imported world's own environment. ``uniform`` (the paper's
+    collection): the environment is put in a uniformly drawn learnable pair's state and
+    stepped. ``random-walk`` / ``epsilon-greedy`` (``datasets.collect``): episodes from the
+    environment's own ``reset``, a uniformly random action, or the true model's optimal one
+    with probability 1 - epsilon, reset at an end or after 1000 steps.
 
     Returns (states, actions, next_states, rewards) in orl's state and action ids.
     """
+    from orl_cli.datasets.collect import check_collect
+
+    check_collect(policy, epsilon)
     src = gym_source(world)
+    if "slip" in src:
+        raise OrlError(
+            f"{src['gym']}: MiniGrid's slip is orl's, not the environment's: import it "
+            "(orl gym import) and sample it with orl data --world"
+        )
     env, _ = make_env(src["gym"], **src["kwargs"])
     gym_action = np.asarray(src["actions"])
     rng = np.random.default_rng(seed)
     env.reset(seed=int(rng.integers(2**31)))
     if not hasattr(env, "s"):
         raise OrlError(f"{src['gym']} does not expose its state (env.unwrapped.s)")
-    pair = rng.integers(0, world.n_learnable * 4, size=n)
-    li, a = np.divmod(pair, 4)
+    if policy != "uniform":
+        return _episodes(world, env, gym_action, n, rng, policy, float(epsilon))
+    pair = rng.integers(0, world.n_learnable * world.n_actions, size=n)
+    li, a = np.divmod(pair, world.n_actions)
     states = world.learnable_states[li]
     nxt, rew = np.empty(n, dtype=np.int64), np.empty(n)
     for i in range(n):
@@ -305,6 +269,28 @@ def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
         s2, r, *_ = env.step(int(gym_action[a[i]]))
         nxt[i], rew[i] = s2, r
     return states, a, nxt, rew
+
+
+def _episodes(world, env, gym_action, n, rng, policy, epsilon, max_steps=1000):
+    """Episodic collection from the environment's own reset (see ``collect``)."""
+    expert = None
+    if policy == "epsilon-greedy":
+        from orl_cli.planning.solve import plan, sparse_model
+
+        expert = plan(sparse_model(world, world.true_outcome_probs))
+    s_, a_, s2_ = (np.empty(n, dtype=np.int64) for _ in range(3))
+    r_ = np.empty(n)
+    state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
+    for t in range(n):
+        a = int(rng.integers(world.n_actions))
+        if expert is not None and rng.random() >= epsilon:
+            a = int(expert[world.learnable_index[state]])
+        s2, r, terminated, truncated, _ = env.step(int(gym_action[a]))
+        s_[t], a_[t], s2_[t], r_[t] = state, a, s2, r
+        state, steps = int(s2), steps + 1
+        if terminated or truncated or steps >= max_steps:
+            state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
+    return s_, a_, s2_, r_
 
 
 def gym_dataset(
@@ -315,6 +301,8 @@ def gym_dataset(
     obs_kind: str = "gaussian",
     gamma: float = 0.99,
     regions=None,
+    policy: str = "uniform",
+    epsilon: float = 0.1,
     **kwargs,
 ):
     """A dataset collected from a Gymnasium environment: its imported world, n transitions
@@ -328,5 +316,5 @@ def gym_dataset(
     obs_seed, trans_seed = ss.spawn(2)
     regions = region_map(world, regions, ss)
     obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
-    s, a, s2, r = collect(world, n, trans_seed)
+    s, a, s2, r = collect(world, n, trans_seed, policy, epsilon)
     return Dataset(world, s, a, s2, obs, regions, r)
