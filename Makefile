@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml
 
 # The compiled EM loop (orl_cli/estimators/em_compiled.py) compiled once into numba's cache
 # (beside the module, in __pycache__), so that the workers of `make reproduce` load it
-# (~0.5 s) instead of each compiling it (~10 s of CPU); again whenever the module changes.
+# (about 1 s of CPU each) instead of each compiling it (35 s of CPU on this project's machine:
+# docs/performance.md); again whenever the module changes.
 $(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
 	$(BIN)/python -m orl_cli.estimators.em_compiled
 	touch $(WARM)
