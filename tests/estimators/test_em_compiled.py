@@ -281,8 +281,15 @@ def test_the_performance_page_quotes_the_stored_measurements():
             want.append(f"{x['median']:.1f} s ({x['min']:.1f}–{x['max']:.1f})")
         ratio = rep["HEAD:compiled"][k]["median"] / rep["HEAD:numpy"][k]["median"]
         want.append(f"{ratio:.2f}×")
-    assert all(all(v) for v in res["reproduce_engines"]["report_md_identical"].values())
+    warm = res["reproduce_engines_warm"]["versions"]
+    for k in ("total_s", "cpu_s", "run_s"):
+        want += [f"{warm[f'HEAD:{e}'][k]['median']:.1f} s |" for e in ("numpy", "compiled")]
+        ratio = warm["HEAD:compiled"][k]["median"] / warm["HEAD:numpy"][k]["median"]
+        want.append(f"{ratio:.2f}× |")
+    for key in ("reproduce_engines", "reproduce_engines_warm"):
+        assert all(all(v) for v in res[key]["report_md_identical"].values())
     rows = res["reproduce_engines"]["rows"]["HEAD:compiled"]
+    rows += res["reproduce_engines_warm"]["rows"]["HEAD:compiled"]
     for r in rows:
         assert r["rows"] == 5100 and r["value_differ"] == 0
         assert r["params_differ"] == r["n_iter_differ"] == r["converged_differ"] == 0
