@@ -575,3 +575,41 @@ def test_class6_an_existing_dataset_directory_is_staged_inside_it(tmp_path, monk
         "transitions.parquet",
         "world.json",
     ]
+
+
+# --- class 12: control and bidi characters from world files ------------------------------------
+BAD_CHARS = ["\x1b", "\u202e", "\u2066", "\x9b", "\u200f"]
+
+
+@pytest.mark.parametrize("bad", BAD_CHARS)
+def test_class12_world_show_never_echoes_control_characters(tmp_path, bad):
+    esc = f"\\u{ord(bad):04x}"  # TOML's escape: raw control characters are not TOML
+    text = TERRAIN.format(gamma=0.99, goal=1, edge=-1)
+    text = text.replace("[terrains.floor]", f'[terrains."fl{esc}[31moor{esc}"]')
+    text = text.replace('like = "floor"', f'like = "fl{esc}[31moor{esc}"')
+    text = text.replace('char = "."', f'char = "{esc}"').replace("#S.G#", f"#S{esc}G#")
+    path = tmp_path / "in" / "w.toml"
+    path.parent.mkdir()
+    path.write_text(text, encoding="utf-8")
+    res = runner.invoke(app, ["world", "show", str(path)])
+    assert res.exit_code == 0, res.output
+    assert bad not in res.output, repr(res.output)
+    assert "fl[31moor" in res.stdout  # the name, shown as plain text
+    res = runner.invoke(app, ["world", "show", str(path), "--json"])
+    assert res.exit_code == 0 and bad not in res.stdout  # JSON escapes it
+
+
+@pytest.mark.parametrize("bad", BAD_CHARS)
+def test_class12_errors_never_echo_control_characters(tmp_path, bad):
+    missing = tmp_path / f"no{bad}file.txt"
+    line = check_clean_error(tmp_path, ["world", "show", missing])
+    assert bad not in line and "nofile.txt" in line, repr(line)
+
+
+@pytest.mark.parametrize("bad", BAD_CHARS)
+def test_class12_messages_never_echo_control_characters_of_paths(tmp_path, bad):
+    # a legal file name holding a control character: written, its name printed without it
+    out = tmp_path / f"w{bad}[31m.txt"
+    res = runner.invoke(app, ["world", "random", "--size", "5", "--out", str(out)])
+    assert res.exit_code == 0 and out.exists(), res.output
+    assert bad not in res.stderr and "w[31m.txt" in res.stderr, repr(res.stderr)

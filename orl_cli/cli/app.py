@@ -12,7 +12,6 @@ import warnings
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.text import Text
 
 from orl_cli.errors import OrlError
@@ -20,7 +19,7 @@ from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
 from orl_cli.version import __version__
 
-from .io import PipeSafeConsole, check_paths, quiet_stdout
+from .io import PipeSafeConsole, PlainConsole, check_paths, quiet_stdout
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -43,7 +42,7 @@ app.add_typer(gym_app, name="gym")
 
 # No console markup: every path, name and message is printed as the text it is ('runs[/x]')
 out = PipeSafeConsole(markup=False)
-err = Console(stderr=True, markup=False)
+err = PlainConsole(stderr=True, markup=False)
 
 
 def labelled(label: str, style: str, text) -> Text:

@@ -17,7 +17,7 @@ from pathlib import Path
 from rich.console import Console
 
 from orl_cli.errors import OrlError
-from orl_cli.utils.plaintext import is_utf8, printable
+from orl_cli.utils.plaintext import is_utf8, printable, printable_lines
 
 BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
 
@@ -39,8 +39,19 @@ def json_text(obj) -> str:
     return json.dumps(clean(obj), indent=2)
 
 
-class PipeSafeConsole(Console):
-    """rich's Console, but a reader that closes the pipe early is not a failure: rich's
+class PlainConsole(Console):
+    """rich's Console printing every string as plain text: whatever a message holds (a path,
+    a terrain's name from a world file), no control or bidi character reaches the terminal
+    (``plaintext.printable``, the function the store readers use); rich objects (tables,
+    ``Text``) are built from printable text where they are made."""
+
+    def print(self, *objects, **kwargs) -> None:
+        objects = tuple(printable_lines(o) if isinstance(o, str) else o for o in objects)
+        super().print(*objects, **kwargs)
+
+
+class PipeSafeConsole(PlainConsole):
+    """A PlainConsole, but a reader that closes the pipe early is not a failure: rich's
     default exits 1 (``orl run --list | head -1``), this exits 0."""
 
     def on_broken_pipe(self) -> None:

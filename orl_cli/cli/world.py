@@ -9,6 +9,7 @@ import typer
 from rich.text import Text
 
 from orl_cli.utils.limits import check_seed
+from orl_cli.utils.plaintext import printable, printable_char
 
 from .app import (
     FAIL_N_HELP,
@@ -50,7 +51,7 @@ def _render(world) -> Text:
     text = Text()
     for row in world.layout:
         for ch in row:
-            text.append(f" {ch} ", style=styles[ch])
+            text.append(f" {printable_char(ch)} ", style=styles[ch])
         text.append("\n")
     return text
 
@@ -60,7 +61,8 @@ def _legend(world) -> str:
         return "legend: grey edge, white normal, cyan slippery, S start, G goal"
     counts = world.terrain_counts()
     return "terrains: " + ", ".join(
-        f"{t.char} {t.name} ({counts[t.name]})" for t in world.terrain_set
+        f"{printable_char(t.char)} {printable(t.name)} ({counts[t.name]})"
+        for t in world.terrain_set
     )
 
 
@@ -110,7 +112,7 @@ def world_show(
         print(json_text(info))
         return
     out.print(_render(w), end="")
-    out.print(_legend(w), highlight=False)
+    out.print(_legend(w), highlight=False, soft_wrap=True)
     kind = (
         f"{w.n_learnable} learnable states"
         if w.is_terrain_world

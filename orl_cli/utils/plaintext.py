@@ -3,16 +3,19 @@
 Method names, paths and other strings read from a manifest, a task file or a CSV reach the
 terminal; an ESC or OSC sequence in them would be run by the terminal (colours, titles,
 hyperlinks, worse). ``printable`` removes every C0/C1 control character (tab and newline
-included: every value printed is one line) and turns the lone surrogates that stand for
-undecodable bytes in file names (``os.fsdecode``) into ``\\xNN``; rich's markup is never
-applied to such text (the CLI prints it as ``rich.text.Text`` or escaped).
+included: every value printed is one line) and the bidirectional controls (U+202E...), and
+turns the lone surrogates that stand for undecodable bytes in file names (``os.fsdecode``)
+into ``\\xNN``; rich's markup is never applied to such text (the CLI's consoles print no
+markup).
 """
 
 from __future__ import annotations
 
 import re
 
-_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+# C0 and C1 controls, and the bidirectional controls that reorder what a terminal shows
+# (U+202E RIGHT-TO-LEFT OVERRIDE makes "txt.exe" look like "exe.txt"), and line separators
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028-\u202e\u2066-\u2069]")
 
 
 def printable(text) -> str:
@@ -26,6 +29,16 @@ def printable(text) -> str:
         s = raw.decode("utf-8", "backslashreplace")
         s = _CONTROL.sub("", s)
     return s
+
+
+def printable_lines(text) -> str:
+    """``printable`` line by line: the newlines of a multi-line message kept, nothing else."""
+    return "\n".join(printable(line) for line in str(text).split("\n"))
+
+
+def printable_char(ch: str) -> str:
+    """One character of a map as printed: itself if printable, else U+FFFD (one cell)."""
+    return ch if len(ch) == 1 and printable(ch) == ch else "\ufffd"
 
 
 def is_utf8(text: str) -> bool:
