@@ -21,7 +21,10 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_gamma, check_magnitude, check_world
 
 from .layouts import validate_layout, validate_terrain_layout
+from .outcomes import first_of_same, merge_onto
 from .terrains import (
+    ACTIONS,
+    N_ACTIONS,
     N_OUTCOMES,
     Terrain,
     paper_terrains,
@@ -192,6 +195,19 @@ class World:
         return len(self.learnable_states)
 
     @cached_property
+    def observation_class(self) -> np.ndarray:
+        """(n_learnable,) observation class of each learnable state: slippery (1) or not (0)
+        in the paper's world, the class of its terrain's observation distribution else."""
+        if not self.is_terrain_world:
+            return self.slippery[self.learnable_states].astype(np.int64)
+        return self.tables.obs_class[self.terrain_of[self.learnable_states]].astype(np.int64)
+
+    # --- the MDP's sizes: a grid world is the instance A = 4 actions, K = 9 displacements ---
+    n_actions = N_ACTIONS
+    n_outcomes = N_OUTCOMES
+    action_names = ACTIONS
+
+    @cached_property
     def rewards(self) -> np.ndarray:
         """Reward for entering each cell (the paper's world: +1 goal, -1 edge, 0 otherwise)."""
         return self.tables.reward[self.terrain_of]
@@ -237,7 +253,7 @@ class World:
         geo = _geometric_outcome(here, dest, self.width)
         rows = np.arange(len(dest))[:, None]
         ok = (geo >= 0) & (dest[rows, np.maximum(geo, 0)] == dest)
-        first = np.argmax(dest[:, :, None] == dest[:, None, :], axis=2)
+        first = first_of_same(dest)
         return np.where(ok, geo, first)
 
     @cached_property
@@ -273,13 +289,7 @@ class World:
         where outcomes are distinct."""
         if self.outcomes_distinct:
             return probs
-        probs = np.asarray(probs, dtype=float)
-        canon = self.canonical_outcomes
-        merged = np.zeros_like(probs)
-        rows = np.arange(len(probs))
-        for o in range(N_OUTCOMES):
-            np.add.at(merged, (rows, slice(None), canon[:, o]), probs[:, :, o])
-        return merged
+        return merge_onto(np.asarray(probs, dtype=float), self.canonical_outcomes)
 
     @cached_property
     def outcome_rewards(self) -> np.ndarray:
