@@ -10,7 +10,7 @@ import json
 
 import pytest
 from helpers import CORRIDOR
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_bad_inputs import _dataset, _spec, _spec_with, check_clean_error, runner
 
@@ -613,3 +613,249 @@ def test_class12_messages_never_echo_control_characters_of_paths(tmp_path, bad):
     res = runner.invoke(app, ["world", "random", "--size", "5", "--out", str(out)])
     assert res.exit_code == 0 and out.exists(), res.output
     assert bad not in res.stderr and "w[31m.txt" in res.stderr, repr(res.stderr)
+
+
+# --- class 10: specs checked completely before the store is written ----------------------------
+def _empty_dataset(tmp):
+    import pyarrow.parquet as pq
+
+    ds = _dataset(tmp, name="empty")
+    table = pq.read_table(ds / "transitions.parquet")
+    pq.write_table(table.slice(0, 0), ds / "transitions.parquet")
+    return ds
+
+
+def _run(t, spec, *extra):
+    return ["run", spec, "--results", t / "store", "-q", *extra]
+
+
+LONG = "a" * 300
+LATE_CASES = {
+    "vary values equal once formatted": lambda t: _run(
+        t, _spec_with(t, vary="{obs_std = [0.5, 0.5000001]}")
+    ),
+    "vary values 1 and 1.0": lambda t: _run(t, _spec_with(t, vary="{obs_std = [1, 1.0]}")),
+    "folds above N": lambda t: _run(t, _spec_with(t, methods='["Sim(CV, folds=1000)"]')),
+    "default folds above N": lambda t: _run(t, _spec_with(t, methods='["Sim(CV)"]', ns="[3]")),
+    "dataset with no transitions": lambda t: _run(
+        t, _spec_with(t, dataset=f'"{_empty_dataset(t)}"', obs_dims="[2]")
+    ),
+    "300-byte name": lambda t: _run(t, _spec_with(t, name=f'"{LONG}"')),
+    "300-byte run id": lambda t: _run(t, _spec(t), "--run-id", LONG),
+    "unreachable scheduler": lambda t: _run(
+        t, _spec(t), "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"
+    ),
+    "learn --out a directory": lambda t: [
+        "learn",
+        "--steps",
+        "20",
+        "--out",
+        _file(t, "x", "").parent,
+    ],
+    "export --out a directory": lambda t: ["export", _dataset(t), "--to", "npz", "--out", t],
+}
+
+
+@pytest.mark.parametrize("case", list(LATE_CASES))
+def test_class10_specs_and_destinations_are_checked_before_anything_is_written(tmp_path, case):
+    check_clean_error(tmp_path, LATE_CASES[case](tmp_path))
+    assert not (tmp_path / "store").exists()
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    x=st.floats(1e-3, 1e3),
+    rel=st.floats(-1e-7, 1e-7),
+)
+def test_class10_any_vary_values_that_name_one_variant_are_refused(tmp_path, x, rel):
+    y = x * (1 + rel)
+    assume(f"{x:g}" == f"{y:g}")  # one name; values that do not share one run as two
+    spec = _spec_with(tmp_path, vary=f"{{obs_std = [{x!r}, {y!r}]}}")
+    check_clean_error(tmp_path, _run(tmp_path, spec), "vary.obs_std")
+
+
+# --- class 11: SIGTERM outside sweeps leaves no temporary file ---------------------------------
+def _sigterm_on_write(monkeypatch):
+    """SIGTERM to this process as a file is moved into place (its temporary file or staged
+    directory exists, complete): the moment os._exit used to leave them behind."""
+    import os
+    import signal
+
+    real = os.replace
+
+    def killed(src, dst, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", killed)
+
+
+SIGTERM_CASES = {
+    "data": lambda t: ["data", "--out", t / "d", "-n", "50"],
+    "export": lambda t: ["export", _dataset(t), "--to", "npz", "--out", t / "e.npz"],
+    "fit": lambda t: ["fit", _dataset(t), "-m", "Single task", "--out", t / "m.parquet"],
+    "plan": lambda t: ["plan", _dataset(t), "--out", t / "p.parquet"],
+    "learn": lambda t: ["learn", "--steps", "20", "--out", t / "l.parquet"],
+    "world random": lambda t: ["world", "random", "--size", "5", "--out", t / "w.txt"],
+}
+
+
+@pytest.mark.parametrize("case", list(SIGTERM_CASES))
+def test_class11_sigterm_outside_sweeps_leaves_nothing_half_written(tmp_path, monkeypatch, case):
+    from test_bad_inputs import snapshot
+
+    args = [str(a) for a in SIGTERM_CASES[case](tmp_path)]
+    before = snapshot(tmp_path)
+    _sigterm_on_write(monkeypatch)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 143, (res.output, res.exception)
+    assert isinstance(res.exception, SystemExit) and "Traceback" not in res.output
+    assert res.stderr.splitlines()[-1].startswith("terminated:"), res.stderr
+    assert snapshot(tmp_path) == before  # no temporary file, no staged directory, no output
+
+
+# --- class 8: parsers ------------------------------------------------------------------------
+def _terrain_edit(t, old, new, name="t.toml"):
+    return _file(t, name, TERRAIN.format(gamma=0.99, goal=1, edge=-1).replace(old, new))
+
+
+def _json_world(t, old, new):
+    from orl_cli.world.files import read_world_file
+
+    text = json.dumps(read_world_file(_terrain(t)).to_dict())
+    return _file(t, "w.json", text.replace(old, new))
+
+
+def _task_edit(t, column_values):
+    """A finished store whose one task file has its method column replaced."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from test_bad_inputs import _store
+
+    store = _store(t)
+    (task,) = store.glob("*/*/*.parquet")
+    table = pq.read_table(task)
+    i = table.schema.get_field_index("method")
+    col = pa.array([column_values] * table.num_rows, pa.string())
+    pq.write_table(table.set_column(i, pa.field("method", pa.string()), col), task)
+    return store
+
+
+DEEP = "[" * 1000 + "]" * 1000
+PARSER_CASES = {
+    "TOML 1000 deep": lambda t: ["world", "show", _file(t, "d.toml", f"x = {DEEP}\n")],
+    "TOML tables 1000 deep": lambda t: [
+        "world",
+        "show",
+        _file(t, "d.toml", "a = " + "{b = " * 1000 + "1" + "}" * 1000 + "\n"),
+    ],
+    "spec 1000 deep": lambda t: ["run", _spec(t, f"x = {DEEP}\n"), "--results", t / "s"],
+    "JSON 1000 deep": lambda t: ["world", "show", _file(t, "d.json", DEEP)],
+    "like a list": lambda t: ["world", "show", _terrain_edit(t, 'like = "floor"', 'like = ["g"]')],
+    "like a cycle": lambda t: [
+        "world",
+        "show",
+        _terrain_edit(t, "[terrains.floor]\n", '[terrains.floor]\nlike = "start"\n'),
+    ],
+    "colour no colour": lambda t: [
+        "world",
+        "show",
+        _terrain_edit(t, 'char = "."', 'char = "."\ncolour = "notacolour"'),
+        "--png",
+        t / "w.png",
+    ],
+    "colour a number": lambda t: [
+        "world",
+        "show",
+        _terrain_edit(t, 'char = "."', 'char = "."\ncolour = 5'),
+    ],
+    "lone surrogate char": lambda t: [
+        "world",
+        "show",
+        _json_world(t, '"char": "."', '"char": "\\ud800"'),
+    ],
+    "lone surrogate name": lambda t: [
+        "world",
+        "show",
+        _json_world(t, '"name": "floor"', '"name": "fl\\udc80"'),
+    ],
+    "schema_version 2.0": lambda t: [
+        "world",
+        "show",
+        _terrain_edit(t, "schema_version = 2", "schema_version = 2.0"),
+    ],
+    "task file: null method, report": lambda t: ["report", _task_edit(t, None)],
+    "task file: null method, figures": lambda t: [
+        "figures",
+        _task_edit(t, None),
+        "--out",
+        t / "f",
+    ],
+    "task file: 100000-character label": lambda t: ["report", _task_edit(t, "x" * 100_000)],
+}
+
+
+@pytest.mark.parametrize("case", list(PARSER_CASES))
+def test_class8_parsers_refuse_in_one_line(tmp_path, case):
+    check_clean_error(tmp_path, PARSER_CASES[case](tmp_path), absent=("\ud800",))
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(depth=st.integers(1, 3000), kind=st.sampled_from(["toml", "json"]))
+def test_class8_any_nesting_depth_is_one_line(tmp_path, depth, kind):
+    deep = "[" * depth + "1" + "]" * depth
+    text = f"x = {deep}\n" if kind == "toml" else f'{{"x": {deep}}}'
+    path = tmp_path / "in" / f"d{depth}.{kind}"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(text)
+    line = check_clean_error(tmp_path, ["world", "show", path])
+    assert ("nested too deeply" in line) == (depth + 1 > 32), line
+
+
+def test_class8_what_parses_is_read_as_written(tmp_path):
+    # a byte-order mark is no reason to refuse a file
+    path = _file(tmp_path, "bom.toml", "\ufeff" + TERRAIN.format(gamma=0.99, goal=1, edge=-1))
+    res = runner.invoke(app, ["world", "show", str(path)])
+    assert res.exit_code == 0, res.output
+    # a colour name both the terminal and the figures show, as the hex they are given
+    path = _terrain_edit(tmp_path, 'char = "."', 'char = "."\ncolour = "Orange"', "c.toml")
+    res = runner.invoke(app, ["world", "show", str(path), "--png", str(tmp_path / "c.png")])
+    assert res.exit_code == 0 and (tmp_path / "c.png").stat().st_size > 0, res.output
+    from orl_cli.world.files import read_world_file
+
+    assert read_world_file(path).terrain_set[0].colour == "#ffa500"
+
+
+def test_class8_a_uint64_reward_column_is_read_as_its_number(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from orl_cli.datasets.dataset import load_dataset
+
+    ds = _dataset(tmp_path)
+    t0 = pq.read_table(ds / "transitions.parquet")
+    t = t0.append_column("reward", pa.array([2**64 - 1] * t0.num_rows, pa.uint64()))
+    pq.write_table(t.replace_schema_metadata(t0.schema.metadata), ds / "transitions.parquet")
+    assert (load_dataset(ds).rewards == float(2**64 - 1)).all()
+    res = runner.invoke(app, ["fit", str(ds), "-m", "Single task", "--out", str(tmp_path / "m")])
+    assert res.exit_code == 0, res.output
+
+
+MANIFEST_EDITS = {"obs_std": "x", "obs_means": [1, 2], "layout": 5, "gamma": "a", "dataset": 5}
+
+
+@pytest.mark.parametrize("field", list(MANIFEST_EDITS))
+def test_class8_a_hand_edited_manifest_spec_skips_its_world_figure(tmp_path, field):
+    from test_bad_inputs import _store
+
+    store = _store(tmp_path)
+    m = json.loads((store / "manifest.json").read_text())
+    (entry,) = m["experiments"].values()
+    entry["spec"][field] = MANIFEST_EDITS[field]
+    (store / "manifest.json").write_text(json.dumps(m))
+    res = runner.invoke(app, ["figures", str(store), "--out", str(tmp_path / "f")])
+    assert res.exit_code == 0 and "Traceback" not in res.output, (res.output, res.exception)

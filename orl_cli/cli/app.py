@@ -14,12 +14,12 @@ from pathlib import Path
 import typer
 from rich.text import Text
 
-from orl_cli.errors import OrlError
+from orl_cli.errors import OrlError, Terminated
 from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
 from orl_cli.version import __version__
 
-from .io import PipeSafeConsole, PlainConsole, check_paths, quiet_stdout
+from .io import PipeSafeConsole, PlainConsole, check_paths, quiet_stdout, sigterm_unwinds
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -73,9 +73,12 @@ def user_errors(fn):
     def wrapper(*args, **kwargs):
         try:
             check_paths(kwargs)
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), sigterm_unwinds():
                 warnings.showwarning = _show_warning
                 return fn(*args, **kwargs)
+        except Terminated:  # SIGTERM outside a sweep (which reports its own): unwound, its
+            err.print("terminated: nothing half-written is left", highlight=False)  # temp
+            raise typer.Exit(143) from None  # files removed on the way
         except OrlError as exc:
             err.print(labelled("error:", "red", exc), highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None

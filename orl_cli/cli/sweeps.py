@@ -117,10 +117,12 @@ def _run_specs(sweeps, results, quiet, options):
 
     check_sweeps(sweeps, options["jobs"], options["backend"], options["scheduler"])
     store = ResultStore(results)
-    for sp in sweeps[1:]:  # a store problem of a later spec must not wait for the earlier
-        store.check(sp, options["run_id"])  # sweeps (the first one is checked as it opens)
+    for sp in sweeps:  # a store problem of a later spec must not wait for the earlier sweeps
+        store.check(sp, options["run_id"])
     # one dask cluster for all the specs, started by the first with work, closed once
     with cluster_for(options["backend"], options["jobs"], options["scheduler"]) as cluster:
+        if cluster is not None and options["scheduler"]:
+            cluster.connect(1)  # an unreachable scheduler refused before the store is written
         return [_run_one(sp, store, results, quiet, cluster=cluster, **options) for sp in sweeps]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -143,7 +144,7 @@ def _show_mdp(w, best: float, png, as_json: bool) -> None:
         "fingerprint": w.fingerprint,
     }
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(
         Text(

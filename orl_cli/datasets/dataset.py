@@ -28,6 +28,7 @@ from orl_cli.utils.arrow import column_as_float
 from orl_cli.utils.atomic import fsync_dir, temp_prefix, umask, write_text_atomic
 from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
+from orl_cli.utils.textfiles import loads_json
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
 from orl_cli.world.regions import RegionLayout, RegionMap
@@ -306,13 +307,9 @@ def _load_world(path: Path) -> tuple[World, str | None]:
     if not path.is_file():  # a FIFO's read would block for ever
         raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
-        d = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        d = loads_json(path.read_text(), path)
     except UnicodeDecodeError:
         raise OrlError(f"{path}: not valid JSON (not UTF-8 text)") from None
-    except RecursionError:
-        raise OrlError(f"{path}: not valid JSON (nested too deeply)") from None
     except OSError as exc:
         raise OrlError(f"{path}: cannot read ({exc.strerror})") from None
     ident = d.get("dataset_id") if isinstance(d, dict) else None

@@ -6,15 +6,15 @@ preamble (unknown keys, missing keys, defaults, the name rule), the world and ob
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from orl_cli.errors import OrlError
 from orl_cli.planning.solve import check_ties
 from orl_cli.utils.limits import check_seed, is_int
-from orl_cli.utils.plaintext import is_valid_name
+from orl_cli.utils.plaintext import check_name_bytes, is_valid_name
 from orl_cli.utils.resources import data_path
+from orl_cli.utils.textfiles import loads_toml
 from orl_cli.world.files import DEFAULT_LAYOUT, load_world
 from orl_cli.world.layouts import random_layout
 from orl_cli.world.observations import OBS_KINDS, GaussianClasses
@@ -205,9 +205,7 @@ def read_toml(spec: str | Path) -> tuple[Path, dict]:
     if path.exists() and not path.is_file():  # a FIFO's read would block for ever
         raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
-        return path, tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise OrlError(f"{path}: not valid TOML ({exc})") from None
+        return path, loads_toml(path.read_text(), path)
     except (OSError, UnicodeDecodeError) as exc:
         raise OrlError(f"{path}: cannot read ({exc.__class__.__name__})") from None
 
@@ -270,4 +268,5 @@ def preamble(raw: dict, path: Path, required, optional: dict, hint=None, fill=No
     d = {**optional, **raw}
     if not is_valid_name(d["name"]):
         raise OrlError(f"{path}: 'name' must be letters, digits, '-', '_' or '.'")
+    check_name_bytes(d["name"], f"{path}: 'name'")
     return d

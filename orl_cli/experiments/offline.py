@@ -207,6 +207,10 @@ def _dataset_keys(raw: dict, path: Path) -> dict:
         ds = user_data(str(directory.resolve()))[0]
     except OrlError as exc:
         raise OrlError(f"{path}: dataset: {exc}") from None
+    if ds.n == 0:
+        raise OrlError(
+            f"{path}: dataset {d}: it has no transitions to resample; give one with data"
+        )
     dim = ds.observations.shape[1]
     dims = raw.get("obs_dims", [dim])
     if dims != [dim]:
@@ -275,4 +279,22 @@ def build_spec(raw: dict, path: Path) -> Spec:
         check_collect(spec.collect, spec.collect_epsilon)
     except OrlError as exc:
         raise OrlError(f"{path}: 'collect': {exc}") from None
+    _check_folds(spec, path)
     return check_world(spec, path)
+
+
+def _check_folds(spec: Spec, path: Path) -> None:
+    """A CV method needs at least as many transitions as folds in every task: refused with
+    the spec, not in the first task (once the store names the spec)."""
+    n = min(spec.ns)
+    for label in spec.methods:
+        method = parse_method(label)
+        defaults = method.cls().get_params()
+        if "n_folds" not in defaults:
+            continue
+        folds = int(method.params.get("n_folds", defaults["n_folds"]))
+        if n < folds:
+            raise OrlError(
+                f"{path}: {label} cross-validates over {folds} folds, more than the {n} "
+                f"transitions of ns = {n}: give fewer folds or larger ns"
+            )

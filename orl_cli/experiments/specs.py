@@ -33,15 +33,27 @@ def load_specs(spec: str | Path) -> list[Spec]:
     ((key, values),) = vary.items()
     if key in raw:
         raise OrlError(f"{path}: {key!r} is both set and varied: drop one")
-    if not isinstance(values, list) or not values or len(set(map(repr, values))) != len(values):
+    if not isinstance(values, list) or not values:
         raise OrlError(f"{path}: 'vary.{key}' must be a non-empty list of distinct numbers")
-    specs = []
-    for v in values:
+    seen: dict[str, object] = {}
+    for v in values:  # all checked before any spec is built (and any store written)
         number_key(v, f"vary.{key}", path)
-        name = f"{raw.get('name', '')}-{VARY_KEYS[key]}{float(v):g}"
-        specs.append(
-            build_spec({**raw, key: v, "name": name, "variant": f"{key}={float(v):g}"}, path)
-        )
+        shown = f"{float(v):g}"  # what names the variant: equal names would share a store
+        if shown in seen:
+            same = (
+                "are the same number"
+                if float(v) == float(seen[shown])
+                else (f"both name the variant {key}={shown}")
+            )
+            raise OrlError(
+                f"{path}: 'vary.{key}' values {seen[shown]!r} and {v!r} {same}: give distinct "
+                "numbers that differ within 6 significant digits"
+            )
+        seen[shown] = v
+    specs = []
+    for shown, v in seen.items():
+        name = f"{raw.get('name', '')}-{VARY_KEYS[key]}{shown}"
+        specs.append(build_spec({**raw, key: v, "name": name, "variant": f"{key}={shown}"}, path))
     return specs
 
 

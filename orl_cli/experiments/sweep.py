@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
-from orl_cli.errors import OrlError
+from orl_cli.errors import OrlError, Terminated
 from orl_cli.estimators import MethodFits, parse_method
 from orl_cli.planning.metrics import kl_divergence, optimal_value, policy_value
 from orl_cli.planning.rewards import rewards_for
@@ -218,10 +218,6 @@ def check_sweeps(specs, jobs: int, backend: str, scheduler: str | None = None) -
         check_spec(spec, jobs)
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Ctrl-C would raise KeyboardInterrupt."""
-
-
 @contextlib.contextmanager
 def sigterm_as_interrupt():
     """Within the block, SIGTERM stops the sweep as Ctrl-C does (in the main thread only,
@@ -396,4 +392,11 @@ def stable_columns(df):
     return df.drop(columns=list(TIMING_COLUMNS))
 
 
-__all__ = ["check_sweeps", "run_sweep", "run_task", "SweepInterrupted", "stable_columns"]
+__all__ = [
+    "check_sweeps",
+    "run_sweep",
+    "run_task",
+    "SweepInterrupted",
+    "Terminated",
+    "stable_columns",
+]

@@ -288,7 +288,7 @@ def _paper_world_in(store_dir, world) -> bool:
         try:
             if spec.world().fingerprint == world.fingerprint:
                 return True
-        except OrlError:
+        except (OrlError, TypeError, ValueError, AttributeError):  # a hand-edited spec
             continue
     return False
 

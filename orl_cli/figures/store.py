@@ -30,11 +30,11 @@ def spec_of(entry: dict):
         return None
     names = {f.name for f in dataclasses.fields(Spec)}
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-    if isinstance(d.get("obs_means"), list):
-        kwargs["obs_means"] = tuple(tuple(m) for m in d["obs_means"])
-    try:
+    try:  # a hand-edited manifest may hold anything: such a spec is no spec
+        if isinstance(d.get("obs_means"), list):
+            kwargs["obs_means"] = tuple(tuple(m) for m in d["obs_means"])
         return Spec(**kwargs)
-    except TypeError:
+    except (TypeError, ValueError):
         return None
 
 
@@ -47,11 +47,11 @@ def world_keys_of(entry: dict):
         return None
     names = {f.name for f in dataclasses.fields(WorldKeys)}
     kwargs = {k: v for k, v in d.items() if k in names}
-    if isinstance(d.get("obs_means"), list):
-        kwargs["obs_means"] = tuple(tuple(m) for m in d["obs_means"])
     try:
+        if isinstance(d.get("obs_means"), list):
+            kwargs["obs_means"] = tuple(tuple(m) for m in d["obs_means"])
         return WorldKeys(**kwargs)
-    except TypeError:
+    except (TypeError, ValueError):
         return None
 
 
@@ -132,16 +132,23 @@ def _world_figures(spec, exp, out, fmt, notes, paper_world) -> list[Path]:
 
     try:
         world = spec.world()
+        classes = spec.classes
     except OrlError as exc:
         notes.append(f"{exp}: its world and observations skipped ({exc})")
         return []
-    same = world.fingerprint == paper_world.fingerprint and spec.classes is None
+    except (TypeError, ValueError, AttributeError):  # a value of a type orl never writes
+        notes.append(
+            f"{exp}: its world and observations skipped (its spec in the manifest holds a "
+            "value of the wrong type: edited by hand?)"
+        )
+        return []
+    same = world.fingerprint == paper_world.fingerprint and classes is None
     if same:
         return []  # the paper's Figures 1-2 show it
     written = [save(world_figure(world), out / f"{exp}_world.{fmt}")]
     if spec.dataset:
         notes.append(f"{exp}: observations figure skipped (a user's dataset)")
         return written
-    fig = observations_figure(world, 0, classes=spec.classes)
+    fig = observations_figure(world, 0, classes=classes)
     written.append(save(fig, out / f"{exp}_observations.{fmt}"))
     return written

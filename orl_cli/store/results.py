@@ -30,7 +30,8 @@ import pyarrow.parquet as pq
 from orl_cli.errors import OrlError
 from orl_cli.utils.atomic import write_text_atomic
 from orl_cli.utils.parquet import write_parquet_atomic
-from orl_cli.utils.plaintext import is_valid_name, printable
+from orl_cli.utils.plaintext import check_name_bytes, is_valid_name, printable
+from orl_cli.utils.textfiles import loads_json
 
 from .growth import check_methods, entry_matches, foreign_prints, grown_entry, known_methods
 from .locking import acquire, manifest_lock, release, task_offset
@@ -43,6 +44,7 @@ STORE_VERSION = 2  # 1: one fingerprint per spec; 2: per setting, rows per metho
 TASK_TEMP = re.compile(r"\.(.+\.parquet)\.[^.]+\.tmp")  # mkstemp_beside's temporary names
 MANIFEST_TEMP = ".manifest.json.*.tmp"
 PRINTED_COLUMNS = {"experiment", "run_id", "method", "strategy"}
+MAX_LABEL = 1000  # characters of a method or strategy label: longer ones are no orl's
 
 
 # a letter or digit first: '.', '..' and dot-names would put task files outside DIR/<exp>/
@@ -63,10 +65,10 @@ class ResultStore:
         if not self.manifest_path.exists():
             return {"schema_version": STORE_VERSION, "experiments": {}}
         try:
-            m = json.loads(self.manifest_path.read_text())
+            m = loads_json(self.manifest_path.read_text(), self.manifest_path)
         except OSError as exc:
             raise OrlError(f"cannot read {self.manifest_path}: {exc.strerror}") from None
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+        except (OrlError, UnicodeDecodeError):
             m = None
         problem = _manifest_problem(m)
         if problem:
@@ -98,6 +100,8 @@ class ResultStore:
                 f"run id {run_id!r}: start with a letter or digit, then use letters, digits, "
                 "'.', '_' or '-' (e.g. --run-id seed8)"
             )
+        check_name_bytes(spec.name, f"experiment {spec.name[:40]}...")
+        check_name_bytes(run_id, f"run id {run_id[:40]}...")
         key = f"{spec.name}/{run_id}"
         have = self.manifest()["experiments"].get(key)
         if have and not entry_matches(have, spec):
@@ -295,6 +299,10 @@ class ResultStore:
                         "name and directory say: a copied or renamed file)",
                     )
                 )
+        for col in ("method", "strategy"):  # what report and figures print and group by
+            problem = _label_problem(table, col)
+            if problem:
+                raise OrlError(bad_file_message(path, problem))
         return table
 
     def _file_problem(self, path: Path, verify: bool, files: TaskFiles = OFFLINE) -> str | None:
@@ -382,6 +390,21 @@ def _entry_problem(key: str, entry) -> str | None:
     methods = entry.get("methods", [])
     if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
         return "'methods' is not a list of strings"
+    return None
+
+
+def _label_problem(table: pa.Table, col: str) -> str | None:
+    """A missing or absurdly long label in column ``col`` (a hand-edited file), or None."""
+    if col not in table.column_names:
+        return None
+    column = table.column(col)
+    if column.null_count:
+        return f"edited by hand (a row has no {col})"
+    import pyarrow.compute as pc
+
+    longest = pc.max(pc.utf8_length(column)).as_py() if len(column) else 0
+    if longest and longest > MAX_LABEL:
+        return f"edited by hand (a {col} of {longest} characters; orl writes at most {MAX_LABEL})"
     return None
 
 

@@ -38,7 +38,10 @@ def column_to_numpy(col: pa.ChunkedArray, type_: pa.DataType) -> tuple[np.ndarra
 def column_as_float(col: pa.ChunkedArray) -> np.ndarray:
     """A numeric (integer or floating) column as float64, missing entries NaN; integers go
     through int64 as NumPy's ``astype(float)`` converts them."""
-    if pa.types.is_integer(col.type):
+    if pa.types.is_unsigned_integer(col.type) and col.type.bit_width == 64:
+        # beyond int64 (2**63 and up): straight to the nearest float, as NumPy converts
+        values, missing = column_to_numpy(col.cast(pa.float64(), safe=False), pa.float64())
+    elif pa.types.is_integer(col.type):
         values, missing = column_to_numpy(col, pa.int64())
         values = values.astype(float)
     else:

@@ -65,6 +65,16 @@ def check_writable(path: Path, what: str = "") -> Path:
     label = f"{what} {path}" if what else str(path)
     if not parent.is_dir():
         raise OrlError(f"cannot write {label}: directory {parent} does not exist")
+    if path.is_dir():
+        raise OrlError(f"cannot write {label}: it is a directory; give a file name")
+    if path.exists() and not path.is_file():
+        raise OrlError(f"cannot write {label}: it is not a regular file; choose another name")
+    size = len(os.fsencode(path.name))
+    if size > name_max(parent):
+        raise OrlError(
+            f"cannot write {label}: the name has {size} bytes, more than a file name takes "
+            f"({name_max(parent)}); give a shorter one"
+        )
     if not os.access(parent, os.W_OK | os.X_OK):
         reason = "read-only file system" if _read_only(parent) else "permission denied"
         raise OrlError(f"cannot write {label}: {reason} in {parent}; choose another place")

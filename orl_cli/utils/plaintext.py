@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import re
 
+from .atomic import NAME_MAX
+
 # C0 and C1 controls, and the bidirectional controls that reorder what a terminal shows
 # (U+202E RIGHT-TO-LEFT OVERRIDE makes "txt.exe" look like "exe.txt"), and line separators
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u2028-\u202e\u2066-\u2069]")
@@ -56,3 +58,16 @@ def is_valid_name(name) -> bool:
     if not isinstance(name, str) or not name or not name[0].isalnum():
         return False
     return name.replace("-", "").replace("_", "").replace(".", "").isalnum()
+
+
+def check_name_bytes(name: str, what: str) -> None:
+    """A name that becomes a directory of the store fits in one file name (NAME_MAX bytes),
+    refused before the store is touched (not once the manifest names it)."""
+    size = len(name.encode("utf-8", "surrogateescape"))
+    if size > NAME_MAX:
+        from orl_cli.errors import OrlError
+
+        raise OrlError(
+            f"{what} has {size} bytes: it names a directory of the store, at most {NAME_MAX} "
+            "bytes; give a shorter one"
+        )

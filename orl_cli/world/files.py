@@ -4,7 +4,6 @@ read into a ``World`` and written back (``world_to_toml``)."""
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,7 +11,9 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.limits import is_int
+from orl_cli.utils.plaintext import printable
 from orl_cli.utils.resources import data_path
+from orl_cli.utils.textfiles import loads_json, loads_toml
 
 from .layouts import read_layout, read_text, validate_layout, validate_terrain_layout
 from .mdp import TabularWorld, mdp_from_dict
@@ -85,7 +86,12 @@ def world_from_dict(d: dict, source: str = "world.json", text_layout: bool = Fal
     if not isinstance(d, dict) or "layout" not in d:
         raise OrlError(f"{source}: missing key 'layout' (a list of row strings)")
     version = d.get("schema_version", 1)
-    if not is_int(version) or not 1 <= version <= WORLD_SCHEMA_VERSION:
+    if not is_int(version) or isinstance(version, float) or version < 1:
+        raise OrlError(
+            f"{source}: schema_version must be a whole number from 1 to {WORLD_SCHEMA_VERSION} "
+            f"(written without a decimal point), not {printable(repr(version))[:40]}"
+        )
+    if version > WORLD_SCHEMA_VERSION:
         raise OrlError(
             f"{source}: schema_version {version!r} is not one this orl reads "
             f"(1..{WORLD_SCHEMA_VERSION}): upgrade orl"
@@ -150,18 +156,7 @@ def read_world_file(path: str | Path) -> World:
     if path.is_dir():
         raise OrlError(f"{path} is a directory: give a world file (.toml, .json or a layout)")
     text = read_text(path, "world file")
-    if path.suffix.lower() == ".toml":
-        try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise OrlError(f"{path}: not valid TOML ({exc})") from None
-    else:
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-        except RecursionError:
-            raise OrlError(f"{path}: JSON nested too deeply to be a world file") from None
+    d = loads_toml(text, path) if path.suffix.lower() == ".toml" else loads_json(text, path)
     world = world_from_dict(d, source=str(path), text_layout=path.suffix.lower() == ".toml")
     return replace(world, name=world.name or path.stem)
 

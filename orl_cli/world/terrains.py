@@ -14,11 +14,13 @@ observations are the same numbers as before terrains existed (a test holds them)
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from orl_cli.errors import OrlError
+from orl_cli.utils.plaintext import is_utf8, printable
 
 ACTIONS = ("up", "down", "left", "right")
 ACTION_DELTAS = ((-1, 0), (1, 0), (0, -1), (0, 1))
@@ -307,6 +309,8 @@ def parse_terrains(table, source: str) -> tuple[Terrain, ...]:
         where = f"{source}: terrain {name!r}"
         if not isinstance(name, str) or not name or not isinstance(d, dict):
             raise OrlError(f"{source}: every terrain needs a name and a table of keys")
+        if not is_utf8(name):  # a lone surrogate (JSON "\ud800"): no file or terminal takes it
+            raise OrlError(f"{source}: terrain {printable(name)!r}: the name is not valid Unicode")
         unknown = sorted(set(d) - TERRAIN_KEYS)
         if unknown:
             raise OrlError(f"{where}: unknown key(s) {', '.join(unknown)}")
@@ -318,12 +322,20 @@ def parse_terrains(table, source: str) -> tuple[Terrain, ...]:
 
 def _resolve_like(name: str, raw: dict, source: str) -> dict:
     """A terrain's keys, with those it does not give taken from the terrain it is ``like``."""
-    d, seen = dict(raw[name]), {name}
+    d, seen = dict(raw[name]), [name]
     while "like" in d:
         base = d.pop("like")
-        if base not in raw or base in seen:
+        if not isinstance(base, str):
+            raise OrlError(
+                f"{source}: terrain {name!r}: 'like' must be the name of one other terrain, "
+                f"not {printable(repr(base))[:60]}"
+            )
+        if base in seen:
+            cycle = " -> ".join(repr(n) for n in [*seen, base])
+            raise OrlError(f"{source}: terrain {name!r}: 'like' makes a cycle ({cycle}): break it")
+        if base not in raw:
             raise OrlError(f"{source}: terrain {name!r}: 'like' names {base!r}, no other terrain")
-        seen.add(base)
+        seen.append(base)
         inherited = {k: v for k, v in raw[base].items() if k not in ("char", "start", "name")}
         if "moves" in d or "actions" in d:
             inherited.pop("moves", None)
@@ -332,10 +344,54 @@ def _resolve_like(name: str, raw: dict, source: str) -> dict:
     return d
 
 
+# colour names that rich (world show) and matplotlib (figures) both read, as the hex both
+# are given: the terminal and the figure show the same colour
+COLOUR_NAMES = {
+    "black": "#000000",
+    "white": "#ffffff",
+    "grey": "#808080",
+    "gray": "#808080",
+    "red": "#ff0000",
+    "green": "#008000",
+    "blue": "#0000ff",
+    "yellow": "#ffff00",
+    "cyan": "#00ffff",
+    "magenta": "#ff00ff",
+    "orange": "#ffa500",
+    "purple": "#800080",
+    "brown": "#a52a2a",
+    "pink": "#ffc0cb",
+}
+HEX_COLOUR = re.compile(r"#[0-9a-fA-F]{6}")
+
+
+def _colour(colour, where: str) -> str | None:
+    """A terrain's colour as #rrggbb (None: the palette's); refused unless both the terminal
+    and the figures can show it."""
+    if colour is None:
+        return None
+    if isinstance(colour, str) and HEX_COLOUR.fullmatch(colour):
+        return colour.lower()
+    if isinstance(colour, str) and colour.lower() in COLOUR_NAMES:
+        return COLOUR_NAMES[colour.lower()]
+    shown = printable(repr(colour))[:40]
+    raise OrlError(
+        f"{where}: 'colour' {shown} is no colour orl shows: give #rrggbb (e.g. #7fd6e8) or "
+        f"one of {', '.join(COLOUR_NAMES)}"
+    )
+
+
 def _terrain(name: str, d: dict, source: str) -> Terrain:
     where = f"{source}: terrain {name!r}"
     char = d.get("char")
-    if not isinstance(char, str) or len(char) != 1 or char.isspace() or char == ";":
+    if (
+        not isinstance(char, str)
+        or len(char) != 1
+        or char.isspace()
+        or char == ";"
+        or not is_utf8(char)
+        or not char.isprintable()
+    ):
         raise OrlError(f"{where}: 'char' must be one printable character (not ';' or a space)")
     flags = {}
     for key in ("terminal", "blocking", "start"):
@@ -347,11 +403,11 @@ def _terrain(name: str, d: dict, source: str) -> Terrain:
     if isinstance(reward, bool) or not isinstance(reward, int | float) or not math.isfinite(reward):
         raise OrlError(f"{where}: 'reward' must be a finite number, not {reward!r}")
     teleport = d.get("teleport")
-    if teleport is not None and (not isinstance(teleport, str) or len(teleport) != 1):
+    if teleport is not None and (
+        not isinstance(teleport, str) or len(teleport) != 1 or not is_utf8(teleport)
+    ):
         raise OrlError(f"{where}: 'teleport' must be the character of the destination cell")
-    colour = d.get("colour")
-    if colour is not None and not isinstance(colour, str):
-        raise OrlError(f"{where}: 'colour' must be a colour name or #rrggbb")
+    colour = _colour(d.get("colour"), where)
     standable = not (flags["terminal"] or flags["blocking"] or teleport)
     if sum((flags["terminal"], flags["blocking"], teleport is not None)) > 1:
         raise OrlError(f"{where}: a terrain is at most one of terminal, blocking, teleport")

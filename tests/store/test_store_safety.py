@@ -269,7 +269,8 @@ def test_interrupted_overwrite_leaves_a_dataset_that_is_refused_not_a_mix(tmp_pa
     count = {"n": 0}
 
     def full_disk(a, b):
-        if str(b).startswith(str(out)) and not os.path.basename(str(b)).startswith("."):
+        # the moves of staged files into out (not the writes inside the stage within it)
+        if os.path.dirname(str(b)) == str(out) and not os.path.basename(str(b)).startswith("."):
             count["n"] += 1
             if count["n"] == 2:
                 raise OSError(28, "No space left on device")

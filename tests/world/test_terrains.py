@@ -219,7 +219,7 @@ BAD = {
         '[terrains.grass]\nchar = "S"\nmoves = {forward = 1.0}\n',
         "names two terrains",
     ),
-    "like cycle": ('[terrains.grass]\nchar = "."\nlike = "grass"\n', "'like' names"),
+    "like cycle": ('[terrains.grass]\nchar = "."\nlike = "grass"\n', "'like' makes a cycle"),
     "teleport nowhere": ('[terrains.hole]\nchar = "H"\nteleport = "Z"\n', "teleports to 'Z'"),
     "terminal moves": (
         '[terrains.hole]\nchar = "H"\nterminal = true\nmoves = {stay = 1.0}\n',
