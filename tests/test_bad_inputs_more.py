@@ -859,3 +859,68 @@ def test_class8_a_hand_edited_manifest_spec_skips_its_world_figure(tmp_path, fie
     (store / "manifest.json").write_text(json.dumps(m))
     res = runner.invoke(app, ["figures", str(store), "--out", str(tmp_path / "f")])
     assert res.exit_code == 0 and "Traceback" not in res.output, (res.output, res.exception)
+
+
+# --- class 13: links inside the store that stay inside ------------------------------------------
+def _linked_store(t, how):
+    import os
+    import shutil
+
+    from test_bad_inputs import _store
+
+    s = _store(t)
+    run = s / "tiny" / "main"
+    if how == "task file":
+        (s / "keep").mkdir()
+        (task,) = run.glob("*.parquet")
+        shutil.move(task, s / "keep" / task.name)
+        os.symlink(f"../../keep/{task.name}", task)
+    elif how in ("run dir to a dot name", "run dir to a sibling"):
+        target = ".main-real" if how == "run dir to a dot name" else "other"
+        shutil.move(run, run.parent / target)
+        os.symlink(target, run)
+    elif how == "experiment dir":
+        (s / "x").mkdir()
+        shutil.move(s / "tiny", s / "x" / "tiny")
+        os.symlink("x/tiny", s / "tiny")
+    return s
+
+
+LINKS = ["task file", "run dir to a dot name", "run dir to a sibling", "experiment dir"]
+
+
+@pytest.mark.parametrize("how", LINKS)
+def test_class13_links_that_stay_inside_the_store_are_read(tmp_path, how):
+    store = _linked_store(tmp_path, how)
+    for args in (["report", store], ["figures", store, "--out", tmp_path / "f"]):
+        res = runner.invoke(app, [str(a) for a in args])
+        assert res.exit_code == 0, (how, args, res.output)
+    res = runner.invoke(app, ["report", str(store), "--format", "md", "--no-paper"])
+    assert res.stdout.count("| Single task") == 1, res.stdout  # one task's rows, read once
+
+
+# --- class 14: smaller -------------------------------------------------------------------------
+SMALLER_CASES = {
+    "like cycle": (lambda t: PARSER_CASES["like a cycle"](t), "cycle"),
+    "schema_version 2.0": (lambda t: PARSER_CASES["schema_version 2.0"](t), "whole number"),
+    "--max-bytes 0": (
+        lambda t: ["export", _dataset(t), "--to", "npz", "--out", t / "e.npz", "--max-bytes", "0"],
+        "positive number",
+    ),
+    "--max-bytes -1": (
+        lambda t: ["export", _dataset(t), "--to", "npz", "--out", t / "e.npz", "--max-bytes", "-1"],
+        "positive number",
+    ),
+    "vary 1 and 1.0": (lambda t: LATE_CASES["vary values 1 and 1.0"](t), "same number"),
+    "compare FILE": (
+        lambda t: ["compare", _dataset(t) / "world.json", "-m", "Single task"],
+        "is a file, not a dataset directory",
+    ),
+    "eval FILE": (lambda t: ["eval", _file(t, "x.txt", "x")], "is a file"),
+}
+
+
+@pytest.mark.parametrize("case", list(SMALLER_CASES))
+def test_class14_smaller_messages_say_what_is_wrong(tmp_path, case):
+    args, fragment = SMALLER_CASES[case]
+    check_clean_error(tmp_path, args(tmp_path), fragment)

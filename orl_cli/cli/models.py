@@ -418,6 +418,11 @@ def export_cmd(
     """
     from orl_cli.planning.export import write_export
 
+    if max_bytes is not None and max_bytes < 1:  # 0 or -1 would refuse every export
+        raise OrlError(
+            f"--max-bytes {max_bytes}: give a positive number of bytes, or leave it out for "
+            "half the available memory"
+        )
     ds, probs, _, planned_rewards, origin = _dataset_and_model(directory, model, truth, rewards)
     check_writable(out_file)  # before the dense arrays are built
     origin["rewards"] = rewards_text(planned_rewards)

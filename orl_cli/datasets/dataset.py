@@ -446,6 +446,12 @@ def _load_regions(path: Path, world: World, n_regions: int) -> RegionMap:
 def load_dataset(directory: str | Path) -> Dataset:
     """Load and validate a dataset directory (one made by ``orl data`` or by hand)."""
     d = Path(directory)
+    if d.exists() and not d.is_dir():
+        parent = f"{d.parent}" if d.name in DATASET_FILES else "DIR"
+        raise OrlError(
+            f"{d} is a file, not a dataset directory: give the directory ({parent}) that "
+            "holds world.json and the Parquet files"
+        )
     if not d.is_dir():
         raise OrlError(f"dataset directory {d} not found: make one with 'orl data --out {d}'")
     world, ident = _load_world(d / "world.json")

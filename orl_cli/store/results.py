@@ -266,7 +266,10 @@ class ResultStore:
         if not self.root.is_dir():
             raise OrlError(f"results directory {self.root} not found: run 'orl run' first")
         pattern = f"{experiment}/*/*.parquet" if experiment else "*/*/*.parquet"
-        files = sorted(p for p in self.root.glob(pattern) if kind.pattern.fullmatch(p.name))
+        files = _distinct_files(
+            (p for p in self.root.glob(pattern) if kind.pattern.fullmatch(p.name)),
+            set(self.manifest()["experiments"]),
+        )
         if not files and empty_ok:
             return kind.schema.empty_table().to_pandas()
         if not files:
@@ -406,6 +409,27 @@ def _label_problem(table: pa.Table, col: str) -> str | None:
     if longest and longest > MAX_LABEL:
         return f"edited by hand (a {col} of {longest} characters; orl writes at most {MAX_LABEL})"
     return None
+
+
+def _distinct_files(paths, known: set[str]) -> list[Path]:
+    """The task files of the store's layout, each once: directories that are no experiment
+    or run id (``.main-real``, the target of a link that stays inside the store) are not read,
+    and two paths to one file (a link to a sibling directory) are one file, read under the
+    experiment/run id the manifest knows (else at its own place)."""
+    real: dict[Path, Path] = {}
+    for p in sorted(paths):
+        exp, run_id = p.parent.parent.name, p.parent.name
+        if not (is_valid_name(exp) and RUN_ID.fullmatch(run_id)):
+            continue
+        target = p.resolve()
+        if target in real:
+            have = real[target]
+            if f"{have.parent.parent.name}/{have.parent.name}" in known:
+                continue
+            if f"{exp}/{run_id}" not in known and p.absolute() != target:
+                continue
+        real[target] = p
+    return sorted(real.values())
 
 
 def _inside(path: Path, root: Path) -> bool:
