@@ -82,7 +82,11 @@ class DaskCluster:
                     f"cannot reach the dask scheduler at {self.scheduler}: {exc}"
                 ) from None
         self.workers = workers_for(self.jobs, n_todo)
-        self.cluster = local_cluster(LocalCluster, self.workers)
+        try:
+            self.cluster = local_cluster(LocalCluster, self.workers)
+        except BaseException:  # Ctrl-C or SIGTERM while it starts: no reference to close it
+            close_leftover_clusters()
+            raise
         return Client(self.cluster)
 
     def map(self, fn: Callable, spec, keys: Iterable) -> Iterator:
@@ -115,6 +119,20 @@ class DaskCluster:
         with contextlib.suppress(Exception):
             if cluster is not None:
                 cluster.close()
+
+
+def close_leftover_clusters() -> None:
+    """Close, quietly, any local cluster dask still knows of (one interrupted as it started),
+    and take dask's own exit hook away: at exit it would close such a cluster again and print
+    some 30 lines of traceback after orl's one-line 'interrupted:' message (issue 22)."""
+    import atexit
+
+    from distributed.deploy import spec
+
+    for c in list(getattr(spec.SpecCluster, "_instances", ())):
+        with contextlib.suppress(BaseException):
+            c.close(timeout=2)
+    atexit.unregister(spec.close_clusters)
 
 
 def _result(fut):
