@@ -98,7 +98,8 @@ class Terrain:
         informative dimensions; for discrete observations, the distribution over levels of each
         informative dimension.
     colour : str or None
-        Colour in pictures (matplotlib / rich colour name or #rrggbb).
+        Colour in pictures and in ``orl world show``: #rrggbb (names of ``COLOUR_NAMES`` are
+        read as their hex).
     """
 
     name: str
