@@ -426,7 +426,7 @@ ODD_CASES = {
         lambda t: ["run", _mkdir(t, "spec"), "--results", t / "s"],
         "is a directory",
     ),
-    "layout is a directory": (lambda t: ["world", "show", _mkdir(t, "lay")], "Is a directory"),
+    "layout is a directory": (lambda t: ["world", "show", _mkdir(t, "lay")], "not a regular file"),
     "data --out is a file": (
         lambda t: ["data", "--out", _spec(t, name="afile")],
         "not a directory",

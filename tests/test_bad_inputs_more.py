@@ -587,7 +587,6 @@ def test_class12_world_show_never_echoes_control_characters(tmp_path, bad):
     text = TERRAIN.format(gamma=0.99, goal=1, edge=-1)
     text = text.replace("[terrains.floor]", f'[terrains."fl{esc}[31moor{esc}"]')
     text = text.replace('like = "floor"', f'like = "fl{esc}[31moor{esc}"')
-    text = text.replace('char = "."', f'char = "{esc}"').replace("#S.G#", f"#S{esc}G#")
     path = tmp_path / "in" / "w.toml"
     path.parent.mkdir()
     path.write_text(text, encoding="utf-8")
@@ -597,6 +596,12 @@ def test_class12_world_show_never_echoes_control_characters(tmp_path, bad):
     assert "fl[31moor" in res.stdout  # the name, shown as plain text
     res = runner.invoke(app, ["world", "show", str(path), "--json"])
     assert res.exit_code == 0 and bad not in res.stdout  # JSON escapes it
+    # as a map character it is refused: a cell must show as one printable character
+    text = TERRAIN.format(gamma=0.99, goal=1, edge=-1)
+    text = text.replace('char = "."', f'char = "{esc}"').replace("#S.G#", f"#S{esc}G#")
+    path.write_text(text, encoding="utf-8")
+    line = check_clean_error(tmp_path, ["world", "show", path], "one printable character")
+    assert bad not in line
 
 
 @pytest.mark.parametrize("bad", BAD_CHARS)
