@@ -28,6 +28,7 @@ from orl_cli.utils.arrow import column_as_float
 from orl_cli.utils.atomic import fsync_dir, temp_prefix, umask, write_text_atomic
 from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
+from orl_cli.utils.textfiles import loads_json
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
 from orl_cli.world.regions import RegionLayout, RegionMap
@@ -306,13 +307,9 @@ def _load_world(path: Path) -> tuple[World, str | None]:
     if not path.is_file():  # a FIFO's read would block for ever
         raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
-        d = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise OrlError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        d = loads_json(path.read_text(), path)
     except UnicodeDecodeError:
         raise OrlError(f"{path}: not valid JSON (not UTF-8 text)") from None
-    except RecursionError:
-        raise OrlError(f"{path}: not valid JSON (nested too deeply)") from None
     except OSError as exc:
         raise OrlError(f"{path}: cannot read ({exc.strerror})") from None
     ident = d.get("dataset_id") if isinstance(d, dict) else None
@@ -449,6 +446,12 @@ def _load_regions(path: Path, world: World, n_regions: int) -> RegionMap:
 def load_dataset(directory: str | Path) -> Dataset:
     """Load and validate a dataset directory (one made by ``orl data`` or by hand)."""
     d = Path(directory)
+    if d.exists() and not d.is_dir():
+        parent = f"{d.parent}" if d.name in DATASET_FILES else "DIR"
+        raise OrlError(
+            f"{d} is a file, not a dataset directory: give the directory ({parent}) that "
+            "holds world.json and the Parquet files"
+        )
     if not d.is_dir():
         raise OrlError(f"dataset directory {d} not found: make one with 'orl data --out {d}'")
     world, ident = _load_world(d / "world.json")
