@@ -1,48 +1,80 @@
 """Memory estimates of fits, checked before a fit allocates (``check_fit``).
 
-Deliberately generous upper bounds, measured on the arrays the estimators allocate; the
-limit and the message are ``utils/limits.py``'s ``check_memory``.
+Upper bounds on the arrays the estimators allocate, checked against what runs: for every
+method on random 15x15, 100x100 and 200x200 worlds, ``benchmarks/memory_estimates.py`` keeps
+estimate / measured peak RSS between 0.8 and 3 (table in docs/performance.md). ``fit_bytes``
+is what a fit adds to a process that holds its dataset (what ``check_fit`` asks of the memory
+available); ``fit_peak_bytes`` is the whole ``orl fit`` process (the interpreter, the world,
+the dataset, the fit), what a sweep's worker needs. The limit and the message are
+``utils/limits.py``'s ``check_memory``.
 """
 
 from __future__ import annotations
 
-from orl_cli.utils.limits import FIT_BYTES_PER_TRANSITION, FLOAT, check_memory
+from orl_cli.utils.limits import (
+    FIT_BYTES_PER_TRANSITION,
+    FLOAT,
+    PROCESS_BYTES,
+    check_memory,
+    dataset_bytes,
+    world_bytes,
+)
 
-from .components import ComponentModel
+from .base import N_CELLS
+from .components import N_INIT, ComponentModel
 from .crossval import M_GRID, N_FOLDS, REG_GRID, SIGMA_GRID, ComponentCV, SimilarityCV
+from .kernel import TILE
 from .similarity import Similarity
+
+# the fitted table, the model's rows (state, action, next state, probability) and the
+# Parquet file written from them, per task (measured ~2.2 kB at 100x100, rounded up)
+MODEL_BYTES_PER_TASK = 4096
+SCIPY_BYTES = 32 * 2**20  # scipy.spatial, imported by the kernel (measured 28 MB of RSS)
 
 
 def fit_bytes(
     method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels: int = 3, path: int = 1
 ):
-    """Peak bytes of fitting ``method`` (a parsed ``Method``) on n transitions; ``path``: the
-    Comp(M) methods of its reg path, fitted in one EM loop (``estimators/batch.py``).
+    """Peak bytes that fitting ``method`` (a parsed ``Method``) on n transitions adds to a
+    process holding its dataset; ``path``: the Comp(M) methods of its reg path, fitted in one
+    EM loop (``estimators/batch.py``).
 
     n_regions observed regions of obs_dim features (integer levels 0..levels-1 when the
     observations are discrete), n_tasks tasks in all (regions plus pairs in no region). CV
     methods count their folds and grids (the label's, else DESIGN.md's).
     """
     cls, p = method.cls, method.params
-    k = int(p.get("n_folds", N_FOLDS))
-    folds = k + 1 if cls in (ComponentCV, SimilarityCV) else 1  # the folds and the refit
-    table = 36 * FLOAT * n_tasks  # one (n_tasks, 4, 9) table
-    total = FIT_BYTES_PER_TRANSITION * n + 4 * folds * table
-    kernel = 3 * FLOAT * n_regions**2  # the (U, U) kernel of Sim and its cdist temporaries
+    u = n_regions
+    table = N_CELLS * FLOAT * n_tasks  # one (n_tasks, 4, 9) table
+    total = FIT_BYTES_PER_TRANSITION * n + MODEL_BYTES_PER_TASK * n_tasks
     if cls is SimilarityCV:
-        total += 2 * len(p.get("sigmas", SIGMA_GRID)) * k * table + kernel
+        k, s = int(p.get("n_folds", N_FOLDS)), len(p.get("sigmas", SIGMA_GRID))
+        # the folds' counts, their columns side by side, one candidate's fold tables, every
+        # sigma's full-data sums, then the refit; the kernel sums of every sigma and fold
+        total += (3 * k + s + 1) * table + SCIPY_BYTES + kernel_bytes(u, s, k * N_CELLS)
     elif cls is Similarity:
-        total += kernel
+        total += 2 * table + SCIPY_BYTES + kernel_bytes(u, 1, N_CELLS)
     elif cls is ComponentCV:
+        k = int(p.get("n_folds", N_FOLDS))
         ms, regs = p.get("n_components_grid", M_GRID), p.get("regs", REG_GRID)
-        total += 2 * len(ms) * len(regs) * k * table  # every candidate's fold tables
-        n_init = 10
-        total += max(
-            em_bytes(int(m), n_regions, obs_dim, k * len(regs) * n_init, levels) for m in ms
-        )
+        n_init = int(p.get("n_init", N_INIT))
+        # the folds' counts, their base tables and the candidate being scored, the region
+        # tables of one M's every fold and reg; the EM of the largest M (one M at a time)
+        total += 3 * k * table + k * len(regs) * table
+        total += max(em_bytes(int(m), u, obs_dim, k * len(regs) * n_init, levels) for m in ms)
     elif cls is ComponentModel:
-        total += em_bytes(int(p["n_components"]), n_regions, obs_dim, 10 * path, levels)
+        n_init = int(p.get("n_init", N_INIT))
+        total += 2 * table
+        total += em_bytes(int(p["n_components"]), u, obs_dim, n_init * path, levels)
     return total
+
+
+def kernel_bytes(n_regions: int, n_sigmas: int, columns: int) -> int:
+    """``kernel.kernel_sums`` of ``columns`` count columns for ``n_sigmas`` widths: the (S, U,
+    C) result and its tiles (never a (U, U) matrix)."""
+    rows, width = TILE
+    tiles = (1 + n_sigmas) * rows * width + n_sigmas * rows * columns
+    return FLOAT * (n_sigmas * n_regions * columns + tiles)
 
 
 def em_bytes(m: int, n_regions: int, obs_dim: int, problems: int, levels: int) -> int:
@@ -54,6 +86,22 @@ def em_bytes(m: int, n_regions: int, obs_dim: int, problems: int, levels: int) -
     k, d = m - 1, obs_dim + 1  # softmax gating: the reduced Newton system per problem
     total += 4 * FLOAT * b * (k * d) ** 2 + 2 * FLOAT * b * k * k * u + FLOAT * u * d * d
     return total
+
+
+def fit_peak_bytes(
+    method,
+    n_states: int,
+    n_regions: int,
+    n_tasks: int,
+    obs_dim: int,
+    n: int,
+    levels: int = 3,
+    path: int = 1,
+) -> int:
+    """Peak bytes of a whole process that loads a dataset (a world of n_states) and fits
+    ``method``: ``orl fit``, or one task of a sweep's worker (arguments as ``fit_bytes``)."""
+    held = world_bytes(n_states) + dataset_bytes(n, n_regions, obs_dim)
+    return PROCESS_BYTES + held + fit_bytes(method, n_regions, n_tasks, obs_dim, n, levels, path)
 
 
 def check_fit(dataset, method, path: int = 1) -> None:

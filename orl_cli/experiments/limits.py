@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 from orl_cli.errors import OrlError
-from orl_cli.estimators.memory import fit_bytes
+from orl_cli.estimators.memory import fit_peak_bytes
 from orl_cli.labels import TRUE_MODEL
-from orl_cli.utils.limits import check_memory, check_world, dataset_bytes, world_bytes
+from orl_cli.utils.limits import check_memory, check_world, dataset_peak_bytes
 
 MAX_TASKS = 10_000_000  # a task list beyond this is a typo (runs = 1e12), whatever the memory
 
@@ -27,8 +27,9 @@ def spec_sizes(spec) -> tuple[int, int, str]:
 
 
 def check_spec(spec, jobs: int = 1) -> None:
-    """Everything of a sweep that could not fit: its task list, and one task (the world, the
-    largest dataset, every method's fit) times the workers that run tasks at once."""
+    """Everything of a sweep that could not fit: its task list, and one task (a worker's
+    process: the world, the largest dataset, its methods' fits one after another) times the
+    workers that run tasks at once."""
     from orl_cli.estimators import parse_method
     from orl_cli.estimators.batch import reg_paths
 
@@ -46,9 +47,10 @@ def check_spec(spec, jobs: int = 1) -> None:
     levels = 3 if spec.obs_kind == "discrete" else 0
     fitted = [label for label in spec.methods if label != TRUE_MODEL]  # an online agent's
     paths, methods = reg_paths(fitted), [parse_method(label) for label in fitted]  # 'true'
-    sizes = [fit_bytes(m, u, u, d, n, levels, len(paths.get(m.label, ())) or 1) for m in methods]
-    fits = max(sizes, default=0)
-    one = world_bytes(world.n_states) + dataset_bytes(n, u, d) + fits
+    one = dataset_peak_bytes(world.n_states, n, u, d)  # a worker with no fit (online 'true')
+    for m in methods:
+        path = len(paths.get(m.label, ())) or 1
+        one = max(one, fit_peak_bytes(m, world.n_states, u, u, d, n, levels, path))
     workers = max(1, min(jobs, n_tasks))
     what = f"{spec.name}: one task ({n} transitions, {d}-D observations, its methods)"
     if workers > 1:

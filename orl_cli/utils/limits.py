@@ -28,6 +28,9 @@ BYTES_PER_CELL = 128  # reading and validating a layout (the reachability search
 BYTES_PER_TRANSITION = 256  # sampling a dataset (170 B) or holding one
 FIT_BYTES_PER_TRANSITION = 256  # X, y, folds and counts of a fit (160 B measured)
 FLOAT = 8
+# a process before its work: the interpreter, NumPy, pyarrow and orl's modules (140-150 MB of
+# RSS measured for orl data and orl fit on the smallest worlds); counted once per process
+PROCESS_BYTES = 160 * 2**20
 
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 _SIZE = re.compile(r"([0-9]+(?:\.[0-9]+)?)\s*([KMGT]?)I?B?", re.IGNORECASE)
@@ -68,7 +71,7 @@ def parse_size(text: str) -> int:
 
 def _available() -> int:
     """Memory available to this process now: MemAvailable (or physical memory), capped by
-    the address-space limit (``ulimit -v``)."""
+    what is left of the address-space limit (``ulimit -v``)."""
     avail = None
     try:
         with open("/proc/meminfo") as fh:
@@ -84,7 +87,19 @@ def _available() -> int:
         except (OSError, ValueError, AttributeError):
             avail = 2**63 - 1
     soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    return avail if soft == resource.RLIM_INFINITY else min(avail, soft)
+    if soft == resource.RLIM_INFINITY:
+        return avail
+    return min(avail, max(soft - _address_space(), 0))
+
+
+def _address_space() -> int:
+    """Bytes of address space this process already holds (what ``ulimit -v`` counts: its
+    libraries, thread stacks and arenas as well as its data), 0 where /proc does not say."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0
 
 
 def memory_limit() -> int:
@@ -136,6 +151,12 @@ def check_layout_file(n_bytes: int, what: str) -> None:
 def dataset_bytes(n: int, n_regions: int, obs_dim: int) -> int:
     """Sampling (or loading) n transitions and n_regions observation vectors of obs_dim."""
     return BYTES_PER_TRANSITION * n + 4 * FLOAT * n_regions * obs_dim
+
+
+def dataset_peak_bytes(n_states: int, n: int, n_regions: int, obs_dim: int) -> int:
+    """Peak bytes of a whole process (``orl data``) that builds a world of n_states and
+    samples n transitions in it (the checks ask only for what they add: the process exists)."""
+    return PROCESS_BYTES + world_bytes(n_states) + dataset_bytes(n, n_regions, obs_dim)
 
 
 def check_dataset(n: int, n_regions: int, obs_dim: int) -> None:
