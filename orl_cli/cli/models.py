@@ -8,11 +8,11 @@ import time
 from pathlib import Path
 
 import typer
-from rich.markup import escape
 from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.labels import VALID_FORMS, params_text
+from orl_cli.utils.atomic import check_writable
 from orl_cli.utils.caught import recorded_warnings
 from orl_cli.utils.limits import check_seed
 
@@ -28,9 +28,10 @@ from .app import (
     rewards_option,
     rewards_text,
     user_errors,
+    warn,
     world_from_options,
 )
-from .io import busy, path_option
+from .io import busy, json_text, path_option
 from .ties import rule_info, rule_suffix, tie_rule, tie_seed_option, ties_option
 from .world import gym_kwargs
 
@@ -86,6 +87,16 @@ def data(
     regions: str | None = typer.Option(
         None, help="Regions: state (default), pair, block:K, ,none:F (e.g. block:3,none:0.2)."
     ),
+    from_csv: Path | None = typer.Option(
+        None, "--from-csv", help="Take the transitions of a CSV log instead (any discrete MDP)."
+    ),
+    csv_truth: Path | None = typer.Option(
+        None, "--truth", help="--from-csv: the true model, CSV (state, action, next_state, prob)."
+    ),
+    csv_observations: Path | None = typer.Option(
+        None, "--observations", help="--from-csv: features per state, CSV (state, f0, f1, ...)."
+    ),
+    start: str | None = typer.Option(None, help="--from-csv: the start state's id."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
 ):
     """Sample N transitions with observations: uniformly over learnable state-action pairs
@@ -94,7 +105,8 @@ def data(
     Writes DIR/world.json, transitions.parquet, observations.parquet, regions.parquet
     (schemas in docs/formats.md). With --from-gym the transitions and their rewards come from
     the Gymnasium environment itself, put in each drawn pair's state. --regions groups the
-    pairs into observed regions other than one per state (paper section 3.2).
+    pairs into observed regions other than one per state (paper section 3.2). With --from-csv
+    the MDP (states, actions, outcome classes) comes from a CSV log and its --truth.
 
     \b
     Example: orl data --out runs/d1 --obs-dim 2 -n 200 --seed 1 --collect random-walk
@@ -108,11 +120,30 @@ def data(
         raise OrlError(f"-n {n}: the number of transitions must be non-negative")
     gather = collector(collect, epsilon)
     check_seed(seed, "--seed")
-    if from_gym is not None:
+    if from_csv is not None:
+        from orl_cli.datasets.csvsource import csv_dataset
+
+        g = 0.99 if gamma is None else gamma
+        ds = csv_dataset(from_csv, csv_truth, csv_observations, gamma=g, start=start)
+    elif csv_truth is not None or csv_observations is not None or start is not None:
+        raise OrlError("--truth, --observations and --start go with --from-csv")
+    elif from_gym is not None:
         if layout is not None or random_size is not None:
             raise OrlError("--from-gym makes its own world: leave out --world and --random-size")
         if collect != "uniform":
             raise OrlError("--collect goes with orl's worlds: leave it out with --from-gym")
+        given = (
+            ("--fail-slippery", fail_slippery),
+            ("--fail-normal", fail_normal),
+            ("--obs-std", obs_std),
+            ("--obs-means", obs_means),
+        )
+        unused = [flag for flag, value in given if value is not None]
+        if unused:
+            raise OrlError(
+                f"{' and '.join(unused)}: the environment sets its own dynamics and "
+                "observations (orl's layouts take these options): leave them out with --from-gym"
+            )
         from orl_cli.gym.importer import gym_dataset
 
         kwargs = gym_kwargs(map_name, slippery)
@@ -149,11 +180,12 @@ def data(
             "world": ds.world.name,
             "world_fingerprint": ds.world.fingerprint,
         }
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     err.print(
         f"wrote {ds.n} transitions{how}, {len(ds.observations)} regions "
-        f"({obs_dim}-D {obs_kind}){f', {free} pairs in no region' if free else ''} to {out_dir}"
+        f"({ds.observations.shape[1]}-D {'from the CSV' if from_csv else obs_kind})"
+        f"{f', {free} pairs in no region' if free else ''} to {out_dir}"
     )
 
 
@@ -189,6 +221,7 @@ def fit(
         )
     m = parse_method(methods[0])
     ds = load_dataset(directory)
+    check_writable(out_file, "model file")  # before the fit
     t0 = time.perf_counter()
     with recorded_warnings() as caught, busy(err, ds.world, f"fitting {m.label}"):
         probs, est = fit_dataset(ds, m, seed=seed)
@@ -196,11 +229,11 @@ def fit(
     params = est.chosen_params()
     write_model(out_file, ds.world, probs, m.label, params)
     for w in caught:
-        err.print(f"[yellow]warning:[/yellow] {escape(str(w.message))}", highlight=False)
+        warn(w.message)
     info = {"method": m.label, "params": params, **fit_summary(est)}
     info.update({"n": ds.n, "fit_seconds": seconds, "out": str(out_file)})
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(fit_line(info), highlight=False, soft_wrap=True)
 
@@ -273,7 +306,7 @@ def evaluate(
     if as_json:
         policy = plan_policy(ds.world, probs, planner, planned_rewards, None, *rule)
         info["policy"] = policy.action_names()
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     if p_true is None:
         cv = f", CV log-likelihood {info['cv_loglik']:.4f}" if "cv_loglik" in info else ""
@@ -321,6 +354,7 @@ def plan_cmd(
 
     if png is not None:
         check_figure_path(png)  # before any work
+    check_writable(out_file, "policy file")
     rule = tie_rule(ties, tie_seed)
     ds, probs, p_true, planned_rewards, origin = _dataset_and_model(
         directory, model, truth, rewards
@@ -341,7 +375,7 @@ def plan_cmd(
         "png": None if png is None else str(png),
     }
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     drawn = f" and {png}" if png is not None else ""
     known = "no true model known" if p_true is None else f"{true_value:.4f} on the truth"
@@ -385,6 +419,7 @@ def export_cmd(
     from orl_cli.planning.export import write_export
 
     ds, probs, _, planned_rewards, origin = _dataset_and_model(directory, model, truth, rewards)
+    check_writable(out_file)  # before the dense arrays are built
     origin["rewards"] = rewards_text(planned_rewards)
     mdp = write_export(out_file, ds.world, probs, to, max_bytes, planned_rewards, origin)
     info = {
@@ -395,11 +430,11 @@ def export_cmd(
         "out": str(out_file),
     }
     if as_json:
-        print(json.dumps(info, indent=2))
+        print(json_text(info))
         return
     out.print(
         f"wrote the {to} export of model {model} to {out_file}: {mdp.n_states} states "
-        f"(absorbing {mdp.absorbing}, S at {mdp.start}), 4 actions",
+        f"(absorbing {mdp.absorbing}, S at {mdp.start}), {len(mdp.actions)} actions",
         highlight=False,
         soft_wrap=True,
     )
@@ -465,7 +500,7 @@ def compare_cmd(
             **rule_info(*rule),
             "methods": rows,
         }
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary))
         return
     from rich.table import Table
 

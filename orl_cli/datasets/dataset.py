@@ -25,13 +25,12 @@ import pyarrow.parquet as pq
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.arrow import column_as_float
-from orl_cli.utils.atomic import fsync_dir, umask, write_text_atomic
-from orl_cli.utils.limits import check_dataset, check_seed
+from orl_cli.utils.atomic import fsync_dir, temp_prefix, umask, write_text_atomic
+from orl_cli.utils.limits import MAGNITUDE_MAX, check_dataset, check_seed
 from orl_cli.utils.parquet import int_column, read_parquet, write_parquet_atomic
 from orl_cli.world.files import world_from_dict
 from orl_cli.world.observations import GaussianClasses, sample_observations
 from orl_cli.world.regions import RegionLayout, RegionMap
-from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
 META_DATASET = b"orl.dataset_id"
@@ -59,6 +58,14 @@ class Dataset:
     regions: RegionMap
     rewards: np.ndarray | None = None  # the reward of each transition, where recorded
 
+    def __post_init__(self):
+        want = (self.world.n_learnable, self.world.n_actions)
+        if self.regions.region.shape != want:
+            raise OrlError(
+                f"region map must have shape (n_learnable, n_actions) = {want} for this world, "
+                f"got {self.regions.region.shape}"
+            )
+
     @property
     def n(self) -> int:
         return len(self.states)
@@ -83,25 +90,25 @@ class Dataset:
         return self.outcomes
 
     def pair_tasks(self) -> np.ndarray:
-        """(n_learnable * 4, 2) rows ``(task, action)`` of every learnable pair, state-major."""
+        """(n_learnable * A, 2) rows ``(task, action)`` of every learnable pair, state-major."""
         t = self.regions.tasks
-        return np.column_stack([t.ravel(), np.tile(np.arange(N_ACTIONS), len(t))])
+        return np.column_stack([t.ravel(), np.tile(np.arange(t.shape[1]), len(t))])
 
 
 def sample_transitions(world: World, n: int, rng: np.random.Generator):
     """n transitions, pairs drawn uniformly over learnable pairs, next states from the truth."""
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
-    pair = rng.integers(0, world.n_learnable * N_ACTIONS, size=n)
+    pair = rng.integers(0, world.n_learnable * world.n_actions, size=n)
     u = rng.random(n)
     # o = number of cumulative outcome probabilities of the pair below u, one outcome at a
     # time: no (n, 9) array (72 B per transition), the same draws and outcomes
     probs = world.true_outcome_probs
-    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * 4 + a
+    cum = probs.reshape(-1, probs.shape[-1]).cumsum(axis=1)  # per pair l * A + a
     o = np.zeros(n, dtype=np.int64)
     for j in range(cum.shape[1]):
         o += u > cum[pair, j]
-    li, a = np.divmod(pair, N_ACTIONS)
+    li, a = np.divmod(pair, world.n_actions)
     return world.learnable_states[li], a, world.outcome_next_state[li, o]
 
 
@@ -129,6 +136,7 @@ def draw_observations(
             "a terrain world sets the observation distribution of each terrain in its file: "
             "drop the observation means/std options"
         )
+    check_obs_dim(world, obs_dim)
     tab = world.tables
     return sample_observations(
         regions.region_class(world),
@@ -139,6 +147,19 @@ def draw_observations(
         stds=tab.obs_std,
         levels=tab.obs_levels,
     )
+
+
+def check_obs_dim(world: World, obs_dim: int) -> int:
+    """A terrain world's observations keep every informative dimension its terrains declare
+    (fewer would make terrains that differ only there indistinguishable)."""
+    if world.is_terrain_world:
+        k = int(world.tables.obs_mean.shape[1])
+        if obs_dim < k:
+            raise OrlError(
+                f"observation dimension {obs_dim} is below the {k} informative dimensions the "
+                f"world's terrains declare: give an observation dimension of {k} or more"
+            )
+    return obs_dim
 
 
 def region_map(world: World, regions, ss: np.random.SeedSequence) -> RegionMap:
@@ -210,8 +231,8 @@ def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
     reg = ds.regions.region.ravel()
     regions = pa.table(
         {
-            "state": pa.array(np.repeat(w.learnable_states, N_ACTIONS), pa.int64()),
-            "action": pa.array(np.tile(np.arange(N_ACTIONS), w.n_learnable), pa.int64()),
+            "state": pa.array(np.repeat(w.learnable_states, w.n_actions), pa.int64()),
+            "action": pa.array(np.tile(np.arange(w.n_actions), w.n_learnable), pa.int64()),
             "region": pa.array(reg, pa.int64(), mask=reg < 0),
         }
     )
@@ -225,23 +246,27 @@ def _dataset_tables(ds: Dataset) -> dict[str, tuple[str, pa.Table]]:
 def save_dataset(ds: Dataset, out: str | Path) -> Path:
     """Write the dataset's files into directory ``out``, all or nothing.
 
-    The files are written (and fsynced) into a temporary sibling directory first. A new or
-    empty ``out`` is that directory renamed into place; an existing dataset has each of its
-    files replaced in turn, and files of the old dataset that the new one lacks removed. A
-    crash between those replacements leaves files of two datasets, which ``load_dataset``
-    refuses by their ``orl.dataset_id``; it never accepts a mix.
+    The files are written (and fsynced) into a temporary directory first: beside a new
+    ``out``, then renamed into place; inside an existing one (which may be a mount point,
+    that no rename can replace), then each file moved over the old one in turn, and files of
+    the old dataset that the new one lacks removed. A crash between those replacements leaves
+    files of two datasets, which ``load_dataset`` refuses by their ``orl.dataset_id``; it
+    never accepts a mix.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OrlError(f"cannot write dataset into {out}: it exists and is not a directory")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        inside = out.is_dir()  # stage where the files go: the same file system
+        where = out if inside else out.parent
+        prefix = ".stage." if inside else temp_prefix(out)
+        stage = Path(tempfile.mkdtemp(dir=where, prefix=prefix, suffix=".tmp"))
     except OSError as exc:
         raise OrlError(f"cannot create output directory {out}: {exc.strerror}") from None
     try:
         _write_dataset_files(ds, stage)
-        _move_dataset(stage, out)
+        _move_dataset(stage, out, inside)
     except OSError as exc:
         raise OrlError(f"cannot write dataset into {out}: {exc.strerror}") from None
     finally:
@@ -260,10 +285,10 @@ def _write_dataset_files(ds: Dataset, stage: Path) -> None:
     write_text_atomic(stage / "world.json", json.dumps(world, indent=2) + "\n")
 
 
-def _move_dataset(stage: Path, out: Path) -> None:
-    """Move the staged files into ``out``: one rename when out is new (or empty)."""
-    if not out.exists() or not any(out.iterdir()):
-        os.replace(stage, out)  # an empty directory is replaced whole
+def _move_dataset(stage: Path, out: Path, inside: bool) -> None:
+    """Move the staged files into ``out``: one rename when out is new."""
+    if not inside:
+        os.replace(stage, out)
         fsync_dir(out.parent)
         return
     new = {p.name for p in stage.iterdir()}
@@ -278,6 +303,8 @@ def _load_world(path: Path) -> tuple[World, str | None]:
     """The dataset's world and its ``dataset_id`` (None in a hand-made world.json)."""
     if not path.exists():
         raise OrlError(f"{path}: file not found")
+    if not path.is_file():  # a FIFO's read would block for ever
+        raise OrlError(f"{path}: not a regular file (a FIFO, socket or device): give a file")
     try:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -320,8 +347,9 @@ def _load_transitions(path: Path, world: World):
         raise OrlError(f"{path}: column 'state' has ids outside 0..{world.n_states - 1}")
     if len(s) and (world.learnable_index[s] < 0).any():
         raise OrlError(f"{path}: column 'state' holds terminal cells (edge or goal)")
-    if len(a) and ((a < 0) | (a >= N_ACTIONS)).any():
-        raise OrlError(f"{path}: column 'action' must be 0..3 (up, down, left, right)")
+    if len(a) and ((a < 0) | (a >= world.n_actions)).any():
+        names = ", ".join(world.action_names)
+        raise OrlError(f"{path}: column 'action' must be 0..{world.n_actions - 1} ({names})")
     if (world.outcome_of(s, s2) < 0).any() or ((s2 < 0) | (s2 >= world.n_states)).any():
         raise OrlError(
             f"{path}: column 'next_state' must be a cell the state can reach in one step "
@@ -340,6 +368,11 @@ def _reward_column(t: pa.Table, path: Path) -> np.ndarray | None:
     r = column_as_float(col)
     if col.null_count or not np.isfinite(r).all():
         raise OrlError(f"{path}: column 'reward' has missing, NaN or infinite values")
+    if len(r) and np.abs(r).max() > MAGNITUDE_MAX:
+        raise OrlError(
+            f"{path}: column 'reward' has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the rewards down"
+        )
     return r
 
 
@@ -378,6 +411,12 @@ def _load_observations(path: Path) -> np.ndarray:
     if not np.isfinite(data).all():
         bad = cols[int(np.flatnonzero(~np.isfinite(data).all(axis=0))[0])]
         raise OrlError(f"{path}: column {bad!r} has NaN, infinite or missing values")
+    if data.size and np.abs(data).max() > MAGNITUDE_MAX:
+        bad = cols[int(np.flatnonzero((np.abs(data) > MAGNITUDE_MAX).any(axis=0))[0])]
+        raise OrlError(
+            f"{path}: column {bad!r} has values beyond {MAGNITUDE_MAX:g} in magnitude, too "
+            "large to compute with in float64: scale the observations down"
+        )
     data = data[np.argsort(region)]
     return data.astype(np.int64) if discrete else data
 
@@ -394,12 +433,14 @@ def _load_regions(path: Path, world: World, n_regions: int) -> RegionMap:
     s, a = int_column(t, "state", path), int_column(t, "action", path)
     r = int_column(t, "region", path, nullable=True)
     li = world.learnable_index[np.clip(s, 0, world.n_states - 1)]
-    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or ((a < 0) | (a >= N_ACTIONS)).any():
+    if ((s < 0) | (s >= world.n_states) | (li < 0)).any() or (
+        (a < 0) | (a >= world.n_actions)
+    ).any():
         raise OrlError(f"{path}: columns 'state'/'action' must name learnable pairs")
     if (r >= n_regions).any() or (r < -1).any():
         raise OrlError(f"{path}: column 'region' names regions absent from observations.parquet")
-    region = np.full((world.n_learnable, N_ACTIONS), -1, dtype=np.int64)
-    if len(np.unique(li * N_ACTIONS + a)) != len(li):
+    region = np.full((world.n_learnable, world.n_actions), -1, dtype=np.int64)
+    if len(np.unique(li * world.n_actions + a)) != len(li):
         raise OrlError(f"{path}: a state-action pair is listed twice")
     region[li, a] = r
     return RegionMap(region, n_regions)

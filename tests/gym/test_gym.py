@@ -172,3 +172,40 @@ def test_without_gymnasium_the_import_says_how_to_install():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "OrlError orl_cli.gym.env needs Gymnasium: pip install 'orl[gym]'"
     assert res.stderr == ""
+
+
+def test_registered_env_has_a_step_limit():
+    """An agent that never reaches an end is truncated, as in Gymnasium's own grid worlds."""
+    from orl_cli.world.environment import MAX_EPISODE_STEPS
+
+    world = World(("#####", "#S..#", "#...#", "#..G#", "#####"), fail_normal=0.0)
+    env = gymnasium.make(ENV_ID, world=world)
+    assert env.spec.max_episode_steps == MAX_EPISODE_STEPS
+    env.reset(seed=0)
+    steps, truncated, terminated = 0, False, False
+    while not (truncated or terminated):  # down, up, down, ...: between S and the cell below
+        _, _, terminated, truncated, _ = env.step(0 if steps % 2 else 1)
+        steps += 1
+    assert truncated and not terminated and steps == MAX_EPISODE_STEPS
+
+
+def test_an_estimated_model_as_the_environment(tmp_path):
+    """GridEnv(model=...): any agent trains on an estimated model (a file of orl fit, or an
+    array), with the world's rewards and ends."""
+    from helpers import ok
+
+    from orl_cli.datasets.modelfile import read_model
+
+    world = World(("#####", "#S..#", "#...#", "#..G#", "#####"))
+    d = save_dataset(sample_dataset(world, 60, seed=0), tmp_path / "d")
+    ok("fit", d, "-m", "Comp(1)", "--out", d / "m.parquet")
+    env = GridEnv(world, model=d / "m.parquet")
+    np.testing.assert_array_equal(env.probs, read_model(d / "m.parquet", world)[0])
+    sure = np.zeros((world.n_learnable, N_ACTIONS, N_OUTCOMES))
+    sure[:, :, 7] = 1.0  # every action moves down (+1, 0), whatever the world says
+    env = GridEnv(world, model=sure)
+    s, _ = env.reset(seed=0)
+    s2, *_ = env.step(0)  # "up", but this model always moves down
+    assert s2 == s + world.width
+    with pytest.raises(OrlError, match="shape"):
+        GridEnv(world, model=sure[:, :2])
