@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
+.PHONY: install test test-slow test-all lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
 install: $(STAMP)
 
@@ -16,8 +16,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
 
+# test: the default suite (slow cases left out, pyproject.toml's addopts); test-slow: only
+# the cases marked slow; test-all: both, what CI runs
 test: install
 	$(BIN)/python -m pytest
+
+test-slow: install
+	$(BIN)/python -m pytest -m slow
+
+test-all: install
+	$(BIN)/python -m pytest -m 'slow or not slow'
 
 lint: install
 	$(BIN)/ruff check .

@@ -2,6 +2,7 @@
 
 For each world size (``orl world random --size K --seed 0``, data uniform, 2-D observations,
 N of ``N_OF_SIZE``) this runs, each in a process of its own under ``/usr/bin/time -v``:
+``orl world show`` (against ``world_peak_bytes``: the process, the world, its exact planning),
 ``orl data`` (against ``dataset_peak_bytes``: the process, the world, sampling) and ``orl fit``
 of every method below (against ``fit_peak_bytes``: the process, the world, the dataset held,
 the fit), and reports estimate / peak RSS. The target is 0.8 <= estimate / peak <= 3 for every
@@ -43,10 +44,11 @@ from orl_cli.datasets.dataset import load_dataset  # noqa: E402
 from orl_cli.estimators import parse_method  # noqa: E402
 from orl_cli.estimators.memory import fit_peak_bytes  # noqa: E402
 from orl_cli.utils.atomic import write_text_atomic  # noqa: E402
-from orl_cli.utils.limits import dataset_peak_bytes  # noqa: E402
+from orl_cli.utils.limits import dataset_peak_bytes, world_peak_bytes  # noqa: E402
 
 RESULTS = HERE / "results.json"
-N_OF_SIZE = {15: 200, 100: 50_000, 200: 200_000}
+N_OF_SIZE = {15: 200, 100: 50_000, 200: 200_000, 400: 200_000, 800: 200_000}  # 400, 800:
+# the world's estimate at the sizes of issue 22's terrain worlds (run with --methods and none)
 METHODS = ["Single task", "Comp(1)", "Comp(2)", "Comp(CV)", "Sim(fixed)", "Sim(CV)"]
 BIN = Path(sys.executable).parent
 ORL = str(BIN / "orl")
@@ -95,7 +97,7 @@ def bench_size(size: int, n: int, tmp: Path, limit_gb: float, methods) -> list[d
     subprocess.run([ORL, "world", "random", "--size", str(size), "--seed", "0", "--out", world],
                    check=True, capture_output=True)  # fmt: skip
     cmd = [ORL, "data", "--world", str(world), "-n", str(n), "--seed", "0", "--out", str(data)]
-    rows = []
+    rows = [{"what": "orl world show", **timed([ORL, "world", "show", str(world)], limit_gb)}]
     r = timed(cmd, limit_gb)
     ds = load_dataset(data)
     obs = ds.observations
@@ -120,7 +122,9 @@ def bench_size(size: int, n: int, tmp: Path, limit_gb: float, methods) -> list[d
 def estimate(row: dict) -> dict:
     """The row's estimate by this checkout's formulas, and estimate / peak."""
     dims = {k: row[k] for k in ("n_states", "n_regions", "n_tasks", "obs_dim", "n")}
-    if row["what"] == "orl data":
+    if row["what"] == "orl world show":
+        est = world_peak_bytes(row["size"] ** 2)
+    elif row["what"] == "orl data":
         est = dataset_peak_bytes(dims["n_states"], dims["n"], dims["n_regions"], dims["obs_dim"])
     else:
         est = fit_peak_bytes(parse_method(row["what"].removeprefix("orl fit ")), **dims, levels=0)
@@ -173,7 +177,7 @@ def save(rows: list[dict], stamp: bool = True):
     new = [{**r, **now} if stamp else r for r in rows]
     seen = {(r["size"], r["what"]) for r in new}
     kept = [r for r in old if (r["size"], r["what"]) not in seen]
-    order = ["orl data"] + [f"orl fit {m}" for m in METHODS]
+    order = ["orl world show", "orl data"] + [f"orl fit {m}" for m in METHODS]
     rank = {w: i for i, w in enumerate(order)}
     merged = sorted(kept + new, key=lambda r: (r["size"], rank.get(r["what"], 99)))
     data["memory_estimates"] = {
@@ -188,8 +192,8 @@ def save(rows: list[dict], stamp: bool = True):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=list(N_OF_SIZE))
-    ap.add_argument("--methods", nargs="+", default=METHODS)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[15, 100, 200], choices=N_OF_SIZE)
+    ap.add_argument("--methods", nargs="*", default=METHODS, help="none: world and data only")
     ap.add_argument("--limit-gb", type=float, default=12.0, help="address space of a child")
     ap.add_argument("--no-save", action="store_true")
     ap.add_argument("--markdown", action="store_true", help="print the docs table")

@@ -13,11 +13,6 @@ from orl_cli.world.files import load_world
 from orl_cli.world.worlds import World
 
 
-def pytest_configure(config):
-    # `make test` (and CI) runs them too; `pytest -m "not slow"` leaves them out
-    config.addinivalue_line("markers", "slow: a case of more than ~20 s (a 200x200 fit)")
-
-
 @pytest.fixture(scope="session")
 def default_world() -> World:
     return load_world()

@@ -81,7 +81,7 @@ def learn(
     \b
     Example: orl learn --method "Comp(CV)" --strategy optimistic --steps 5000 --seed 0
     """
-    from orl_cli.online.agent import AgentConfig, run_agent
+    from orl_cli.online.agent import AgentConfig, check_agent, run_agent
     from orl_cli.online.exploration import EpsilonSchedule
 
     config = AgentConfig(
@@ -102,6 +102,7 @@ def learn(
     from orl_cli.datasets.dataset import check_obs_dim
 
     check_obs_dim(w, obs_dim)  # before the progress bar: the error is the only line
+    check_agent(w, config, obs_dim, obs_kind)  # its memory, before any array is allocated
     if out_file is not None:
         from orl_cli.utils.atomic import check_writable
 

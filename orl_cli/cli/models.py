@@ -25,6 +25,7 @@ from .app import (
     app,
     err,
     out,
+    progress_bar,
     rewards_option,
     rewards_text,
     user_errors,
@@ -37,6 +38,7 @@ from .world import gym_kwargs
 
 # the options several commands share (Typer reads them as metadata: one object serves all)
 DATASET_DIR = typer.Argument(..., help="Dataset directory (from 'orl data').", metavar="DIR")
+GYM_PROGRESS_N = 200_000  # --from-gym collections from this size on show a progress bar
 PLANNED_MODEL = typer.Option("true", help="'true' (the truth) or a model file from 'orl fit'.")
 
 
@@ -148,7 +150,20 @@ def data(
 
         kwargs = gym_kwargs(map_name, slippery)
         g = 0.99 if gamma is None else gamma
-        ds = gym_dataset(from_gym, n, seed, obs_dim, obs_kind, gamma=g, regions=grouping, **kwargs)
+        # a bar only for a long collection (a Gymnasium step is Python: 10^7 take minutes)
+        progress, bar = progress_bar(as_json or n < GYM_PROGRESS_N, from_gym, "", total=n)
+        with progress:
+            ds = gym_dataset(
+                from_gym,
+                n,
+                seed,
+                obs_dim,
+                obs_kind,
+                gamma=g,
+                regions=grouping,
+                on_progress=lambda done: progress.update(bar, completed=done),
+                **kwargs,
+            )
     else:
         if map_name is not None or slippery is not None:
             raise OrlError("--map-name and --slippery go with --from-gym")

@@ -33,7 +33,14 @@ SCIPY_BYTES = 32 * 2**20  # scipy.spatial, imported by the kernel (measured 28 M
 
 
 def fit_bytes(
-    method, n_regions: int, n_tasks: int, obs_dim: int, n: int, levels: int = 3, path: int = 1
+    method,
+    n_regions: int,
+    n_tasks: int,
+    obs_dim: int,
+    n: int,
+    levels: int = 3,
+    path: int = 1,
+    cells: int = N_CELLS,
 ):
     """Peak bytes that fitting ``method`` (a parsed ``Method``) on n transitions adds to a
     process holding its dataset; ``path``: the Comp(M) methods of its reg path, fitted in one
@@ -41,19 +48,20 @@ def fit_bytes(
 
     n_regions observed regions of obs_dim features (integer levels 0..levels-1 when the
     observations are discrete), n_tasks tasks in all (regions plus pairs in no region). CV
-    methods count their folds and grids (the label's, else DESIGN.md's).
+    methods count their folds and grids (the label's, else DESIGN.md's). ``cells``: actions x
+    outcomes of the world (a grid world's 4 x 9).
     """
     cls, p = method.cls, method.params
     u = n_regions
-    table = N_CELLS * FLOAT * n_tasks  # one (n_tasks, 4, 9) table
+    table = cells * FLOAT * n_tasks  # one (n_tasks, n_actions, n_outcomes) table
     total = FIT_BYTES_PER_TRANSITION * n + MODEL_BYTES_PER_TASK * n_tasks
     if cls is SimilarityCV:
         k, s = int(p.get("n_folds", N_FOLDS)), len(p.get("sigmas", SIGMA_GRID))
         # the folds' counts, their columns side by side, one candidate's fold tables, every
         # sigma's full-data sums, then the refit; the kernel sums of every sigma and fold
-        total += (3 * k + s + 1) * table + SCIPY_BYTES + kernel_bytes(u, s, k * N_CELLS)
+        total += (3 * k + s + 1) * table + SCIPY_BYTES + kernel_bytes(u, s, k * cells)
     elif cls is Similarity:
-        total += 2 * table + SCIPY_BYTES + kernel_bytes(u, 1, N_CELLS)
+        total += 2 * table + SCIPY_BYTES + kernel_bytes(u, 1, cells)
     elif cls is ComponentCV:
         k = int(p.get("n_folds", N_FOLDS))
         ms, regs = p.get("n_components_grid", M_GRID), p.get("regs", REG_GRID)
@@ -97,11 +105,16 @@ def fit_peak_bytes(
     n: int,
     levels: int = 3,
     path: int = 1,
+    cells: int = N_CELLS,
 ) -> int:
     """Peak bytes of a whole process that loads a dataset (a world of n_states) and fits
     ``method``: ``orl fit``, or one task of a sweep's worker (arguments as ``fit_bytes``)."""
     held = world_bytes(n_states) + dataset_bytes(n, n_regions, obs_dim)
-    return PROCESS_BYTES + held + fit_bytes(method, n_regions, n_tasks, obs_dim, n, levels, path)
+    return (
+        PROCESS_BYTES
+        + held
+        + fit_bytes(method, n_regions, n_tasks, obs_dim, n, levels, path, cells)
+    )
 
 
 def check_fit(dataset, method, path: int = 1) -> None:
@@ -118,6 +131,7 @@ def check_fit(dataset, method, path: int = 1) -> None:
         dataset.n,
         levels,
         path,
+        dataset.world.n_actions * dataset.world.n_outcomes,
     )
     what = f"fitting {method.label} on {dataset.n} transitions"
     if path > 1:

@@ -57,7 +57,8 @@ def check_spec(spec, jobs: int = 1) -> None:
     one = dataset_peak_bytes(world.n_states, n, u, d)  # a worker with no fit (online 'true')
     for m in methods:
         path = len(paths.get(m.label, ())) or 1
-        one = max(one, fit_peak_bytes(m, world.n_states, u, u, d, n, levels, path))
+        cells = world.n_actions * world.n_outcomes
+        one = max(one, fit_peak_bytes(m, world.n_states, u, u, d, n, levels, path, cells))
     workers = max(1, min(jobs, n_tasks))
     what = f"{spec.name}: one task ({n} transitions, {d}-D observations, its methods)"
     if workers > 1:

@@ -29,6 +29,7 @@ GYM_MAPS = ("4x4", "8x8")  # FrozenLake's own map names; NxN else: a seeded rand
 FROZEN_ACTIONS = (3, 1, 0, 2)  # gym: LEFT 0, DOWN 1, RIGHT 2, UP 3
 CLIFF_ACTIONS = (0, 2, 3, 1)  # gym: UP 0, RIGHT 1, DOWN 2, LEFT 3
 CLASSES = ("frozen", "cliff")
+PROGRESS_EVERY = 65_536  # transitions between two progress reports of a collection
 
 
 def _gymnasium():
@@ -283,11 +284,13 @@ def gym_source(world: World) -> dict:
     return src
 
 
-def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
+def collect(world: World, n: int, seed, on_progress=None) -> tuple[np.ndarray, ...]:
     """n transitions from the imported world's own environment, uniform over learnable pairs
     (the paper's collection): the environment is put in the pair's state and stepped.
 
     Returns (states, actions, next_states, rewards) in orl's state and action ids.
+    ``on_progress(done)`` is called every PROGRESS_EVERY transitions and at the end (a step
+    of Gymnasium's is ~10 us of Python: 10^7 transitions take minutes).
     """
     src = gym_source(world)
     env, _ = make_env(src["gym"], **src["kwargs"])
@@ -304,6 +307,10 @@ def collect(world: World, n: int, seed) -> tuple[np.ndarray, ...]:
         env.s = int(states[i])
         s2, r, *_ = env.step(int(gym_action[a[i]]))
         nxt[i], rew[i] = s2, r
+        if on_progress is not None and i % PROGRESS_EVERY == PROGRESS_EVERY - 1:
+            on_progress(i + 1)
+    if on_progress is not None:
+        on_progress(n)
     return states, a, nxt, rew
 
 
@@ -315,18 +322,22 @@ def gym_dataset(
     obs_kind: str = "gaussian",
     gamma: float = 0.99,
     regions=None,
+    on_progress=None,
     **kwargs,
 ):
     """A dataset collected from a Gymnasium environment: its imported world, n transitions
     with their rewards from the environment itself, and the regions' observations (seeded:
     observations and transitions from independent streams, as ``sample_dataset``, which
-    ``regions`` takes as well)."""
+    ``regions`` takes as well). Its memory is checked before anything is drawn;
+    ``on_progress``: as ``collect``'s."""
     from orl_cli.datasets.dataset import Dataset, draw_observations, region_map
+    from orl_cli.utils.limits import check_dataset
 
     world = world_from_gym(env_id, gamma=gamma, **kwargs)
     ss = np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
     regions = region_map(world, regions, ss)
+    check_dataset(n, regions.n_regions, obs_dim)  # before any array is drawn
     obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
-    s, a, s2, r = collect(world, n, trans_seed)
+    s, a, s2, r = collect(world, n, trans_seed, on_progress)
     return Dataset(world, s, a, s2, obs, regions, r)

@@ -38,6 +38,7 @@ from orl_cli.labels import TRUE_MODEL
 from orl_cli.planning.metrics import kl_divergence
 from orl_cli.planning.solve import check_ties, evaluate_policy, policy_iteration, sparse_model
 from orl_cli.utils.caught import recorded_warnings
+from orl_cli.utils.limits import check_memory, dataset_bytes
 from orl_cli.utils.threads import one_thread
 from orl_cli.world.environment import MAX_EPISODE_STEPS, Environment
 from orl_cli.world.regions import RegionMap
@@ -377,6 +378,39 @@ class Agent:
         return False
 
 
+def agent_bytes(
+    world: World, config: AgentConfig, n_regions: int, n_tasks: int, obs_dim: int, levels: int
+) -> int:
+    """Peak bytes an agent adds to its process: its observations and ``steps`` transitions
+    (sized like a dataset's) and its last, largest refit (none for the true model)."""
+    from orl_cli.estimators.memory import fit_bytes
+
+    need = dataset_bytes(config.steps, n_regions, obs_dim)
+    if method_label(config.method) != TRUE_MODEL:
+        cells = world.n_actions * world.n_outcomes
+        fit = parse_method(config.method)
+        need += fit_bytes(fit, n_regions, n_tasks, obs_dim, config.steps, levels, cells=cells)
+    return need
+
+
+def check_agent(
+    world: World,
+    config: AgentConfig,
+    obs_dim: int = 2,
+    obs_kind: str = "gaussian",
+    regions: RegionMap | None = None,
+) -> None:
+    """Refuse an agent that could not fit in memory, before any of its arrays is allocated
+    (``orl learn --steps 1e12`` or ``--obs-dim 1e8``)."""
+    regions = regions if regions is not None else RegionMap.per_state(world)
+    u, levels = regions.n_regions, 3 if obs_kind == "discrete" else 0
+    need = agent_bytes(world, config, u, regions.n_tasks, obs_dim, levels)
+    what = f"an agent of {config.steps} steps with {u} regions x {obs_dim} observations"
+    if method_label(config.method) != TRUE_MODEL:
+        what += f" refitting {config.label}"
+    check_memory(need, what)
+
+
 def make_agent(
     world: World,
     config: AgentConfig,
@@ -391,6 +425,11 @@ def make_agent(
     """A fresh agent (see ``run_agent`` for the seed); ``agent.run()`` runs it.
     ``classes``: the Gaussian observation classes of the paper's world (default: its own)."""
     regions = regions if regions is not None else RegionMap.per_state(world)
+    if observations is None:  # given observations exist already: their dimension is theirs
+        check_agent(world, config, obs_dim, obs_kind, regions)
+    else:
+        kind = "discrete" if np.asarray(observations).dtype.kind in "iu" else "gaussian"
+        check_agent(world, config, np.asarray(observations).shape[1], kind, regions)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     # the first four children as before a fifth existed (spawn keys 0-3): the same agents
     obs_ss, env_ss, agent_ss, method_ss, tie_ss = ss.spawn(5)
@@ -433,6 +472,8 @@ __all__ = [
     "Checkpoint",
     "EpsilonSchedule",
     "TRUE_MODEL",
+    "agent_bytes",
+    "check_agent",
     "make_agent",
     "method_label",
     "run_agent",

@@ -24,6 +24,7 @@ import numpy as np
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.atomic import mkstemp_beside
+from orl_cli.utils.limits import check_memory
 from orl_cli.version import __version__
 from orl_cli.world.terrains import ACTIONS
 from orl_cli.world.worlds import World
@@ -95,7 +96,10 @@ def default_max_bytes() -> int:
 
 
 def check_dense_size(world: World, max_bytes: int | None = None) -> int:
-    """Refuse (OrlError naming the size in bytes) an export that would not fit in memory."""
+    """Refuse (OrlError naming the size in bytes) an export that would not fit in memory:
+    more than ``max_bytes`` (default half the available memory), or, whatever ``max_bytes``
+    says, more than every memory check's limit (``utils/limits.py``: ``ulimit -v`` and
+    ``ORL_MEMORY_LIMIT`` included)."""
     limit = default_max_bytes() if max_bytes is None else int(max_bytes)
     need = dense_nbytes(world)
     if need > limit:
@@ -107,6 +111,8 @@ def check_dense_size(world: World, max_bytes: int | None = None) -> int:
             "plan on the sparse model with 'orl plan' instead, or raise --max-bytes if the memory "
             "is there"
         )
+    n = world.n_learnable + 1
+    check_memory(need, f"a dense export of this world (a ({n}, {world.n_actions}, {n}) array)")
     return need
 
 

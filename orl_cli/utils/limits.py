@@ -144,6 +144,13 @@ def check_world(height: int, width: int, what: str = "the world") -> None:
     check_memory(world_bytes(cells) + layout_bytes(cells), f"{what} ({height}x{width} cells)")
 
 
+def world_peak_bytes(n_cells: int) -> int:
+    """Peak bytes of a whole process (``orl world show``) that reads a world of n_cells and
+    plans its optimal policy exactly (what ``check_world`` asks of the memory available, plus
+    the process)."""
+    return PROCESS_BYTES + world_bytes(n_cells) + layout_bytes(n_cells)
+
+
 def check_layout_file(n_bytes: int, what: str) -> None:
     """A layout file of n_bytes (one byte per cell at least), before it is read."""
     check_memory(layout_bytes(n_bytes) + world_bytes(n_bytes), what)

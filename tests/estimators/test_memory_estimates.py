@@ -16,7 +16,7 @@ import pytest
 
 from orl_cli.estimators import parse_method
 from orl_cli.estimators.memory import fit_bytes, fit_peak_bytes
-from orl_cli.utils.limits import dataset_peak_bytes
+from orl_cli.utils.limits import dataset_peak_bytes, world_peak_bytes
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "results.json"
@@ -32,7 +32,7 @@ def test_the_benchmark_covers_every_method_and_size_within_the_target():
     rows = _rows()
     cases = {(r["size"], r["what"]) for r in rows if "ratio" in r}
     want = {(k, f"orl fit {m}") for k in (15, 100, 200) for m in METHODS}
-    want |= {(k, "orl data") for k in (15, 100, 200)}
+    want |= {(k, what) for k in (15, 100, 200) for what in ("orl data", "orl world show")}
     assert want <= cases, sorted(want - cases)
     for r in rows:
         assert 0.8 <= r["estimate_bytes"] / r["peak_bytes"] <= 3, r
@@ -42,7 +42,9 @@ def test_the_benchmark_rows_are_this_codes_estimates():
     """Change a formula and the stored ratios no longer hold: rerun the benchmark."""
     for r in _rows():
         dims = {k: r[k] for k in ("n_states", "n_regions", "n_tasks", "obs_dim", "n")}
-        if r["what"] == "orl data":
+        if r["what"] == "orl world show":
+            est = world_peak_bytes(r["size"] ** 2)
+        elif r["what"] == "orl data":
             est = dataset_peak_bytes(dims["n_states"], r["n"], dims["n_regions"], r["obs_dim"])
         else:
             method = parse_method(r["what"].removeprefix("orl fit "))
