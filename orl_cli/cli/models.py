@@ -150,20 +150,23 @@ def data(
 
         kwargs = gym_kwargs(map_name, slippery)
         g = 0.99 if gamma is None else gamma
-        # a bar only for a long collection (a Gymnasium step is Python: 10^7 take minutes)
+        # a bar only for a long collection (a Gymnasium step is Python: 10^7 take minutes),
+        # shown from its first report on: the checks before the collection print alone
         progress, bar = progress_bar(as_json or n < GYM_PROGRESS_N, from_gym, "", total=n)
-        with progress:
+        shown = []
+
+        def report(done: int) -> None:
+            if not shown:
+                shown.append(progress.start())
+            progress.update(bar, completed=done)
+
+        try:
             ds = gym_dataset(
-                from_gym,
-                n,
-                seed,
-                obs_dim,
-                obs_kind,
-                gamma=g,
-                regions=grouping,
-                on_progress=lambda done: progress.update(bar, completed=done),
-                **kwargs,
+                from_gym, n, seed, obs_dim, obs_kind, g, grouping, on_progress=report, **kwargs
             )
+        finally:
+            if shown:
+                progress.stop()
     else:
         if map_name is not None or slippery is not None:
             raise OrlError("--map-name and --slippery go with --from-gym")

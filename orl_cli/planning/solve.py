@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from orl_cli.errors import OrlError
+from orl_cli.utils.limits import format_bytes, memory_limit
 from orl_cli.world.terrains import N_ACTIONS
 from orl_cli.world.worlds import World
 
@@ -158,10 +159,18 @@ def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
-    A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
-    if model.order is None:
-        return np.asarray(spsolve(A, model.r[rows]))
-    return _solve_in_order(A, model.r[rows], model.order)
+    try:
+        A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
+        if model.order is None:
+            return np.asarray(spsolve(A, model.r[rows]))
+        return _solve_in_order(A, model.r[rows], model.order)
+    except (MemoryError, SystemError) as exc:  # SuperLU's gstrf out of room: SystemError
+        raise OrlError(
+            f"the exact solve of a policy's values on {n} states ran out of memory "
+            f"(SuperLU: {type(exc).__name__} {exc}) within the "
+            f"{format_bytes(memory_limit())} the memory checks allowed: plan a smaller world, "
+            "or free memory (or raise ulimit -v) and retry"
+        ) from None
 
 
 def _solve_in_order(A: sp.csc_matrix, b: np.ndarray, order: np.ndarray) -> np.ndarray:

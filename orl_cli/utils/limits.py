@@ -1,10 +1,11 @@
 """Limits checked before any work starts: seeds, memory estimates of a request, worker counts.
 
 Every check raises a one-line ``OrlError`` that names the value, the limit and how to change
-it, before anything is allocated or written. Memory estimates are deliberately generous upper
-bounds, measured on the arrays the code allocates (about 1.6 kB per learnable state for a
-world and its planning, 170 B per sampled transition and 160 B per transition for a fit);
-the limit is 80% of the memory available now (``MemAvailable``, capped by ``ulimit -v``), or
+it, before anything is allocated or written. Memory estimates are upper bounds measured on
+the arrays the code allocates (about 3 kB per learnable state for a world and its planning,
+170 B per sampled transition and 160 B per transition for a fit), kept within 0.8-3x of the
+measured peaks by ``benchmarks/memory_estimates.py``; the limit is 80% of the memory available
+now (``MemAvailable``, capped by what ``ulimit -v`` leaves of the address space), or
 ``ORL_MEMORY_LIMIT`` (e.g. ``ORL_MEMORY_LIMIT=64G``) when the user sets it.
 """
 
@@ -24,7 +25,11 @@ AVAILABLE_SHARE = 0.8
 JOBS_PER_CPU = 4  # a few more workers than CPUs can hide I/O; thousands only thrash
 
 # bytes per unit of the arrays the code allocates (measured, then rounded up)
-BYTES_PER_STATE = 2048  # World arrays, the sparse model and policy iteration
+# World arrays, the sparse model and policy iteration's exact solves, whose LU fill grows as
+# n log n: 1.9 kB of RSS and 3.3 kB of address space (what ulimit -v counts) per state
+# measured on 800x800 worlds; orl world show's estimate / peak is 1.5 at 400x400
+# (benchmarks/memory_estimates.py)
+BYTES_PER_STATE = 3072
 BYTES_PER_CELL = 128  # reading and validating a layout (the reachability search)
 BYTES_PER_TRANSITION = 256  # sampling a dataset (170 B) or holding one
 FIT_BYTES_PER_TRANSITION = 256  # X, y, folds and counts of a fit (160 B measured)
