@@ -155,7 +155,8 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         if "ratio" not in r:
             continue
-        case = f"{r['size']}×{r['size']}, {r['n']:,}".replace(",", " ")
+        n = f"{r['n']:,}".replace(",", " ")
+        case = f"{r['size']}×{r['size']}, N = {n}"
         out.append(
             f"| {case} | `{r['what']}` | {mb(r['estimate_bytes'])} | {mb(r['peak_bytes'])} "
             f"| {r['ratio']:.2f} |"

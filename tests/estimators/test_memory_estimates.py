@@ -135,3 +135,18 @@ def test_sim_cv_on_200x200_runs_under_6_gb_within_its_estimate(tmp_path):
     est = fit_peak_bytes(parse_method("Sim(CV)"), **dims, levels=0)
     peak = usage.ru_maxrss * 1024
     assert 0.8 <= est / peak <= 3, (est, peak)
+
+
+def test_the_docs_table_is_the_benchmarks():
+    """docs/performance.md's estimate / peak table is the stored rows, as the benchmark
+    prints them (``--reestimate --markdown``)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "memory_estimates", RESULTS.parent / "memory_estimates.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    doc = (ROOT / "docs" / "performance.md").read_text()
+    table = doc.split("<!-- memory-estimates -->\n")[1].split("\n<!-- /memory-estimates -->")[0]
+    assert table == bench.markdown(_rows())
