@@ -92,6 +92,8 @@ bench-online: install
 # arithmetic limit (em_limit.py), then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
+# Then every memory estimate against the peak it prices (memory_estimates.py: each method at
+# 15x15, 100x100 and 200x200 under /usr/bin/time -v; ~15 min).
 # The dask backend against loky (local cluster, external scheduler + workers, the old cluster
 # per spec; ~5 min, so not in the default run): .venv/bin/python benchmarks/dask_overhead.py
 SCALE ?=
@@ -99,6 +101,7 @@ bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/em_limit.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
+	ulimit -v 16000000; $(BIN)/python benchmarks/memory_estimates.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
