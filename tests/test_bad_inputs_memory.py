@@ -225,3 +225,34 @@ def test_class7_superlu_out_of_memory_is_one_line_with_the_limit(tmp_path, monke
     for args in (["world", "show"], ["world", "show", "--random-size", "40"]):
         line = check_clean_error(tmp_path, args, "ran out of memory")
         assert "gstrf" in line and "2.0 GB" in line, line
+
+
+def test_class7_a_step_of_minutes_says_so_where_no_spinner_shows():
+    """1000x1000 planned > 500 s without a word in a log: from NOTICE_STATES states one line
+    comes first where the terminal's spinner cannot show; smaller worlds print nothing."""
+    import io
+    from types import SimpleNamespace
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from orl_cli.cli.io import BUSY_STATES, NOTICE_STATES, busy
+
+    def log():
+        return Console(file=io.StringIO(), force_terminal=False, width=200)
+
+    huge, big = SimpleNamespace(n_states=998_004), SimpleNamespace(n_states=BUSY_STATES)
+    assert huge.n_states >= NOTICE_STATES > big.n_states
+    console = log()
+    with busy(console, huge, "planning the optimal policy"):
+        pass
+    lines = console.file.getvalue().splitlines()
+    assert lines == [
+        "planning the optimal policy (998,004 states): a large world, this can take many minutes"
+    ]
+    console = log()
+    with busy(console, big, "planning the optimal policy"):
+        pass
+    assert console.file.getvalue() == ""
+    tty = Console(file=io.StringIO(), force_terminal=True)
+    assert isinstance(busy(tty, huge, "planning"), Progress)  # the spinner instead

@@ -20,6 +20,9 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.plaintext import is_utf8, printable
 
 BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
+# from this size a step takes minutes (1000x1000: policy iteration > 500 s): where no spinner
+# can show (a log file), one line says so before the work starts
+NOTICE_STATES = 250_000
 
 
 def json_text(obj) -> str:
@@ -84,8 +87,14 @@ def path_option(text: str, option: str) -> Path:
 
 def busy(console: Console, world, what: str):
     """A spinner with the elapsed time on ``console`` while a long step runs on a big world
-    (on a terminal only; nothing otherwise)."""
+    (on a terminal only; elsewhere one line first on a world of NOTICE_STATES or more)."""
     if world.n_states < BUSY_STATES or not console.is_terminal:
+        if world.n_states >= NOTICE_STATES:
+            console.print(
+                f"{what} ({world.n_states:,} states): a large world, this can take many minutes",
+                markup=False,
+                highlight=False,
+            )
         return contextlib.nullcontext()
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
