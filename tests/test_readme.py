@@ -249,6 +249,7 @@ def fresh_clone(dest: Path) -> Path:
     return dest
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_readme_tour_runs_verbatim_in_a_fresh_clone(tmp_path):
     """Each command of the tour, as written, exits 0 from the top of a fresh clone.
 

@@ -87,6 +87,7 @@ def started(monkeypatch) -> list:
     return clusters
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_one_local_cluster_serves_every_spec_and_gives_loky_numbers(tmp_path, started):
     specs = _specs(tmp_path)
     res = _run(*specs, "--results", tmp_path / "loky", "--jobs", "1")
@@ -105,6 +106,7 @@ def test_one_local_cluster_serves_every_spec_and_gives_loky_numbers(tmp_path, st
     assert len(started) == 1
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_the_cluster_is_closed_after_ctrl_c(tmp_path, started, monkeypatch):
     def interrupt(*args):
         raise KeyboardInterrupt
@@ -163,6 +165,7 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_external_scheduler_and_workers_give_the_loky_store(tmp_path):
     specs = _specs(tmp_path)[:2]
     scheduler, address = _free_scheduler(tmp_path)
@@ -241,6 +244,7 @@ def test_a_task_the_cluster_lost_is_a_one_line_error():
             _result(client.submit(divmod, 1, 0, pure=False))
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_losing_the_external_scheduler_mid_sweep_keeps_the_finished_tasks(tmp_path):
     spec = tmp_path / "many.toml"
     spec.write_text(OFFLINE.format(name="many", ns=[20, 30], runs=10, seed=3))

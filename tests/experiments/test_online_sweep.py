@@ -73,6 +73,7 @@ def test_sweep_stores_one_file_per_agent_with_its_checkpoints(spec_file, tmp_pat
         ResultStore(tmp_path / "s").read()
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_resume_jobs_and_rerun_give_the_same_rows(spec_file, tmp_path):
     spec = load_spec(spec_file)
     with pytest.raises(SweepInterrupted):
@@ -85,6 +86,7 @@ def test_resume_jobs_and_rerun_give_the_same_rows(spec_file, tmp_path):
     assert again.computed == 0
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_dask_gives_the_same_rows(spec_file, tmp_path):
     pytest.importorskip("dask.distributed")
     spec = load_spec(spec_file).with_runs(1)

@@ -56,6 +56,7 @@ def _single_run(tmp_path, spec_file, runs=None):
     return out
 
 
+@pytest.mark.slow  # > 30 s under load (make test-slow, test-all)
 def test_several_runs_of_same_and_other_specs_on_one_store(tmp_path):
     a, b, c = (_spec(tmp_path, n, seed=s) for n, s in (("a", 7), ("b", 8), ("c", 9)))
     store = tmp_path / "s"
@@ -113,7 +114,8 @@ def _descendants(pid: int) -> set:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-@pytest.mark.parametrize("seed", [0, 1])
+# seed 1: the same paths at other random points, > 30 s each under load (make test-slow)
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
 def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
     rng = random.Random(f"{sig}-{seed}")
     a = _spec(tmp_path, "a", runs=4)
