@@ -7,7 +7,7 @@ WARM := $(VENV)/.em-compiled
 JOBS ?= 2
 RESULTS ?= results/paper
 
-.PHONY: install test lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
+.PHONY: install test test-slow test-all lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
 install: $(STAMP) $(WARM)
 
@@ -25,8 +25,16 @@ $(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
 	$(BIN)/python -m orl_cli.estimators.em_compiled
 	touch $(WARM)
 
+# test: the default suite (slow cases left out, pyproject.toml's addopts); test-slow: only
+# the cases marked slow (about 15 min, so not in `make test` nor CI); test-all: both
 test: install
 	$(BIN)/python -m pytest
+
+test-slow: install
+	$(BIN)/python -m pytest -m slow
+
+test-all: install
+	$(BIN)/python -m pytest -m 'slow or not slow'
 
 lint: install
 	$(BIN)/ruff check .
@@ -94,6 +102,8 @@ bench-online: install
 # then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
+# Then every memory estimate against the peak it prices (memory_estimates.py: each method at
+# 15x15, 100x100 and 200x200 under /usr/bin/time -v; ~15 min).
 # The dask backend against loky (local cluster, external scheduler + workers, the old cluster
 # per spec; ~5 min, so not in the default run): .venv/bin/python benchmarks/dask_overhead.py
 SCALE ?=
@@ -102,6 +112,7 @@ bench: install
 	$(BIN)/python benchmarks/em_limit.py
 	$(BIN)/python benchmarks/em_engines.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
+	ulimit -v 16000000; $(BIN)/python benchmarks/memory_estimates.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -29,6 +29,7 @@ GYM_MAPS = ("4x4", "8x8")  # FrozenLake's own map names; NxN else: a seeded rand
 FROZEN_ACTIONS = (3, 1, 0, 2)  # gym: LEFT 0, DOWN 1, RIGHT 2, UP 3
 CLIFF_ACTIONS = (0, 2, 3, 1)  # gym: UP 0, RIGHT 1, DOWN 2, LEFT 3
 CLASSES = ("frozen", "cliff")
+PROGRESS_EVERY = 65_536  # transitions between two progress reports of a collection
 
 
 def _gymnasium():
@@ -234,7 +235,9 @@ def gym_source(world: World) -> dict:
     return src
 
 
-def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float = 0.1):
+def collect(
+    world: World, n: int, seed, policy: str = "uniform", epsilon: float = 0.1, on_progress=None
+):
     """n transitions from the imported world's own environment. ``uniform`` (the paper's
     collection): the environment is put in a uniformly drawn learnable pair's state and
     stepped. ``random-walk`` / ``epsilon-greedy`` (``datasets.collect``): episodes from the
@@ -242,6 +245,8 @@ def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float 
     with probability 1 - epsilon, reset at an end or after 1000 steps.
 
     Returns (states, actions, next_states, rewards) in orl's state and action ids.
+    ``on_progress(done)`` is called every PROGRESS_EVERY transitions and at the end (a step
+    of Gymnasium's is ~10 us of Python: 10^7 transitions take minutes).
     """
     from orl_cli.datasets.collect import check_collect
 
@@ -259,7 +264,7 @@ def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float 
     if not hasattr(env, "s"):
         raise OrlError(f"{src['gym']} does not expose its state (env.unwrapped.s)")
     if policy != "uniform":
-        return _episodes(world, env, gym_action, n, rng, policy, float(epsilon))
+        return _episodes(world, env, gym_action, n, rng, policy, float(epsilon), on_progress)
     pair = rng.integers(0, world.n_learnable * world.n_actions, size=n)
     li, a = np.divmod(pair, world.n_actions)
     states = world.learnable_states[li]
@@ -268,10 +273,14 @@ def collect(world: World, n: int, seed, policy: str = "uniform", epsilon: float 
         env.s = int(states[i])
         s2, r, *_ = env.step(int(gym_action[a[i]]))
         nxt[i], rew[i] = s2, r
+        if on_progress is not None and i % PROGRESS_EVERY == PROGRESS_EVERY - 1:
+            on_progress(i + 1)
+    if on_progress is not None:
+        on_progress(n)
     return states, a, nxt, rew
 
 
-def _episodes(world, env, gym_action, n, rng, policy, epsilon, max_steps=1000):
+def _episodes(world, env, gym_action, n, rng, policy, epsilon, on_progress, max_steps=1000):
     """Episodic collection from the environment's own reset (see ``collect``)."""
     expert = None
     if policy == "epsilon-greedy":
@@ -290,6 +299,10 @@ def _episodes(world, env, gym_action, n, rng, policy, epsilon, max_steps=1000):
         state, steps = int(s2), steps + 1
         if terminated or truncated or steps >= max_steps:
             state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
+        if on_progress is not None and t % PROGRESS_EVERY == PROGRESS_EVERY - 1:
+            on_progress(t + 1)
+    if on_progress is not None:
+        on_progress(n)
     return s_, a_, s2_, r_
 
 
@@ -303,18 +316,22 @@ def gym_dataset(
     regions=None,
     policy: str = "uniform",
     epsilon: float = 0.1,
+    on_progress=None,
     **kwargs,
 ):
     """A dataset collected from a Gymnasium environment: its imported world, n transitions
     with their rewards from the environment itself, and the regions' observations (seeded:
     observations and transitions from independent streams, as ``sample_dataset``, which
-    ``regions`` takes as well)."""
+    ``regions`` takes as well). Its memory is checked before anything is drawn;
+    ``on_progress``: as ``collect``'s."""
     from orl_cli.datasets.dataset import Dataset, draw_observations, region_map
+    from orl_cli.utils.limits import check_dataset
 
     world = world_from_gym(env_id, gamma=gamma, **kwargs)
     ss = np.random.SeedSequence(seed)
     obs_seed, trans_seed = ss.spawn(2)
     regions = region_map(world, regions, ss)
+    check_dataset(n, regions.n_regions, obs_dim)  # before any array is drawn
     obs = draw_observations(world, regions, obs_dim, obs_kind, np.random.default_rng(obs_seed))
-    s, a, s2, r = collect(world, n, trans_seed, policy, epsilon)
+    s, a, s2, r = collect(world, n, trans_seed, policy, epsilon, on_progress)
     return Dataset(world, s, a, s2, obs, regions, r)

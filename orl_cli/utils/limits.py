@@ -1,10 +1,11 @@
 """Limits checked before any work starts: seeds, memory estimates of a request, worker counts.
 
 Every check raises a one-line ``OrlError`` that names the value, the limit and how to change
-it, before anything is allocated or written. Memory estimates are deliberately generous upper
-bounds, measured on the arrays the code allocates (about 1.6 kB per learnable state for a
-world and its planning, 170 B per sampled transition and 160 B per transition for a fit);
-the limit is 80% of the memory available now (``MemAvailable``, capped by ``ulimit -v``), or
+it, before anything is allocated or written. Memory estimates are upper bounds measured on
+the arrays the code allocates (about 3 kB per learnable state for a world and its planning,
+170 B per sampled transition and 160 B per transition for a fit), kept within 0.8-3x of the
+measured peaks by ``benchmarks/memory_estimates.py``; the limit is 80% of the memory available
+now (``MemAvailable``, capped by what ``ulimit -v`` leaves of the address space), or
 ``ORL_MEMORY_LIMIT`` (e.g. ``ORL_MEMORY_LIMIT=64G``) when the user sets it.
 """
 
@@ -24,11 +25,18 @@ AVAILABLE_SHARE = 0.8
 JOBS_PER_CPU = 4  # a few more workers than CPUs can hide I/O; thousands only thrash
 
 # bytes per unit of the arrays the code allocates (measured, then rounded up)
-BYTES_PER_STATE = 2048  # World arrays, the sparse model and policy iteration
+# World arrays, the sparse model and policy iteration's exact solves, whose LU fill grows as
+# n log n: 1.9 kB of RSS and 3.3 kB of address space (what ulimit -v counts) per state
+# measured on 800x800 worlds; orl world show's estimate / peak is 1.5 at 400x400
+# (benchmarks/memory_estimates.py)
+BYTES_PER_STATE = 3072
 BYTES_PER_CELL = 128  # reading and validating a layout (the reachability search)
 BYTES_PER_TRANSITION = 256  # sampling a dataset (170 B) or holding one
 FIT_BYTES_PER_TRANSITION = 256  # X, y, folds and counts of a fit (160 B measured)
 FLOAT = 8
+# a process before its work: the interpreter, NumPy, pyarrow and orl's modules (140-150 MB of
+# RSS measured for orl data and orl fit on the smallest worlds); counted once per process
+PROCESS_BYTES = 160 * 2**20
 
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 _SIZE = re.compile(r"([0-9]+(?:\.[0-9]+)?)\s*([KMGT]?)I?B?", re.IGNORECASE)
@@ -69,7 +77,7 @@ def parse_size(text: str) -> int:
 
 def _available() -> int:
     """Memory available to this process now: MemAvailable (or physical memory), capped by
-    the address-space limit (``ulimit -v``)."""
+    what is left of the address-space limit (``ulimit -v``)."""
     avail = None
     try:
         with open("/proc/meminfo") as fh:
@@ -85,7 +93,19 @@ def _available() -> int:
         except (OSError, ValueError, AttributeError):
             avail = 2**63 - 1
     soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    return avail if soft == resource.RLIM_INFINITY else min(avail, soft)
+    if soft == resource.RLIM_INFINITY:
+        return avail
+    return min(avail, max(soft - _address_space(), 0))
+
+
+def _address_space() -> int:
+    """Bytes of address space this process already holds (what ``ulimit -v`` counts: its
+    libraries, thread stacks and arenas as well as its data), 0 where /proc does not say."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0
 
 
 def memory_limit() -> int:
@@ -129,6 +149,13 @@ def check_world(height: int, width: int, what: str = "the world") -> None:
     check_memory(world_bytes(cells) + layout_bytes(cells), f"{what} ({height}x{width} cells)")
 
 
+def world_peak_bytes(n_cells: int) -> int:
+    """Peak bytes of a whole process (``orl world show``) that reads a world of n_cells and
+    plans its optimal policy exactly (what ``check_world`` asks of the memory available, plus
+    the process)."""
+    return PROCESS_BYTES + world_bytes(n_cells) + layout_bytes(n_cells)
+
+
 def check_layout_file(n_bytes: int, what: str) -> None:
     """A layout file of n_bytes (one byte per cell at least), before it is read."""
     check_memory(layout_bytes(n_bytes) + world_bytes(n_bytes), what)
@@ -137,6 +164,12 @@ def check_layout_file(n_bytes: int, what: str) -> None:
 def dataset_bytes(n: int, n_regions: int, obs_dim: int) -> int:
     """Sampling (or loading) n transitions and n_regions observation vectors of obs_dim."""
     return BYTES_PER_TRANSITION * n + 4 * FLOAT * n_regions * obs_dim
+
+
+def dataset_peak_bytes(n_states: int, n: int, n_regions: int, obs_dim: int) -> int:
+    """Peak bytes of a whole process (``orl data``) that builds a world of n_states and
+    samples n transitions in it (the checks ask only for what they add: the process exists)."""
+    return PROCESS_BYTES + world_bytes(n_states) + dataset_bytes(n, n_regions, obs_dim)
 
 
 def check_dataset(n: int, n_regions: int, obs_dim: int) -> None:
