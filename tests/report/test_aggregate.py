@@ -1,0 +1,97 @@
+"""rliable's aggregate statistics (report/aggregate.py) on fixed numbers, against values
+computed by hand from its published definitions (Agarwal et al. 2021; rliable's metrics.py):
+IQM pools all runs and tasks, the stratified bootstrap resamples runs within each task,
+P(X > Y) counts ties 1/2 and averages over tasks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from orl_cli.errors import OrlError
+from orl_cli.report.aggregate import (
+    iqm,
+    percentile_interval,
+    performance_profile,
+    probability_of_improvement,
+    probability_of_improvement_ci,
+    stratified_bootstrap,
+    stratified_resample,
+)
+
+
+def test_iqm_by_hand():
+    # 8 scores: 2 cut at each end, mean of 3, 4, 5, 6
+    assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
+    # 5 scores: floor(5 / 4) = 1 cut at each end; the mean would be 20, the median 0
+    assert iqm([0, 0, 0, 0, 100]) == pytest.approx(0.0)
+    assert iqm([1, 2, 3, 4, 100]) == pytest.approx(3.0)
+
+
+def test_iqm_pools_runs_and_tasks():
+    # (runs, tasks): pooled 1 2 3 4 10 20 30 40, middle half 3 4 10 20 -> 9.25; the mean of
+    # the per-task IQMs would be (2.5 + 25) / 2 = 13.75
+    scores = np.array([[1, 10], [2, 20], [3, 30], [4, 40]])
+    assert iqm(scores) == pytest.approx(9.25)
+    assert iqm(scores) == pytest.approx(stats.trim_mean(scores.ravel(), 0.25))
+
+
+def test_probability_of_improvement_by_hand():
+    # pairs (3,1) 1, (3,3) 1/2, (4,1) 1, (4,3) 1 -> 3.5 / 4; ties as 0 would give 0.75
+    assert probability_of_improvement([3, 4], [1, 3]) == pytest.approx(0.875)
+    assert probability_of_improvement([1, 3], [3, 4]) == pytest.approx(0.125)
+    assert probability_of_improvement([2, 2], [2, 2]) == pytest.approx(0.5)
+    x, y = [1.0, 2.0, 3.0, 5.0], [2.0, 2.0, 4.0]
+    u = stats.mannwhitneyu(x, y).statistic  # scipy's U of x counts ties 1/2
+    assert probability_of_improvement(x, y) == pytest.approx(u / (len(x) * len(y)))
+
+
+def test_probability_of_improvement_averages_over_tasks():
+    # task 1: 0.875 as above, task 2: x 0 0 below y 1 1 -> 0; the mean 0.4375 (pooling the
+    # tasks' runs would give 7.5 / 16 = 0.46875)
+    x = np.array([[3, 0], [4, 0]])
+    y = np.array([[1, 1], [3, 1]])
+    assert probability_of_improvement(x, y) == pytest.approx(0.4375)
+    with pytest.raises(OrlError, match="same tasks"):
+        probability_of_improvement(x, y[:, :1])
+
+
+def test_stratified_resample_stays_within_each_task():
+    scores = np.array([[1, 10], [2, 20], [3, 30]], dtype=float)
+    rng = np.random.default_rng(0)
+    crossed = False
+    for _ in range(50):
+        r = stratified_resample(scores, rng)
+        assert r.shape == scores.shape
+        assert set(r[:, 0]) <= {1, 2, 3} and set(r[:, 1]) <= {10, 20, 30}
+        crossed |= bool(np.any(r[:, 1] != 10 * r[:, 0]))  # tasks drawn independently
+    assert crossed
+
+
+def test_stratified_bootstrap_interval():
+    # a constant task: every replicate is the same, so is the interval
+    value, (lo, hi) = stratified_bootstrap([0.5] * 10, seed=1)
+    assert value == lo == hi == pytest.approx(0.5)
+    x = np.arange(20.0)
+    value, (lo, hi) = stratified_bootstrap(x, seed=1)
+    assert value == pytest.approx(9.5) and lo < 9.5 < hi
+    # the batched IQM replicates are the loop's: the same draws, the same statistic
+    loop = stratified_bootstrap(x, lambda a: iqm(a), reps=200, seed=7)
+    assert stratified_bootstrap(x, reps=200, seed=7) == loop
+    # a seed decides it
+    assert stratified_bootstrap(x, seed=3) == stratified_bootstrap(x, seed=3)
+
+
+def test_percentile_interval_and_profiles():
+    lo, hi = percentile_interval(np.arange(101.0))
+    assert (lo, hi) == pytest.approx((2.5, 97.5))
+    prof = performance_profile([0.1, 0.5, 0.9, 0.5], [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(prof, [1.0, 0.25, 0.0])  # strictly above tau
+
+
+def test_improvement_interval_covers_the_estimate():
+    p, (lo, hi) = probability_of_improvement_ci([3, 4, 5, 6], [1, 2, 3, 4], seed=0)
+    # x = 3: 1 + 1 + 1/2 + 0, x = 4: 1 + 1 + 1 + 1/2, x = 5, 6: 4 each -> 14 / 16
+    assert p == pytest.approx(14 / 16)
+    assert 0 <= lo <= p <= hi <= 1
