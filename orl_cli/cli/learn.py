@@ -46,7 +46,9 @@ def learn(
         "Comp(CV)", "--method", "-m", help=f"Method: {VALID_FORMS}, or true (the true model)."
     ),
     strategy: str = typer.Option(
-        "optimistic", help="greedy, epsilon-greedy, optimistic or posterior-sampling."
+        "optimistic",
+        help="greedy, epsilon-greedy, optimistic (R-MAX) or posterior-sampling (approximate "
+        "PSRL: a Dirichlet per region around its shared counts, exact for Single task only).",
     ),
     steps: int = typer.Option(5000, help="Interaction budget (steps)."),
     refit_every: int = typer.Option(100, help="Steps between refits (and replans)."),
@@ -75,8 +77,10 @@ def learn(
     Every --refit-every steps it refits the method on all its transitions and replans; it
     acts with the strategy; every --checkpoint-every steps it records the exact value from S
     of its greedy policy on the true model. The summary gives the steps until that value
-    stays within 1 % / 5 % of the optimum, and the regret. Ctrl-C stops early and keeps
-    what was recorded.
+    stays within 1 % / 5 % of the optimum, the greedy policy's value gap (sum over steps of
+    optimal value - that value) and the agent's own return shortfall (sum over its finished
+    episodes of optimal value - the return it collected). Ctrl-C stops early and keeps what
+    was recorded.
 
     \b
     Example: orl learn --method "Comp(CV)" --strategy optimistic --steps 5000 --seed 0
@@ -179,7 +183,9 @@ def _learn_summary(run, as_json: bool, ties: str = "first") -> None:
         f"{s['refits']} refits" + ("" if ties == "first" else f", ties: {ties}"),
         f"greedy value {s['final_value'] + 0.0:.4f} (optimal {s['optimal_value']:.4f}), "
         f"within 5 % {when_short(5)}, 1 % {when_short(1)}",
-        f"regret {s['regret']:.1f} (value x steps), return collected "
+        f"greedy value gap {s['value_gap']:.1f} (value x steps), agent's return shortfall "
+        f"{s['return_shortfall']:.1f} over {s['episodes']} episodes "
+        f"({s['return_shortfall'] / max(s['episodes'], 1):.3f} per episode), return collected "
         f"{s['discounted_return']:.2f}, KL {s['final_kl']:.4f}",
         f"last fit {last.params or '{}'}; fit {s['fit_seconds']:.2f} s, plan "
         f"{s['plan_seconds']:.2f} s",

@@ -163,8 +163,8 @@ class TransitionEstimator(Params):
         """(n_tasks, 4, 9) effective counts behind each task's prediction after sharing: a
         region's own counts plus what it borrows from the others (by similarity, pooling or
         the component mixture). Their totals are the effective sample sizes of an optimistic
-        explorer, and they are the Dirichlet posterior of posterior sampling
-        (``orl_cli/online/agent.py``)."""
+        explorer, and the Dirichlet parameters of the online agent's approximate posterior
+        sampling (``orl_cli/online/exploration.py``: exact for Single task only)."""
         raise NotImplementedError
 
     def chosen_params(self) -> dict:

@@ -1,9 +1,11 @@
-"""What every figure shares: the Agg backend, the colours, dateless metadata, atomic saving,
-the grid of cells and the legend under it."""
+"""What every figure shares: the Agg backend, the colours (one per method across every
+figure), the confidence band of a mean, dateless metadata, atomic saving, the grid of cells
+and the legend under it."""
 
 from __future__ import annotations
 
 import os
+import zlib
 from pathlib import Path
 
 import matplotlib
@@ -20,6 +22,40 @@ FIG_FORMATS = ("png", "pdf")
 
 
 N_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+
+# one colour per method in every figure (a method is the same colour in the online curves,
+# the figures against N and the calibration); other labels get a fixed one by their name
+METHOD_COLOURS = {
+    "Single task": "tab:gray",
+    "Comp(1)": "tab:brown",
+    "Comp(2)": "tab:purple",
+    "Comp(3)": "tab:pink",
+    "Comp(CV)": "tab:red",
+    "Comp-post(2)": "tab:orange",
+    "Comp-post(CV)": "tab:orange",
+    "Sim(fixed)": "tab:cyan",
+    "Sim(CV)": "tab:blue",
+    "True model": "black",
+}
+SPARE_COLOURS = ("tab:olive", "tab:green", "#7570b3", "#d95f02", "#1b9e77", "#e7298a")
+
+
+def method_colour(label: str) -> str:
+    """The colour of a method label, the same in every figure."""
+    if label in METHOD_COLOURS:
+        return METHOD_COLOURS[label]
+    return SPARE_COLOURS[zlib.crc32(str(label).encode()) % len(SPARE_COLOURS)]
+
+
+def mean_band(std, count, level: float = 0.95) -> np.ndarray:
+    """Half-width of the ``level`` confidence interval of a mean over ``count`` runs,
+    t_{(1 + level) / 2, count - 1} * std / sqrt(count) (0 where count < 2)."""
+    from scipy import stats
+
+    std, count = np.asarray(std, dtype=float), np.asarray(count, dtype=float)
+    ok = count >= 2
+    t = stats.t.ppf((1 + level) / 2, np.where(ok, count - 1, 1))
+    return np.where(ok, t * np.nan_to_num(std) / np.sqrt(np.where(ok, count, 1)), 0.0)
 
 
 # metadata without dates, so the same inputs give the same files

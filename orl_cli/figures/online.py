@@ -2,9 +2,14 @@
 holds online rows).
 
 - ``<experiment>_learning.EXT``: the exact value from S of the greedy policy against the
-  interaction steps (log axis), mean over runs with a ± 1 standard-error band, one line per
-  method, one panel per strategy, the optimum dashed;
-- ``<experiment>_regret.EXT``: the cumulative regret, drawn the same way.
+  interaction steps (log axis), mean over runs with its 95 % confidence band (t interval of
+  the mean), one line per method (its colour as in every figure), one panel per strategy, the
+  optimum dashed;
+- ``<experiment>_regret.EXT``: the greedy policy's value gap, sum over steps of (V* - its
+  value), against steps on a linear axis (a cumulative curve on a log axis looks flat), drawn
+  the same way;
+- ``<experiment>_shortfall.EXT``: the acting agent's return shortfall, sum over its finished
+  episodes of (V* - the return it collected), the same way.
 
 With several observation dimensions the names get ``_d<dim>``; with several run ids ``main``
 (or else the first) is drawn, with a note.
@@ -19,24 +24,33 @@ import pandas as pd
 
 from orl_cli.report.ordering import order_methods
 
-from .common import N_COLOURS, plt, save
+from .common import mean_band, method_colour, plt, save
 
 CURVES = {
     "value": ("value from S of the greedy policy (exact, on the true model)", "learning"),
-    "regret": ("cumulative regret: sum of (optimal value - value) over steps", "regret"),
+    "regret": ("greedy policy's value gap: sum over steps of (optimal value - value)", "regret"),
+    "return_shortfall": (
+        "agent's return shortfall: sum over episodes of (optimal value - return)",
+        "shortfall",
+    ),
 }
+LOG_X = {"value"}  # the cumulative curves on a linear step axis
 
 
 def curve_stats(df: pd.DataFrame, column: str) -> pd.DataFrame:
-    """Mean, standard error and count over runs of ``column`` per (strategy, method, step)."""
+    """Mean, standard error, 95 % band half-width and count over runs of ``column`` per
+    (strategy, method, step)."""
     g = df.groupby(["strategy", "method", "step"])[column].agg(["mean", "std", "count"])
     g["se"] = (g["std"] / np.sqrt(g["count"])).fillna(0.0)
+    g["band"] = mean_band(g["std"], g["count"])
     return g.reset_index()
 
 
 def curve_figure(df: pd.DataFrame, column: str, title: str, order=None):
-    """One panel per strategy, one line (mean, ± 1 s.e. band) per method, against steps."""
-    stats = curve_stats(df[df["step"] > 0], column)  # a log axis: from the first checkpoint
+    """One panel per strategy, one line (mean, 95 % confidence band) per method, against
+    steps."""
+    log_x = column in LOG_X
+    stats = curve_stats(df[df["step"] > 0] if log_x else df, column)  # log: from a checkpoint
     strategies = list(dict.fromkeys([*(order or {}).get("strategies", []), *df["strategy"]]))
     strategies = [s for s in strategies if s in set(stats["strategy"])]
     methods = [m for m in (order or {}).get("methods", []) if m in set(df["method"])]
@@ -46,31 +60,32 @@ def curve_figure(df: pd.DataFrame, column: str, title: str, order=None):
     )
     runs = int(df.groupby(["strategy", "method"])["run"].nunique().min())
     for ax, strategy in zip(axes[0], strategies, strict=True):
-        for i, method in enumerate(methods):
+        for method in methods:
             g = stats[(stats["strategy"] == strategy) & (stats["method"] == method)]
-            if g.empty:
+            if g.empty or g["mean"].isna().all():
                 continue
-            colour = N_COLOURS[i % len(N_COLOURS)]
-            x, m, se = g["step"].to_numpy(), g["mean"].to_numpy(), g["se"].to_numpy()
+            colour = method_colour(method)
+            x, m, b = g["step"].to_numpy(), g["mean"].to_numpy(), g["band"].to_numpy()
             # the model changes only at refits: a step function, as the agent saw it
             ax.plot(x, m, color=colour, label=method, linewidth=1.6, drawstyle="steps-post")
-            ax.fill_between(x, m - se, m + se, color=colour, alpha=0.2, lw=0, step="post")
+            ax.fill_between(x, m - b, m + b, color=colour, alpha=0.2, lw=0, step="post")
         if column == "value":
             opt = float(df["optimal_value"].iloc[0])
             ax.axhline(opt, color="black", linestyle="--", linewidth=1, label=f"optimal {opt:.3f}")
-        ax.set_xscale("log")
+        if log_x:
+            ax.set_xscale("log")
         ax.set_title(strategy, fontsize=10)
-        ax.set_xlabel("interaction steps (log scale)")
+        ax.set_xlabel("interaction steps" + (" (log scale)" if log_x else ""))
         ax.grid(alpha=0.3, which="both")
     axes[0][0].set_ylabel(CURVES[column][0], fontsize=8)
     axes[0][-1].legend(fontsize=8, loc="best")
-    fig.suptitle(f"{title}\nmean ± 1 standard error over {runs} runs", fontsize=10)
+    fig.suptitle(f"{title}\nmean and its 95 % confidence band over {runs} runs", fontsize=10)
     fig.tight_layout()
     return fig
 
 
 def online_figures(store, out: Path, fmt: str, notes: list[str]) -> list[Path]:
-    """Write the learning and regret figures of every online experiment in ``store``."""
+    """Write the learning, value-gap and shortfall figures of every online experiment."""
     from orl_cli.store.taskfiles import ONLINE_FILES
 
     df = store.read(kind=ONLINE_FILES, empty_ok=True)
@@ -87,6 +102,8 @@ def online_figures(store, out: Path, fmt: str, notes: list[str]) -> list[Path]:
             rows = d[d["obs_dim"] == dim]
             stem = exp if len(dims) == 1 else f"{exp}_d{dim}"
             for column, (_, name) in CURVES.items():
+                if rows[column].isna().all():  # a store written before orl recorded it
+                    continue
                 title = f"{exp}: {name} curves, {dim}-D observations"
                 fig = curve_figure(rows, column, title, order)
                 written.append(save(fig, out / f"{stem}_{name}.{fmt}"))

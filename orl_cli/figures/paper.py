@@ -18,7 +18,7 @@ from pathlib import Path
 
 import matplotlib
 
-from .common import FIG_FORMATS, N_COLOURS, save
+from .common import FIG_FORMATS, N_COLOURS, mean_band, method_colour, save
 from .world import observations_figure, world_figure
 
 matplotlib.use("Agg")
@@ -142,7 +142,8 @@ def _calibration_rows(store_df: pd.DataFrame | None) -> pd.DataFrame | None:
 
 def calibration_figure(rows: pd.DataFrame):
     """KL of Comp(2), Comp(CV), Sim(fixed) and Sim(CV) against the observation std, one
-    panel per N (mean ± std over runs), the paper's Table 1 value as a dotted line."""
+    panel per N (mean over runs, its 95 % confidence band), the paper's Table 1 value as a
+    dotted line; each method in its colour of every figure."""
     from orl_cli.report.published import load_published
 
     pub = load_published()
@@ -151,14 +152,15 @@ def calibration_figure(rows: pd.DataFrame):
     fig, axes = plt.subplots(1, len(ns), figsize=(5.2 * len(ns), 4.2), squeeze=False)
     for ax, n in zip(axes[0], ns, strict=True):
         g = rows[rows["n"] == n]
-        for i, m in enumerate(CALIBRATED_METHODS):
-            d = g[g["method"] == m].groupby("std")["kl"].agg(["mean", "std"])
+        for m in CALIBRATED_METHODS:
+            d = g[g["method"] == m].groupby("std")["kl"].agg(["mean", "std", "count"])
             if d.empty:
                 continue
-            colour = N_COLOURS[i % len(N_COLOURS)]
-            x, mean, sd = d.index.to_numpy(), d["mean"].to_numpy(), d["std"].fillna(0).to_numpy()
+            colour = method_colour(m)
+            x, mean = d.index.to_numpy(), d["mean"].to_numpy()
+            band = mean_band(d["std"], d["count"])
             ax.plot(x, mean, marker="o", color=colour, label=m)
-            ax.fill_between(x, mean - sd, mean + sd, color=colour, alpha=0.12, linewidth=0)
+            ax.fill_between(x, mean - band, mean + band, color=colour, alpha=0.12, linewidth=0)
             if (m, n) in pub.index:
                 ax.axhline(pub[(m, n)], color=colour, linestyle=":", linewidth=1)
         ax.set_title(f"N = {n} (dotted: the paper's Table 1)", fontsize=10)
@@ -167,7 +169,9 @@ def calibration_figure(rows: pd.DataFrame):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     r = int(rows.groupby(["experiment", "n", "method"])["run"].nunique().min())
-    fig.suptitle(f"Calibration of the observation noise, mean ± std over {r} runs", fontsize=11)
+    fig.suptitle(
+        f"Calibration of the observation noise, mean and its 95 % band over {r} runs", fontsize=11
+    )
     fig.tight_layout()
     return fig
 

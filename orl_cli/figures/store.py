@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from orl_cli.errors import OrlError
@@ -56,18 +55,22 @@ def world_keys_of(entry: dict):
 
 
 def versus_n_figure(rows: pd.DataFrame, metric: str, title: str):
-    """One line per method of ``metric`` against N, mean ± std over runs."""
+    """One line per method of ``metric`` against N, the mean over runs with its 95 %
+    confidence band (seven methods overlap: a ± std band would hide which differ)."""
     import matplotlib.pyplot as plt
 
     from orl_cli.report.ordering import order_methods
 
+    from .common import mean_band, method_colour
+
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     methods = order_methods(rows["method"].unique())
-    for i, m in enumerate(methods):
-        g = rows[rows["method"] == m].groupby("n")[metric].agg(["mean", "std"])
-        x, mean, sd = g.index.to_numpy(), g["mean"].to_numpy(), np.nan_to_num(g["std"].to_numpy())
-        line = ax.plot(x, mean, marker="o", color=plt.cm.tab10(i % 10), label=m)[0]
-        ax.fill_between(x, mean - sd, mean + sd, color=line.get_color(), alpha=0.15, linewidth=0)
+    for m in methods:
+        g = rows[rows["method"] == m].groupby("n")[metric].agg(["mean", "std", "count"])
+        x, mean = g.index.to_numpy(), g["mean"].to_numpy()
+        band = mean_band(g["std"], g["count"])
+        line = ax.plot(x, mean, marker="o", color=method_colour(m), label=m)[0]
+        ax.fill_between(x, mean - band, mean + band, color=line.get_color(), alpha=0.15, lw=0)
     if metric == "value" and rows["optimal_value"].notna().any():
         ax.axhline(rows["optimal_value"].mean(), color="black", linestyle=":", label="optimal")
     if metric == "kl":  # Single task sits far above the shared estimates
@@ -77,7 +80,8 @@ def versus_n_figure(rows: pd.DataFrame, metric: str, title: str):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     runs = int(rows.groupby(["n", "method"])["run"].nunique().min())
-    ax.set_title(f"{title}\nmean ± std over {runs} run{'s' if runs != 1 else ''}", fontsize=10)
+    runs_text = f"{runs} run{'s' if runs != 1 else ''}"
+    ax.set_title(f"{title}\nmean and its 95 % confidence band over {runs_text}", fontsize=10)
     return fig
 
 

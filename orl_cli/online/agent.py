@@ -12,8 +12,13 @@ What is recorded, at every ``checkpoint_every`` steps (and at step 0 and the las
 - ``kl``: the estimate's mean KL from the true model (as in the paper's tables);
 - ``discounted_return``: the sum over episodes of each episode's discounted return, as
   collected by the acting (exploring) policy;
-- ``regret``: sum over the steps so far of (V* - value of the greedy policy in force at that
-  step), exact, in value x steps: the area between the optimum and the learning curve;
+- ``return_shortfall``: what the acting agent pays, sum over its finished episodes of
+  (V* - the episode's discounted return from S), in value x episodes (the episodic regret of
+  the RL literature, realised returns);
+- ``regret``, the greedy policy's *value gap*: sum over the steps so far of (V* - value of
+  the greedy policy in force at that step), exact, in value x steps: the area between the
+  optimum and the learning curve. It is not what the agent pays: it stops growing once the
+  greedy policy is optimal, while the exploring agent may still fall short;
 - ``steps``, ``episodes``, ``refits`` and the chosen hyper-parameters of the last refit.
 
 Sample efficiency (``steps_to_within``): the first checkpoint from which the value stays within
@@ -59,6 +64,8 @@ class AgentConfig:
     method : str
         A method name of the paper (``parse_method``) or ``true`` (the true model).
     strategy : {'greedy', 'epsilon-greedy', 'optimistic', 'posterior-sampling'}
+        ``posterior-sampling`` is approximate PSRL (exact for Single task only; see
+        ``exploration.py``).
     steps : int
         Interaction budget.
     refit_every, checkpoint_every : int
@@ -184,13 +191,14 @@ class Checkpoint:
     value: float
     kl: float
     discounted_return: float
-    regret: float
+    regret: float  # the greedy policy's value gap, value x steps
     refits: int
     effective_count: float  # mean effective samples per learnable pair (NaN: exact model)
     params: dict
     converged: bool | None
     fit_seconds: float  # cumulative, refits
     plan_seconds: float  # cumulative, planning and exact evaluation
+    return_shortfall: float = float("nan")  # sum over finished episodes of V* - return
 
 
 @dataclass
@@ -212,7 +220,8 @@ class AgentRun:
         return np.array([getattr(c, name) for c in self.checkpoints], dtype=float)
 
     def summary(self) -> dict:
-        """final_value, optimal_value, steps_to_1pct / 5pct, regret, steps, episodes, ..."""
+        """final_value, optimal_value, steps_to_1pct / 5pct, regret (the greedy policy's
+        value gap), return_shortfall (the acting agent's), steps, episodes, ..."""
         last = self.checkpoints[-1]
         steps, values = self.curve("step"), self.curve("value")
         out = {
@@ -226,7 +235,9 @@ class AgentRun:
                 steps, values, self.optimal_value, frac
             )
         out.update(
-            regret=last.regret,
+            value_gap=last.regret,
+            regret=last.regret,  # the value gap's older name, kept for scripts
+            return_shortfall=last.return_shortfall,
             discounted_return=last.discounted_return,
             steps=last.step,
             episodes=last.episodes,
@@ -318,6 +329,7 @@ class Agent:
             converged=e.converged,
             fit_seconds=self.fit_seconds,
             plan_seconds=self.plan_seconds,
+            return_shortfall=self.env.episodes * self.optimal - self.env.finished_return,
         )
         self.checkpoints.append(cp)
         return cp

@@ -8,9 +8,14 @@
   plans on that optimistic model. With ORL the effective count includes what is shared
   through similarity or the component mixture (``shared_counts()`` of the estimators), so a
   region never visited can be known already: that is where sharing saves interactions.
-- ``posterior-sampling`` (PSRL, Osband et al. 2013): a model drawn from the Dirichlet posterior
-  of the (shared) counts, Dir(c + lambda) per task and action, and the policy planned on it;
-  a new draw at the start of every episode and after every refit (the posterior changed).
+- ``posterior-sampling`` (after PSRL, Osband et al. 2013, *approximate*): a model drawn from
+  Dir(c + lambda) per task and action, c the estimator's shared counts, and the policy
+  planned on it; a new draw at the start of every episode and after every refit. This is
+  exact PSRL only for Single task. With sharing it is not a draw from the model's
+  posterior: the regions of one component draw independent models (the posterior has one
+  Dirichlet per component, and the memberships are uncertain too), and Sim's kernel-weighted
+  counts count each transition in many regions (an over-confident posterior). Read it as
+  Thompson-style exploration with a Dirichlet per region around the shared counts.
 
 Every strategy plans with policy iteration, warm-started from its own previous plan, with the
 agent's tie rule (``ties``: near-ties to the lowest action index, or, ``random``, to a tied
@@ -94,7 +99,9 @@ def optimistic_model(world: World, probs: np.ndarray, known: np.ndarray, vmax: f
 
 
 def posterior_sample(shared: np.ndarray, lam: float, rng: np.random.Generator) -> np.ndarray:
-    """One draw of Dir(shared + lam) along the last axis (normalised Gamma variates)."""
+    """One draw of Dir(shared + lam) along the last axis (normalised Gamma variates): the
+    posterior of a single task's counts, an approximation of the model's posterior for
+    shared counts (module docstring)."""
     g = rng.standard_gamma(np.asarray(shared, dtype=float) + lam)
     tot = g.sum(axis=-1, keepdims=True)
     # a row of Gammas that all underflowed (shape lam ~ 0.25, no data): the prior mean
@@ -153,6 +160,9 @@ class Optimistic(Strategy):
 
 
 class PosteriorSampling(Strategy):
+    """Approximate posterior sampling: one Dirichlet per region around its shared counts
+    (not the model's posterior when regions share, see the module docstring)."""
+
     name = "posterior-sampling"
 
     def __init__(self, world, planner, rng, tasks: np.ndarray, smoothing: float):

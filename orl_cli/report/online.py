@@ -2,12 +2,17 @@
 
 One table per (experiment, run id, observation dimension); a row per method and strategy; the
 columns are the exact value from S of the greedy policy at chosen step counts (the spec's
-``report_steps``), the steps until that value stays within 5 % and 1 % of the optimum, and the
-cumulative regret at the end of the budget. Cells are mean ± std over runs and bold follows
-the offline tables' rule (``report.mark_column``: the best row of each column and every row not
-significantly different from it, paired t-test over runs by default); every agent of a run
-shares its seed, so rows are paired by run. A run whose value never stays within the band
-counts as the whole budget (censored), and a note lists how many runs of each row are.
+``report_steps``), the steps until that value stays within 5 % and 1 % of the optimum, and at
+the end of the budget two different "regrets", named for what they are: the greedy policy's
+*value gap* (sum over steps of V* minus its value, the area between the optimum and the
+learning curve) and the acting agent's *return shortfall* per episode (the mean over its
+finished episodes of V* minus the discounted return it collected). Cells are mean ± std
+over runs and bold follows the offline tables' rule (``report.mark_column``: the best row of
+each column and every row not significantly different from it, paired t-test over runs by
+default); every agent of a run shares its seed, so rows are paired by run. A run whose value
+never stays within the band counts as the whole budget (censored), and a note lists how many
+runs of each row are. A note names the columns a bold does not resolve (``_unresolved``).
+rliable's aggregates of these tables are in ``online_aggregate.py``.
 
 The tables are ``report.Table`` objects, rendered by ``report.render`` like the others.
 """
@@ -24,27 +29,31 @@ from orl_cli.online.agent import steps_to_within
 
 from .cells import Cell, Table
 from .ordering import order_methods
-from .significance import bootstrap_ci, mark_column
+from .significance import bootstrap_ci, detectable_difference, mark_column, smallest_rank_p
 
 WITHIN_PCT = (5, 1)
-HIGHER = {"value": True, "steps_to": False, "regret": False}
-DECIMALS = {"value": 3, "steps_to": 0, "regret": 1}
+HIGHER = {"value": True, "steps_to": False, "value_gap": False, "shortfall": False}
+DECIMALS = {"value": 3, "steps_to": 0, "value_gap": 1, "shortfall": 3}
+GAP_FLAG = 0.05  # a bold row this far from the best (fraction of |V*|, |best|) is flagged
 
 
 @dataclass
 class OnlineTable(Table):
     """A report.Table whose columns are (kind, x): ('value', step), ('steps_to', pct),
-    ('regret', None); its rows are 'method, strategy'."""
+    ('value_gap', None), ('shortfall', None); its rows are 'method, strategy'."""
 
     budget: int = 0
     censored: dict | None = None  # (row, pct) -> runs that never stayed within
+    samples: dict | None = None  # row -> its per-run summaries (a frame indexed by run)
+    spec: dict | None = None
 
     @property
     def description(self) -> str:
         return (
             "Online learning: value from S of the greedy policy after t steps (higher is "
-            "better), steps until it stays within 5 % / 1 % of the optimum and cumulative "
-            f"regret (lower is better) ({self.where})"
+            "better), steps until it stays within 5 % / 1 % of the optimum, the greedy "
+            "policy's value gap and the acting agent's return shortfall per episode (lower "
+            f"is better) ({self.where})"
         )
 
     @property
@@ -61,11 +70,15 @@ class OnlineTable(Table):
             return f"value @ {x}"
         if kind == "steps_to":
             return f"steps to {x}\\%" if latex else f"steps to {x}%"
-        return f"regret @ {self.budget}"
+        if kind == "value_gap":
+            return f"value gap @ {self.budget}"
+        return "shortfall / episode"
 
 
 def run_summaries(df: pd.DataFrame, steps: list[int]) -> pd.DataFrame:
-    """One row per agent run: its value at ``steps``, steps to 5 % / 1 %, final regret."""
+    """One row per agent run: its value at ``steps``, steps to 5 % / 1 %, and at the end the
+    greedy policy's value gap and the agent's return shortfall per finished episode (NaN for
+    a store written before orl recorded it, or no finished episode)."""
     keys = ["experiment", "run_id", "obs_dim", "method", "strategy", "run"]
     out = []
     for key, g in df.sort_values(keys + ["step"], kind="stable").groupby(keys, sort=True):
@@ -73,7 +86,14 @@ def run_summaries(df: pd.DataFrame, steps: list[int]) -> pd.DataFrame:
         st, val = g["step"].to_numpy(), g["value"].to_numpy(dtype=float)
         opt, budget = float(g["optimal_value"].iloc[0]), int(st[-1])
         row = dict(zip(keys, key, strict=True), budget=budget, optimal=opt)
-        row[("regret", None)] = float(g["regret"].iloc[-1])
+        row[("value_gap", None)] = float(g["regret"].iloc[-1])
+        episodes = int(g["episodes"].iloc[-1])
+        short = g["return_shortfall"].iloc[-1] if "return_shortfall" in g else None
+        row[("shortfall", None)] = (
+            float(short) / episodes
+            if episodes and short is not None and pd.notna(short)
+            else math.nan
+        )
         for s in steps:  # the value in force at step s: the last checkpoint at or before it
             i = np.searchsorted(st, s, side="right") - 1
             row[("value", s)] = float(val[i]) if i >= 0 and s <= budget else math.nan
@@ -112,15 +132,18 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     rows = _rows(runs, spec)
     labels = [f"{m}, {s}" for m, s in rows]
     cols = [("value", s) for s in steps] + [("steps_to", p) for p in WITHIN_PCT]
-    cols.append(("regret", None))
+    cols += [("value_gap", None), ("shortfall", None)]
     per_row = {
         f"{m}, {s}": g.set_index("run").sort_index()
         for (m, s), g in runs.groupby(["method", "strategy"], sort=True)
     }
-    cells, censored = {}, {}
+    cells, censored, unresolved = {}, {}, []
+    opt = float(runs["optimal"].iloc[0])
     for col in cols:
         samples = {r: per_row[r][col].dropna() for r in labels}
         marks = mark_column(samples, HIGHER[col[0]], test, alpha)
+        if test == "paired":
+            unresolved += _unresolved(col, samples, marks, alpha, opt)
         for r, x in samples.items():
             if not len(x):
                 continue
@@ -135,16 +158,32 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
                 miss = int((~per_row[r][("reached", col[1])]).sum())
                 if miss:
                     censored[(r, col[1])] = (miss, len(x))
-    opt = float(runs["optimal"].iloc[0])
     t = OnlineTable(exp, run_id, obs_dim, "online", None, labels, cols, cells)
+    t.samples, t.spec = per_row, spec
     t.optimal = {c: opt for c in cols if c[0] == "value"}
     t.budget, t.censored = int(runs["budget"].max()), censored
     t.ties = str(spec.get("ties", "first"))
-    t.notes = _notes(t, test, alpha, runs, spec)
+    t.notes = _notes(t, test, alpha, runs, spec, unresolved)
     return t
 
 
-def _notes(t: OnlineTable, test: str, alpha: float, runs: pd.DataFrame, spec: dict) -> list[str]:
+def _unresolved(col, samples, marks, alpha: float, optimal: float) -> list[tuple]:
+    """(column, row, gap from the best, the difference the paired t-test at alpha could
+    detect) for each bold row farther than GAP_FLAG from the best: bold that does not mean
+    close (the runs are too few or too spread to tell)."""
+    if marks.best is None:
+        return []
+    best = samples[marks.best]
+    scale = abs(optimal) if col[0] in ("value", "value_gap") else abs(float(best.mean()))
+    out = []
+    for r in sorted(marks.bold - {marks.best}, key=list(samples).index):
+        gap = abs(float(samples[r].mean()) - float(best.mean()))
+        if scale and gap > GAP_FLAG * scale:
+            out.append((col, r, gap, detectable_difference(samples[r], best, alpha)))
+    return out
+
+
+def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolved) -> list[str]:
     how = (
         "a two-sided paired t-test over runs (scipy.stats.ttest_rel; the agents of a run share "
         "its seed: observations, and the world's answers to the same tries)"
@@ -154,13 +193,18 @@ def _notes(t: OnlineTable, test: str, alpha: float, runs: pd.DataFrame, spec: di
     every = spec.get("checkpoint_every", "k")
     notes = [
         "Cells: mean ± sample standard deviation (ddof = 1) over runs.",
-        f"Bold: the best row in each column (highest value; fewest steps; lowest regret) and "
+        f"Bold: the best row in each column (highest value; fewest steps; lowest gap or "
+        "shortfall) and "
         f"every row whose difference from it is not significant at alpha = {alpha:g} by {how}; "
         "no correction for multiple comparisons.",
         "value @ t: the exact value from S, on the true model, of the policy planned on the "
         "agent's model after t steps; steps to x%: the first checkpoint (every "
-        f"{every} steps) from which that value stays within x% of the optimum; regret: "
-        "sum over the steps of (optimal value - that value), in value x steps.",
+        f"{every} steps) from which that value stays within x% of the optimum; value gap: "
+        "the greedy policy's, sum over the steps of (optimal value - that value), in value x "
+        "steps (the area between the optimum and the learning curve: it stops growing once "
+        "the greedy policy is optimal, whatever the agent does); shortfall / episode: what "
+        "the acting (exploring) agent pays, the mean over its finished episodes of (optimal "
+        "value - the discounted return it collected from S).",
     ]
     if t.censored:
         parts = []
@@ -171,6 +215,38 @@ def _notes(t: OnlineTable, test: str, alpha: float, runs: pd.DataFrame, spec: di
         notes.append(
             f"Runs that never stayed within by the end count as the whole budget, {t.budget} "
             f"steps (censored runs / runs): {' | '.join(parts)}."
+        )
+    none = [r for r in t.methods if not t.samples[r][("shortfall", None)].notna().any()]
+    if none:
+        notes.append(
+            "shortfall / episode: – where no run finished an episode within the budget (or "
+            f"the store predates the column): {'; '.join(none)}."
+        )
+    n_runs = int(runs.groupby(["method", "strategy"]).size().min())
+    if test == "paired" and smallest_rank_p(n_runs) >= alpha:
+        notes.append(
+            f"With {n_runs} runs no distribution-free paired test can reach alpha = {alpha:g} "
+            f"(the smallest two-sided p of a sign test is 2 x 0.5^{n_runs} = "
+            f"{smallest_rank_p(n_runs):.2g}): the bolding rests on the t-test's normality."
+        )
+    if unresolved:
+        by_col: dict = {}
+        for col, r, gap, d in unresolved:
+            by_col.setdefault(col, []).append((r, gap, d))
+        items = []
+        for col, flagged in by_col.items():
+            dec = DECIMALS[col[0]]
+            r, gap, _ = max(flagged, key=lambda f: f[1])
+            ds = [d for _, _, d in flagged if d is not None]
+            detect = f"; the test detects only differences above {min(ds):.{dec}f}" if ds else ""
+            items.append(
+                f"{t.column_label(col)} ({len(flagged)} bold rows, {r} up to "
+                f"{gap:.{dec}f} from the best{detect})"
+            )
+        notes.append(
+            f"Not resolved at alpha = {alpha:g} with these runs (bold, yet more than "
+            f"{GAP_FLAG:.0%} of the optimum (values, gaps) or of the best (steps, shortfall) "
+            f"from the best): {'; '.join(items)}."
         )
     counts = sorted(set(runs.groupby(["method", "strategy"]).size()))
     span = f"{counts[0]}-{counts[-1]}" if len(counts) > 1 else f"{counts[0]}"

@@ -28,7 +28,7 @@ def _num(x: float | None, decimals: int = 3) -> str:
 def _cell_parts(c: Cell, paper_std: bool = False) -> tuple[str, str, str]:
     """(mean ± std, ' [lo, hi]' or '', ' (paper x)', ' (paper x ± s)' or '')."""
     d = c.decimals
-    main = f"{_num(c.mean, d)} ± {_num(c.std, d)}"
+    main = _num(c.mean, d) if c.std is None else f"{_num(c.mean, d)} ± {_num(c.std, d)}"
     ci = f" [{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]" if c.ci else ""
     pap = f" (paper {_paper_text(c, paper_std)})" if c.paper_mean is not None else ""
     return main, ci, pap
@@ -123,7 +123,7 @@ def terminal_renderables(tables: list[Table], marker: bool = False) -> list:
     for t in tables:
         out.append(Text(t.title, style="bold"))
         rt = RichTable(box=box.SIMPLE_HEAD)
-        rt.add_column("Method")
+        rt.add_column(getattr(t, "row_header", "Method"))
         for n in t.ns:
             rt.add_column(t.column_label(n), justify="right")
         for m in t.methods:
@@ -162,7 +162,7 @@ def _md_escape(text: str) -> str:
 
 
 def render_markdown(t: Table) -> str:
-    header = ["Method"] + [t.column_label(n) for n in t.ns]
+    header = [getattr(t, "row_header", "Method")] + [t.column_label(n) for n in t.ns]
     lines = [f"### {_md_escape(t.title)}", ""]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "|".join([":---"] + ["---:"] * len(t.ns)) + "|")
@@ -218,11 +218,9 @@ def _latex_cell(c: Cell | None, paper_std: bool = False) -> str:
     if c is None:
         return "--"
     d = c.decimals
-    mean, std = _num(c.mean, d), _num(c.std, d)
-    if c.bold:
-        s = rf"$\mathbf{{{mean}}} \pm \mathbf{{{std}}}$"
-    else:
-        s = rf"${mean} \pm {std}$"
+    mean = _num(c.mean, d)
+    bf = (lambda x: rf"\mathbf{{{x}}}") if c.bold else (lambda x: x)
+    s = f"${bf(mean)}$" if c.std is None else rf"${bf(mean)} \pm {bf(_num(c.std, d))}$"
     if c.ci:
         s += rf" {{\scriptsize $[{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]$}}"
     if c.paper_mean is not None:
@@ -245,7 +243,10 @@ def render_latex(t: Table) -> str:
         rf"\label{{{t.label}}}",
         r"\begin{tabular}{l" + "c" * len(t.ns) + "}",
         r"\toprule",
-        "Method & " + " & ".join(t.column_label(n, latex=True) for n in t.ns) + r" \\",
+        latex_escape(getattr(t, "row_header", "Method"))
+        + " & "
+        + " & ".join(t.column_label(n, latex=True) for n in t.ns)
+        + r" \\",
         r"\midrule",
     ]
     for m in t.methods:

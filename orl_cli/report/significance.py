@@ -114,6 +114,28 @@ def mark_column(
     return ColumnMarks(best, bold, pvals, untested, single)
 
 
+def smallest_rank_p(n_runs: int) -> float:
+    """The smallest two-sided p-value any distribution-free paired test (the sign test, and
+    Wilcoxon's signed-rank test) can give with ``n_runs`` pairs: every sign alike,
+    2 * 0.5**n. When it is not below alpha, only the t-test's normality can resolve the
+    column: no rank test could call any difference significant."""
+    return min(1.0, 2.0 * 0.5 ** int(n_runs))
+
+
+def detectable_difference(a, b, alpha: float) -> float | None:
+    """The smallest mean paired difference the two-sided paired t-test at ``alpha`` calls
+    significant, for the spread of these runs' differences: t_{1 - alpha/2, n - 1} * sd / sqrt(n)
+    (None with fewer than 2 shared runs)."""
+    a = pd.Series(a, dtype=float).dropna()
+    b = pd.Series(b, dtype=float).dropna()
+    common = a.index.intersection(b.index)
+    if len(common) < 2:
+        return None
+    d = a.loc[common].to_numpy() - b.loc[common].to_numpy()
+    n = len(d)
+    return float(stats.t.ppf(1 - alpha / 2, n - 1) * d.std(ddof=1) / math.sqrt(n))
+
+
 def bootstrap_ci(
     values, key: str = "", resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95
 ) -> tuple[float, float] | None:

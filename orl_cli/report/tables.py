@@ -380,7 +380,9 @@ def report_bundle(
     options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
     options.update(paper_like=paper_like(manifest), ties=tie_rules(manifest))
     tables = build_tables(df, paper=published, paper_std=paper_std, **options) if len(df) else []
-    return tables + online, df, manifest, published
+    from .online_aggregate import online_aggregates
+
+    return tables + online + online_aggregates(online), df, manifest, published
 
 
 def tie_rules(manifest: dict) -> dict[tuple[str, str], str]:

@@ -34,7 +34,15 @@ from orl_cli.utils.plaintext import is_valid_name, printable
 
 from .growth import check_methods, entry_matches, foreign_prints, grown_entry, known_methods
 from .locking import acquire, manifest_lock, release, task_offset
-from .taskfiles import OFFLINE, READ_ERRORS, SCHEMA, TaskFiles, bad_file_message, files_of
+from .taskfiles import (
+    ADDED_COLUMNS,
+    OFFLINE,
+    READ_ERRORS,
+    SCHEMA,
+    TaskFiles,
+    bad_file_message,
+    files_of,
+)
 
 if TYPE_CHECKING:  # a spec of experiments/, the room above: only its attributes are used
     from orl_cli.experiments.offline import Spec
@@ -326,6 +334,8 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
         return "corrupt (not readable Parquet)"
     for field in expected:
         i = schema.get_field_index(field.name)  # -1 if missing or duplicated
+        if i < 0 and field.name in ADDED_COLUMNS and field.name not in schema.names:
+            continue  # written before the column existed: read as null
         if i < 0:
             return f"not an orl result file (no column {field.name!r})"
         if schema.field(i).type != field.type:

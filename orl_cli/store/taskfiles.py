@@ -124,8 +124,11 @@ ONLINE_SCHEMA = pa.schema(
         ("plan_seconds", pa.float64()),
         ("version", pa.string()),
         ("spec_fingerprint", pa.string()),
+        ("return_shortfall", pa.float64()),
     ]
 )
+# columns added after stores were written without them: such a file reads them as null
+ADDED_COLUMNS = frozenset({"return_shortfall"})
 
 
 ONLINE_TIMING_COLUMNS = ("fit_seconds", "plan_seconds")

@@ -63,7 +63,10 @@ class Environment:
     steps, episodes : int
         Steps taken and episodes finished so far.
     discounted_return : float
-        Sum over episodes of each episode's discounted return, sum_k gamma^k r_k.
+        Sum over episodes of each episode's discounted return, sum_k gamma^k r_k (the
+        episode in progress included).
+    finished_return : float
+        The same sum over the finished episodes only (``episodes`` of them).
     """
 
     def __init__(self, world: World, seed=0, max_episode_steps: int = MAX_EPISODE_STEPS):
@@ -85,7 +88,7 @@ class Environment:
         self.start = int(world.learnable_index[world.start])
         self.state = self.start
         self.steps = self.episodes = self.episode_steps = 0
-        self.discounted_return = 0.0
+        self.discounted_return = self.finished_return = 0.0
 
     def _uniform(self, pair: int) -> float:
         """The next uniform of a pair's stream."""
@@ -115,6 +118,7 @@ class Environment:
         ended = nxt < 0 or self.episode_steps >= self.max_episode_steps
         if ended:
             self.episodes += 1
+            self.finished_return = self.discounted_return
             self.episode_steps = 0
             nxt = self.start
         self.state = nxt

@@ -142,7 +142,7 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     assert t.methods[0] == "Single task, optimistic" and len(t.methods) == 6
     assert [t.column_label(c) for c in t.ns] == [
         "value @ 50", "value @ 100", "value @ 150", "value @ 300",
-        "steps to 5%", "steps to 1%", "regret @ 300",
+        "steps to 5%", "steps to 1%", "value gap @ 300", "shortfall / episode",
     ]  # fmt: skip
     df = _rows(tmp_path / "s")
     g = df[(df["method"] == "Comp(1)") & (df["strategy"] == "posterior-sampling")]
@@ -150,10 +150,17 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     c = t.cells[("Comp(1), posterior-sampling", ("value", 300))]
     assert c.mean == pytest.approx(at300.mean()) and c.count == 3
     for col in t.ns:  # every column has its best bold
-        best = [r for r in t.methods if t.cells[(r, col)].best]
+        best = [r for r in t.methods if (r, col) in t.cells and t.cells[(r, col)].best]
         assert len(best) == 1 and t.cells[(best[0], col)].bold
-    regret = {r: t.cells[(r, ("regret", None))].mean for r in t.methods}
-    assert t.cells[(min(regret, key=regret.get), ("regret", None))].best
+    gap = {r: t.cells[(r, ("value_gap", None))].mean for r in t.methods}
+    assert t.cells[(min(gap, key=gap.get), ("value_gap", None))].best
+    # the two "regrets": the greedy policy's value gap (the store's regret column) and the
+    # acting agent's return shortfall per finished episode, recomputed from the rows
+    last = g[g["step"] == 300]
+    c = t.cells[("Comp(1), posterior-sampling", ("value_gap", None))]
+    assert c.mean == pytest.approx(last["regret"].mean())
+    c = t.cells[("Comp(1), posterior-sampling", ("shortfall", None))]
+    assert c.mean == pytest.approx((last["return_shortfall"] / last["episodes"]).mean())
     assert t.optimal[("value", 300)] == pytest.approx(df["optimal_value"].iloc[0])
     md = render([t], "md")
     assert "| Method | value @ 50 |" in md and "Optimal policy" in md

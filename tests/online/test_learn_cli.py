@@ -17,6 +17,9 @@ def test_learn_json_with_the_true_model():
     s = json.loads(res.stdout)
     assert s["final_value"] == pytest.approx(s["optimal_value"], abs=1e-12)
     assert s["steps_to_1pct"] == s["steps_to_5pct"] == 0 and s["regret"] == 0.0
+    # the optimal greedy policy has no value gap; its realised returns still fall short of
+    # V* or exceed it, episode by episode
+    assert s["value_gap"] == 0.0 and s["return_shortfall"] != 0.0
     assert [c["step"] for c in s["checkpoints"]] == [0, 100, 200]
     assert s["checkpoints"][0]["effective_count"] is None  # NaN is not JSON
 
@@ -28,7 +31,8 @@ def test_learn_summary_and_out_file(tmp_path):
         "--refit-every", 50, "--checkpoint-every", 50, "--seed", 3, "--out", out, "-q",
     )  # fmt: skip
     assert "Comp(1), optimistic: 400 steps" in res.stdout
-    assert "regret" in res.stdout and "within 5 %" in res.stdout
+    assert "greedy value gap" in res.stdout and "within 5 %" in res.stdout
+    assert "agent's return shortfall" in res.stdout
     assert "wrote 9 checkpoints" in res.stderr
     df = pd.read_parquet(out)
     assert list(df.columns) == ONLINE_SCHEMA.names and df["step"].tolist() == list(

@@ -140,6 +140,26 @@ def test_checkpoints_regret_and_episodes(default_world):
     assert len(run.states) == len(run.actions) == len(run.outcomes) == 1000
 
 
+def test_return_shortfall_replays_the_episodes(default_world):
+    # what the acting agent pays, recomputed from its transitions: each finished episode's
+    # discounted return from S (the world's outcome rewards), V* minus it, summed
+    run = _run(default_world, method="Comp(CV)", strategy="optimistic", steps=1500)
+    w, opt = default_world, run.optimal_value
+    rewards = np.asarray(w.outcome_rewards, dtype=float)
+    shortfall, ret, k, finished = 0.0, 0.0, 0, 0
+    for s, a, o, end in zip(run.states, run.actions, run.outcomes, run.ended, strict=True):
+        ret += w.gamma**k * rewards[s, a, o]
+        k += 1
+        if end:
+            shortfall += opt - ret
+            ret, k, finished = 0.0, 0, finished + 1
+    last = run.checkpoints[-1]
+    assert finished == last.episodes > 10
+    assert last.return_shortfall == pytest.approx(shortfall)
+    # not the greedy policy's value gap: that one stops growing once the policy is optimal
+    assert last.return_shortfall != pytest.approx(last.regret)
+
+
 def test_same_seed_same_run_whatever_else(default_world):
     kw = dict(method="Comp(CV)", strategy="posterior-sampling", steps=400)
     a, b = _run(default_world, 5, **kw), _run(default_world, 5, **kw)
