@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from orl_cli.report.online import with_shortfall
 from orl_cli.report.ordering import order_methods
 
 from .common import mean_band, method_colour, plt, save
@@ -95,15 +96,13 @@ def online_figures(store, out: Path, fmt: str, notes: list[str]) -> list[Path]:
         ids = sorted(d["run_id"].unique(), key=lambda r: (r != "main", r))
         if len(ids) > 1:
             notes.append(f"{exp}: the store holds run ids {', '.join(ids)}; plotted {ids[0]}")
-        d = d[d["run_id"] == ids[0]]
+        d, _ = with_shortfall(d[d["run_id"] == ids[0]])
         order = specs.get(f"{exp}/{ids[0]}", {}).get("spec", {})
         dims = sorted(d["obs_dim"].unique())
         for dim in dims:
             rows = d[d["obs_dim"] == dim]
             stem = exp if len(dims) == 1 else f"{exp}_d{dim}"
             for column, (_, name) in CURVES.items():
-                if rows[column].isna().all():  # a store written before orl recorded it
-                    continue
                 title = f"{exp}: {name} curves, {dim}-D observations"
                 fig = curve_figure(rows, column, title, order)
                 written.append(save(fig, out / f"{stem}_{name}.{fmt}"))

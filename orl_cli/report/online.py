@@ -75,6 +75,20 @@ class OnlineTable(Table):
         return "shortfall / episode"
 
 
+def with_shortfall(df: pd.DataFrame) -> tuple[pd.DataFrame, bool]:
+    """``df`` with ``return_shortfall`` filled where a store written before orl recorded it
+    has none: episodes x V* - the discounted return collected, which also counts the
+    rewards of the episode in progress so far, so it is the exact shortfall when only
+    terminal transitions pay (the paper's world: +1 at G, -1 at an edge); True if filled."""
+    missing = df["return_shortfall"].isna() if "return_shortfall" in df else None
+    if missing is not None and not missing.any():
+        return df, False
+    df = df.copy()
+    derived = df["episodes"] * df["optimal_value"] - df["discounted_return"]
+    df["return_shortfall"] = derived if missing is None else df["return_shortfall"].fillna(derived)
+    return df, True
+
+
 def run_summaries(df: pd.DataFrame, steps: list[int]) -> pd.DataFrame:
     """One row per agent run: its value at ``steps``, steps to 5 % / 1 %, and at the end the
     greedy policy's value gap and the agent's return shortfall per finished episode (NaN for
@@ -128,6 +142,7 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     first = df.iloc[0]
     exp, run_id, obs_dim = str(first["experiment"]), str(first["run_id"]), int(first["obs_dim"])
     steps = _report_steps(spec, df)
+    df, derived = with_shortfall(df)
     runs = run_summaries(df, steps)
     rows = _rows(runs, spec)
     labels = [f"{m}, {s}" for m, s in rows]
@@ -164,6 +179,13 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     t.budget, t.censored = int(runs["budget"].max()), censored
     t.ties = str(spec.get("ties", "first"))
     t.notes = _notes(t, test, alpha, runs, spec, unresolved)
+    if derived:
+        t.notes.insert(
+            3,
+            "shortfall / episode of rows stored without it (orl before the column): from "
+            "episodes x optimal value - the discounted return collected, exact when only "
+            "terminal transitions pay (the paper's world: +1 at G, -1 at an edge).",
+        )
     return t
 
 

@@ -48,6 +48,7 @@ def online_rows(run, *, experiment, run_id, obs_kind, obs_dim, run_index, data_s
                 "plan_seconds": c.plan_seconds,
                 "version": __version__,
                 "spec_fingerprint": print_,
+                "return_shortfall": c.return_shortfall,
             }
         )
     return rows

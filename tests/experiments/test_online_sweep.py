@@ -67,6 +67,7 @@ def test_sweep_stores_one_file_per_agent_with_its_checkpoints(spec_file, tmp_pat
     agent = run_agent(spec.world(), spec.config(1, 0), online_seed(spec, 1))
     assert one["value"].tolist() == [c.value for c in agent.checkpoints]
     assert one["regret"].tolist() == [c.regret for c in agent.checkpoints]
+    assert one["return_shortfall"].tolist() == [c.return_shortfall for c in agent.checkpoints]
     assert json.loads(one["data_seed"].iloc[0]) == [5, 1]
     # offline readers do not see online rows
     with pytest.raises(OrlError, match="holds no results"):
@@ -151,6 +152,8 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     assert c.mean == pytest.approx(at300.mean()) and c.count == 3
     for col in t.ns:  # every column has its best bold
         best = [r for r in t.methods if (r, col) in t.cells and t.cells[(r, col)].best]
+        if col == ("shortfall", None) and not best:  # no episode finished in 300 steps
+            continue
         assert len(best) == 1 and t.cells[(best[0], col)].bold
     gap = {r: t.cells[(r, ("value_gap", None))].mean for r in t.methods}
     assert t.cells[(min(gap, key=gap.get), ("value_gap", None))].best

@@ -156,6 +156,11 @@ def test_return_shortfall_replays_the_episodes(default_world):
     last = run.checkpoints[-1]
     assert finished == last.episodes > 10
     assert last.return_shortfall == pytest.approx(shortfall)
+    # the paper's world pays only on terminal outcomes, so the episode in progress has earned
+    # nothing yet: episodes x V* - the discounted return is the shortfall at every checkpoint
+    # (what orl report derives for stores written before the column)
+    for c in run.checkpoints:
+        assert c.episodes * opt - c.discounted_return == pytest.approx(c.return_shortfall)
     # not the greedy policy's value gap: that one stops growing once the policy is optimal
     assert last.return_shortfall != pytest.approx(last.regret)
 

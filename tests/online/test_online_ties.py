@@ -80,9 +80,10 @@ def test_orl_run_ties_random_on_an_online_spec(tmp_path):
     assert res.exit_code == 0, res.output
     from orl_cli.report.tables import report
 
-    (table,) = report(tmp_path / "r", paper=False)
+    table, *aggregates = report(tmp_path / "r", paper=False)  # then its IQM table, ...
     assert "ties: random" in table.title and table.label.endswith("-online-ties-random")
-    (plain,) = report(tmp_path / "s", paper=False)
+    assert aggregates and all("ties: random" in a.title for a in aggregates)
+    plain, *_ = report(tmp_path / "s", paper=False)
     assert "ties" not in plain.title
 
 
