@@ -95,3 +95,16 @@ def test_improvement_interval_covers_the_estimate():
     # x = 3: 1 + 1 + 1/2 + 0, x = 4: 1 + 1 + 1 + 1/2, x = 5, 6: 4 each -> 14 / 16
     assert p == pytest.approx(14 / 16)
     assert 0 <= lo <= p <= hi <= 1
+
+
+def test_when_bold_cannot_resolve():
+    from orl_cli.report.significance import detectable_difference, smallest_rank_p
+
+    # 10 runs, every sign alike: 2 / 2**10 = 0.00195 > 0.001 (docs/online.md says 0.002)
+    assert smallest_rank_p(10) == pytest.approx(0.001953125)
+    assert smallest_rank_p(10) > 0.001 > smallest_rank_p(11)
+    assert stats.binomtest(10, 10).pvalue == pytest.approx(smallest_rank_p(10))
+    # differences 1, 2, 3: sd 1, so t_{0.9995, 2} / sqrt(3)
+    d = detectable_difference([2.0, 4.0, 6.0], [1.0, 2.0, 3.0], 0.001)
+    assert d == pytest.approx(stats.t.ppf(0.9995, 2) / np.sqrt(3))
+    assert detectable_difference([1.0], [2.0], 0.001) is None
