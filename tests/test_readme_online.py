@@ -50,3 +50,15 @@ def test_online_figure_exists():
     assert images
     for rel in images:
         assert (ONLINE.parent / rel).stat().st_size > 5000, rel
+
+
+def test_online_ratios_are_the_reports():
+    # every "N×" of the guide is a ratio of the report's cadence table ("x fewer" cells)
+    text = ONLINE.read_text(encoding="utf-8")
+    claimed = set(re.findall(r"(\d+(?:\.\d+)?)×", text))
+    report = REPORT.read_text(encoding="utf-8")
+    m = re.search(r"### Interactions to stay within 5 %.*?(?=\n### |\Z)", report, re.S)
+    assert m, f"{REPORT.name} has no cadence table (rerun make online)"
+    ratios = set(re.findall(r"\| (\d+\.\d) \[", m.group(0)))
+    assert claimed, "docs/online.md states no interactions ratio"
+    assert claimed <= ratios, f"ratios in docs/online.md not in the report: {claimed - ratios}"
