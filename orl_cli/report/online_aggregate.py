@@ -58,8 +58,13 @@ class AggregateTable(Table):
     headers: dict | None = None  # column -> header
     row_header: str = "Method"
 
+    sources: tuple[str, ...] = ()  # the experiments a pooled table draws on
+
     @property
     def description(self) -> str:
+        if self.sources:  # pooled over experiments: name them all
+            where = f"{', '.join(self.sources)}, {self.obs_dim}-D observations"
+            return f"{self.caption} ({where})"
         return f"{self.caption} ({self.where})"
 
     @property
@@ -206,6 +211,7 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
     a = AggregateTable(first.experiment, first.run_id, first.obs_dim, "online", None, rows, [], {})
     a.ns, a.cells, a.headers, a.kind = cols, cells, headers, "cadence"
     a.row_header = "Replanning, strategy"
+    a.sources = tuple(sorted({t.experiment for t in tables if _setting(t) == _setting(first)}))
     a.caption = (
         "Interactions to stay within 5 % of the optimum: Single task's mean steps, and how many "
         "times fewer each method needs, per replanning cadence and strategy"

@@ -165,6 +165,22 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     c = t.cells[("Comp(1), posterior-sampling", ("shortfall", None))]
     assert c.mean == pytest.approx((last["return_shortfall"] / last["episodes"]).mean())
     assert t.optimal[("value", 300)] == pytest.approx(df["optimal_value"].iloc[0])
+    # rliable's tables of it: the IQM of a column's runs, and the ratio per cadence
+    from scipy.stats import trim_mean
+
+    from orl_cli.report.online_aggregate import online_aggregates
+
+    iqm, poi, cadence = online_aggregates([t], reps=50)
+    gaps = t.samples["Comp(1), posterior-sampling"][("value_gap", None)]
+    assert iqm.cells[("Comp(1), posterior-sampling", ("value_gap", None))].mean == (
+        pytest.approx(trim_mean(gaps, 0.25))
+    )
+    assert "Single task, optimistic" not in poi.methods and len(poi.methods) == 4
+    steps5 = {r: t.samples[r][("steps_to", 5)].mean() for r in t.methods}
+    ratio = cadence.cells[("refit every 50, optimistic", "Sim(fixed)")].mean
+    assert ratio == pytest.approx(
+        steps5["Single task, optimistic"] / steps5["Sim(fixed), optimistic"]
+    )
     md = render([t], "md")
     assert "| Method | value @ 50 |" in md and "Optimal policy" in md
     assert "steps to x%" in md and "Runs per row: 3." in md
