@@ -3,18 +3,27 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+WARM := $(VENV)/.em-compiled
 JOBS ?= 2
 RESULTS ?= results/paper
 
 .PHONY: install test lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
-install: $(STAMP)
+install: $(STAMP) $(WARM)
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip >/dev/null
 	$(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
+
+# The compiled EM loop (orl_cli/estimators/em_compiled.py) compiled once into numba's cache
+# (beside the module, in __pycache__), so that the workers of `make reproduce` load it
+# (about 1 s of CPU each) instead of each compiling it (35 s of CPU on this project's machine:
+# docs/performance.md); again whenever the module changes.
+$(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
+	$(BIN)/python -m orl_cli.estimators.em_compiled
+	touch $(WARM)
 
 test: install
 	$(BIN)/python -m pytest
@@ -45,7 +54,7 @@ reproduce: install
 # Gymnasium's Taxi-v4 as a tabular MDP (10 runs).
 BEYOND ?= results/beyond
 beyond: install
-	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi --results $(BEYOND) --jobs $(JOBS)
+	$(BIN)/orl run terrains-3 frozenlake-8x8 taxi minigrid --results $(BEYOND) --jobs $(JOBS)
 	$(BIN)/orl report $(BEYOND) --no-paper --all-methods --out $(BEYOND)/report.md
 
 # The observation-noise calibration (issue 14): Table 1 across five stds, 50 runs each.
@@ -81,7 +90,8 @@ bench-online: install
 	$(BIN)/python benchmarks/bench_online.py
 
 # The estimators against straightforward implementations, EM against this machine's
-# arithmetic limit (em_limit.py), then scale (planning against
+# arithmetic limit (em_limit.py), the compiled EM loop against the NumPy one (em_engines.py),
+# then scale (planning against
 # QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
 # The dask backend against loky (local cluster, external scheduler + workers, the old cluster
@@ -90,6 +100,7 @@ SCALE ?=
 bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/em_limit.py
+	$(BIN)/python benchmarks/em_engines.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
 
 clean:

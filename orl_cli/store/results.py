@@ -30,7 +30,8 @@ import pyarrow.parquet as pq
 from orl_cli.errors import OrlError
 from orl_cli.utils.atomic import write_text_atomic
 from orl_cli.utils.parquet import write_parquet_atomic
-from orl_cli.utils.plaintext import is_valid_name, printable
+from orl_cli.utils.plaintext import check_name_bytes, is_valid_name, printable
+from orl_cli.utils.textfiles import loads_json
 
 from .growth import check_methods, entry_matches, foreign_prints, grown_entry, known_methods
 from .locking import acquire, manifest_lock, release, task_offset
@@ -51,6 +52,7 @@ STORE_VERSION = 2  # 1: one fingerprint per spec; 2: per setting, rows per metho
 TASK_TEMP = re.compile(r"\.(.+\.parquet)\.[^.]+\.tmp")  # mkstemp_beside's temporary names
 MANIFEST_TEMP = ".manifest.json.*.tmp"
 PRINTED_COLUMNS = {"experiment", "run_id", "method", "strategy"}
+MAX_LABEL = 1000  # characters of a method or strategy label: longer ones are no orl's
 
 
 # a letter or digit first: '.', '..' and dot-names would put task files outside DIR/<exp>/
@@ -71,10 +73,10 @@ class ResultStore:
         if not self.manifest_path.exists():
             return {"schema_version": STORE_VERSION, "experiments": {}}
         try:
-            m = json.loads(self.manifest_path.read_text())
+            m = loads_json(self.manifest_path.read_text(), self.manifest_path)
         except OSError as exc:
             raise OrlError(f"cannot read {self.manifest_path}: {exc.strerror}") from None
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+        except (OrlError, UnicodeDecodeError):
             m = None
         problem = _manifest_problem(m)
         if problem:
@@ -106,6 +108,8 @@ class ResultStore:
                 f"run id {run_id!r}: start with a letter or digit, then use letters, digits, "
                 "'.', '_' or '-' (e.g. --run-id seed8)"
             )
+        check_name_bytes(spec.name, f"experiment {spec.name[:40]}...")
+        check_name_bytes(run_id, f"run id {run_id[:40]}...")
         key = f"{spec.name}/{run_id}"
         have = self.manifest()["experiments"].get(key)
         if have and not entry_matches(have, spec):
@@ -270,7 +274,10 @@ class ResultStore:
         if not self.root.is_dir():
             raise OrlError(f"results directory {self.root} not found: run 'orl run' first")
         pattern = f"{experiment}/*/*.parquet" if experiment else "*/*/*.parquet"
-        files = sorted(p for p in self.root.glob(pattern) if kind.pattern.fullmatch(p.name))
+        files = _distinct_files(
+            (p for p in self.root.glob(pattern) if kind.pattern.fullmatch(p.name)),
+            set(self.manifest()["experiments"]),
+        )
         if not files and empty_ok:
             return kind.schema.empty_table().to_pandas()
         if not files:
@@ -303,6 +310,10 @@ class ResultStore:
                         "name and directory say: a copied or renamed file)",
                     )
                 )
+        for col in ("method", "strategy"):  # what report and figures print and group by
+            problem = _label_problem(table, col)
+            if problem:
+                raise OrlError(bad_file_message(path, problem))
         return table
 
     def _file_problem(self, path: Path, verify: bool, files: TaskFiles = OFFLINE) -> str | None:
@@ -393,6 +404,42 @@ def _entry_problem(key: str, entry) -> str | None:
     if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
         return "'methods' is not a list of strings"
     return None
+
+
+def _label_problem(table: pa.Table, col: str) -> str | None:
+    """A missing or absurdly long label in column ``col`` (a hand-edited file), or None."""
+    if col not in table.column_names:
+        return None
+    column = table.column(col)
+    if column.null_count:
+        return f"edited by hand (a row has no {col})"
+    import pyarrow.compute as pc
+
+    longest = pc.max(pc.utf8_length(column)).as_py() if len(column) else 0
+    if longest and longest > MAX_LABEL:
+        return f"edited by hand (a {col} of {longest} characters; orl writes at most {MAX_LABEL})"
+    return None
+
+
+def _distinct_files(paths, known: set[str]) -> list[Path]:
+    """The task files of the store's layout, each once: directories that are no experiment
+    or run id (``.main-real``, the target of a link that stays inside the store) are not read,
+    and two paths to one file (a link to a sibling directory) are one file, read under the
+    experiment/run id the manifest knows (else at its own place)."""
+    real: dict[Path, Path] = {}
+    for p in sorted(paths):
+        exp, run_id = p.parent.parent.name, p.parent.name
+        if not (is_valid_name(exp) and RUN_ID.fullmatch(run_id)):
+            continue
+        target = p.resolve()
+        if target in real:
+            have = real[target]
+            if f"{have.parent.parent.name}/{have.parent.name}" in known:
+                continue
+            if f"{exp}/{run_id}" not in known and p.absolute() != target:
+                continue
+        real[target] = p
+    return sorted(real.values())
 
 
 def _inside(path: Path, root: Path) -> bool:
