@@ -67,6 +67,7 @@ def test_sweep_stores_one_file_per_agent_with_its_checkpoints(spec_file, tmp_pat
     agent = run_agent(spec.world(), spec.config(1, 0), online_seed(spec, 1))
     assert one["value"].tolist() == [c.value for c in agent.checkpoints]
     assert one["regret"].tolist() == [c.regret for c in agent.checkpoints]
+    assert one["return_shortfall"].tolist() == [c.return_shortfall for c in agent.checkpoints]
     assert json.loads(one["data_seed"].iloc[0]) == [5, 1]
     # offline readers do not see online rows
     with pytest.raises(OrlError, match="holds no results"):
@@ -144,7 +145,7 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     assert t.methods[0] == "Single task, optimistic" and len(t.methods) == 6
     assert [t.column_label(c) for c in t.ns] == [
         "value @ 50", "value @ 100", "value @ 150", "value @ 300",
-        "steps to 5%", "steps to 1%", "regret @ 300",
+        "steps to 5%", "steps to 1%", "value gap @ 300", "shortfall / episode",
     ]  # fmt: skip
     df = _rows(tmp_path / "s")
     g = df[(df["method"] == "Comp(1)") & (df["strategy"] == "posterior-sampling")]
@@ -152,11 +153,36 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     c = t.cells[("Comp(1), posterior-sampling", ("value", 300))]
     assert c.mean == pytest.approx(at300.mean()) and c.count == 3
     for col in t.ns:  # every column has its best bold
-        best = [r for r in t.methods if t.cells[(r, col)].best]
+        best = [r for r in t.methods if (r, col) in t.cells and t.cells[(r, col)].best]
+        if col == ("shortfall", None) and not best:  # no episode finished in 300 steps
+            continue
         assert len(best) == 1 and t.cells[(best[0], col)].bold
-    regret = {r: t.cells[(r, ("regret", None))].mean for r in t.methods}
-    assert t.cells[(min(regret, key=regret.get), ("regret", None))].best
+    gap = {r: t.cells[(r, ("value_gap", None))].mean for r in t.methods}
+    assert t.cells[(min(gap, key=gap.get), ("value_gap", None))].best
+    # the two "regrets": the greedy policy's value gap (the store's regret column) and the
+    # acting agent's return shortfall per finished episode, recomputed from the rows
+    last = g[g["step"] == 300]
+    c = t.cells[("Comp(1), posterior-sampling", ("value_gap", None))]
+    assert c.mean == pytest.approx(last["regret"].mean())
+    c = t.cells[("Comp(1), posterior-sampling", ("shortfall", None))]
+    assert c.mean == pytest.approx((last["return_shortfall"] / last["episodes"]).mean())
     assert t.optimal[("value", 300)] == pytest.approx(df["optimal_value"].iloc[0])
+    # rliable's tables of it: the IQM of a column's runs, and the ratio per cadence
+    from scipy.stats import trim_mean
+
+    from orl_cli.report.online_aggregate import online_aggregates
+
+    iqm, poi, cadence = online_aggregates([t], reps=50)
+    gaps = t.samples["Comp(1), posterior-sampling"][("value_gap", None)]
+    assert iqm.cells[("Comp(1), posterior-sampling", ("value_gap", None))].mean == (
+        pytest.approx(trim_mean(gaps, 0.25))
+    )
+    assert "Single task, optimistic" not in poi.methods and len(poi.methods) == 4
+    steps5 = {r: t.samples[r][("steps_to", 5)].mean() for r in t.methods}
+    ratio = cadence.cells[("refit every 50, optimistic", "Sim(fixed)")].mean
+    assert ratio == pytest.approx(
+        steps5["Single task, optimistic"] / steps5["Sim(fixed), optimistic"]
+    )
     md = render([t], "md")
     assert "| Method | value @ 50 |" in md and "Optimal policy" in md
     assert "steps to x%" in md and "Runs per row: 3." in md
