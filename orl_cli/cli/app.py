@@ -17,9 +17,10 @@ from rich.text import Text
 from orl_cli.errors import OrlError, Terminated
 from orl_cli.utils.limits import check_seed
 from orl_cli.utils.plaintext import printable
+from orl_cli.utils.signals import sigterm_raises
 from orl_cli.version import __version__
 
-from .io import PipeSafeConsole, PlainConsole, check_paths, quiet_stdout, sigterm_unwinds
+from .io import PipeSafeConsole, PlainConsole, check_paths, quiet_stdout
 
 app = typer.Typer(
     help="Observational RL: estimate transition models by sharing data between regions with "
@@ -73,7 +74,7 @@ def user_errors(fn):
     def wrapper(*args, **kwargs):
         try:
             check_paths(kwargs)
-            with warnings.catch_warnings(), sigterm_unwinds():
+            with warnings.catch_warnings(), sigterm_raises():
                 warnings.showwarning = _show_warning
                 return fn(*args, **kwargs)
         except Terminated:  # SIGTERM outside a sweep (which reports its own): unwound, its

@@ -12,12 +12,11 @@ import contextlib
 import os
 import signal
 import sys
-import threading
 from pathlib import Path
 
 from rich.console import Console
 
-from orl_cli.errors import OrlError, Terminated
+from orl_cli.errors import OrlError
 from orl_cli.utils.plaintext import is_utf8, printable, printable_lines
 
 BUSY_STATES = 20_000  # worlds from this size plan for seconds or more: show that work goes on
@@ -140,25 +139,6 @@ def run_console_script(app) -> None:
         except BrokenPipeError:
             quiet_stdout()
         raise
-
-
-@contextlib.contextmanager
-def sigterm_unwinds():
-    """Within the block, SIGTERM raises ``Terminated`` (a KeyboardInterrupt) in the main
-    thread, so the command unwinds as on Ctrl-C and its temporary files are removed, where
-    ``os._exit`` would leave them; outside it, ``exit_on_sigterm``."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise Terminated()
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def exit_on_sigterm() -> None:

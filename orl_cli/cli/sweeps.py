@@ -64,7 +64,8 @@ def run(
     """
     from orl_cli.experiments.keys import shipped_specs
     from orl_cli.experiments.specs import load_specs
-    from orl_cli.experiments.sweep import Terminated, sigterm_as_interrupt, stop_workers
+    from orl_cli.experiments.sweep import Terminated, stop_workers
+    from orl_cli.utils.signals import sigterm_raises
 
     if list_specs and as_json:
         rows = [
@@ -90,7 +91,7 @@ def run(
         raise OrlError("give a spec (file or shipped name), or --list to see them")
     options = dict(run_id=run_id, jobs=jobs, backend=backend, scheduler=scheduler)
     try:
-        with sigterm_as_interrupt():  # SIGTERM as Ctrl-C, from here on
+        with sigterm_raises():  # SIGTERM as Ctrl-C, from here on
             # all valid before any runs
             if ties is not None:
                 tie_rule(ties, None)  # a bad value: the --ties error, before any spec is read

@@ -35,6 +35,7 @@ from orl_cli.store.growth import needed
 from orl_cli.store.results import ResultStore
 from orl_cli.utils.caught import recorded_warnings
 from orl_cli.utils.limits import check_jobs, workers_for
+from orl_cli.utils.signals import sigterm_raises
 from orl_cli.utils.threads import one_thread
 from orl_cli.version import __version__
 
@@ -218,24 +219,6 @@ def check_sweeps(specs, jobs: int, backend: str, scheduler: str | None = None) -
         check_spec(spec, jobs)
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt():
-    """Within the block, SIGTERM stops the sweep as Ctrl-C does (in the main thread only,
-    the one Python delivers signals to); the previous handler comes back afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise Terminated()
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def run_sweep(
     spec: Spec,
     store: ResultStore,
@@ -258,7 +241,7 @@ def run_sweep(
     """
     check_options(jobs, backend, scheduler)
     check_spec(spec, jobs)
-    with sigterm_as_interrupt(), contextlib.ExitStack() as stack:
+    with sigterm_raises(), contextlib.ExitStack() as stack:
         if backend != "dask":
             cluster = None
         elif cluster is None:
