@@ -149,7 +149,7 @@ def learn(
     _learn_summary(run, as_json, config.ties)
     if run.interrupted:
         err.print(f"interrupted after {run.checkpoints[-1].step} steps: the summary is partial")
-        raise typer.Exit(130)
+        raise typer.Exit(143 if run.terminated else 130)
 
 
 def _dataset_world(directory: Path, *world_options):

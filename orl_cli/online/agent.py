@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orl_cli.datasets.dataset import draw_observations
-from orl_cli.errors import OrlError
+from orl_cli.errors import OrlError, Terminated
 from orl_cli.estimators import parse_method
 from orl_cli.estimators.base import SMOOTHING, smooth
 from orl_cli.labels import TRUE_MODEL
@@ -216,6 +216,7 @@ class AgentRun:
     ended: np.ndarray  # True where the episode ended with that transition
     warnings: list[str] = field(default_factory=list)
     interrupted: bool = False
+    terminated: bool = False  # the interruption was SIGTERM (exit 143), not Ctrl-C (130)
 
     def curve(self, name: str) -> np.ndarray:
         return np.array([getattr(c, name) for c in self.checkpoints], dtype=float)
@@ -273,6 +274,7 @@ class Agent:
     def __init__(self, world, config, observations, regions, seeds):
         env_ss, agent_ss, method_seed, tie_ss = seeds
         self.world, self.config = world, config
+        self.terminated = False
         self.learner = Learner(
             world, observations, regions, config.method, method_seed, config.warm_start
         )
@@ -359,6 +361,7 @@ class Agent:
             self.ended[:n].copy(),
             messages,
             interrupted,
+            self.terminated,
         )
 
     def run(self, on_checkpoint=None, until: int | None = None) -> bool:
@@ -382,7 +385,8 @@ class Agent:
                 if fresh is not None or episode_start:
                     self.strategy.prepare(fresh, episode_start)
                 episode_start = self.step(t)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
+            self.terminated = isinstance(exc, Terminated)
             done = self.env.steps
             if not self.checkpoints or self.checkpoints[-1].step != done:
                 self.checkpoint(done)

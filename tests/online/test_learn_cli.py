@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from helpers import ok, run
 
+from orl_cli.errors import Terminated
 from orl_cli.online import agent as online
 from orl_cli.store.taskfiles import ONLINE_SCHEMA
 
@@ -61,19 +62,21 @@ def test_learn_bad_input_is_one_line(args, message, tmp_path):
     assert res.stderr.startswith(message) and len(res.stderr.strip().splitlines()) == 1
 
 
-def test_ctrl_c_keeps_the_checkpoints(tmp_path, monkeypatch):
+@pytest.mark.parametrize("signal_, status", [(KeyboardInterrupt, 130), (Terminated, 143)])
+def test_ctrl_c_keeps_the_checkpoints(tmp_path, monkeypatch, signal_, status):
+    """Ctrl-C exits 130, SIGTERM (raised as Terminated) 143; both keep what was recorded."""
     real = online.run_agent
 
     def interrupted(*args, on_checkpoint=None, **kwargs):
         def stop(cp):
             on_checkpoint(cp)
             if cp.step == 200:
-                raise KeyboardInterrupt
+                raise signal_
 
         return real(*args, on_checkpoint=stop, **kwargs)
 
     monkeypatch.setattr(online, "run_agent", interrupted)
     out = tmp_path / "cp.parquet"
     res = run("learn", "--method", "Comp(1)", "--steps", 1000, "--out", out, "-q")
-    assert res.exit_code == 130 and "interrupted after 200 steps" in res.stderr
+    assert res.exit_code == status and "interrupted after 200 steps" in res.stderr
     assert pd.read_parquet(out)["step"].tolist() == [0, 100, 200]
