@@ -681,6 +681,15 @@ def test_class10_any_vary_values_that_name_one_variant_are_refused(tmp_path, x, 
     check_clean_error(tmp_path, _run(tmp_path, spec), "vary.obs_std")
 
 
+@pytest.mark.parametrize(
+    "values, says",
+    [("[1, 1.0]", "1 and 1.0 are the same number"), ("[0.5, 0.5000001]", "both name the variant")],
+)
+def test_class14_vary_says_why_two_values_are_one(tmp_path, values, says):
+    spec = _spec_with(tmp_path, vary=f"{{obs_std = {values}}}")
+    check_clean_error(tmp_path, _run(tmp_path, spec), says)
+
+
 # --- class 11: SIGTERM outside sweeps leaves no temporary file ---------------------------------
 def _sigterm_on_write(monkeypatch):
     """SIGTERM to this process as a file is moved into place (its temporary file or staged

@@ -46,8 +46,8 @@ def load_specs(spec: str | Path) -> list[Spec]:
                 else (f"both name the variant {key}={shown}")
             )
             raise OrlError(
-                f"{path}: 'vary.{key}' values {seen[shown]!r} and {v!r} {same}: give distinct "
-                "numbers that differ within 6 significant digits"
+                f"{path}: 'vary.{key}' values {seen[shown]!r} and {v!r} {same}: give numbers "
+                "that differ in their first 6 significant digits"
             )
         seen[shown] = v
     specs = []
