@@ -57,6 +57,8 @@ class WorldKeys:
     obs_means: tuple[tuple[float, ...], ...] | None = None  # the paper world's two classes
     obs_std: float | None = None
     source: str = ""
+    dataset: str = ""  # a user's dataset directory: its world, observations and regions (offline
+    # runs are bootstrap resamples of its transitions, online agents see its observations)
 
     @property
     def classes(self) -> GaussianClasses | None:
@@ -81,7 +83,12 @@ class WorldKeys:
 
     def world(self) -> World:
         """The world of these keys: layout or world_file (searched beside ``source``), or
-        random_size with layout_seed; gamma and fail_* None mean the world's own."""
+        random_size with layout_seed; gamma and fail_* None mean the world's own; a
+        ``dataset`` spec's world is the dataset's."""
+        if self.dataset:
+            from .userdata import user_data
+
+            return user_data(self.dataset)[0].world
         if self.random_size is not None:
             rows = random_layout(self.random_size, self.layout_seed)
             g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal

@@ -24,7 +24,6 @@ from orl_cli.estimators import parse_method
 from orl_cli.planning.rewards import check_rewards
 from orl_cli.version import __version__
 from orl_cli.world.regions import RegionLayout
-from orl_cli.world.worlds import World
 
 from .fingerprints import legacy_fingerprint, setting_content, setting_fingerprint
 from .keys import (
@@ -75,7 +74,6 @@ class Spec(WorldKeys):
     runs: int
     methods: tuple[str, ...]
     base_seed: int
-    dataset: str = ""  # a user's dataset directory: runs are bootstrap resamples of it
     metrics: tuple[str, ...] = ("kl", "value")
     compare_with: str = ""  # a paper experiment whose published tables this one is held to
     variant: str = ""  # "obs_std=0.75" for one value of a spec file's 'vary'
@@ -89,11 +87,6 @@ class Spec(WorldKeys):
     def region_layout(self) -> RegionLayout | None:
         """The spec's region layout (None: one region per state, as always drawn)."""
         return RegionLayout.parse(self.regions) if self.regions else None
-
-    def world(self) -> World:
-        if self.dataset:
-            return user_data(self.dataset)[0].world
-        return super().world()
 
     def task_data(self, obs_dim: int, n: int, run: int):
         """The task's dataset and the true model it is judged against: a fresh draw from

@@ -80,7 +80,6 @@ class OnlineSpec(WorldKeys):
     cold_every: int = AgentConfig.cold_every
     report_steps: tuple[int, ...] = ()
     ties: str = "first"  # the agents' tie rule (AgentConfig.ties)
-    dataset: str = ""  # a user's dataset directory: its world, observations and regions
 
     kind = "online"
     task_files = ONLINE_FILES
@@ -132,11 +131,6 @@ class OnlineSpec(WorldKeys):
         self.classes_in_effect(content, world)
         blob = json.dumps(content, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
-
-    def world(self):
-        if self.dataset:
-            return user_data(self.dataset)[0].world
-        return super().world()
 
     def observations(self) -> dict:
         """``run_agent``'s observations and regions: a dataset's own, else drawn by seed."""
