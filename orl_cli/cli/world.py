@@ -241,10 +241,7 @@ def gym_import(
 
     check_seed(map_seed, "--map-seed")
     kwargs = gym_kwargs(map_name, slippery, desc, map_seed)
-    if env_id.startswith("MiniGrid-"):
-        w = world_from_gym(env_id, gamma=gamma, slip=slip, layout_seed=map_seed, **kwargs)
-    else:
-        w = world_from_gym(env_id, gamma=gamma, start=start, slip=slip, **kwargs)
+    w = world_from_gym(env_id, gamma, start, slip, layout_seed=map_seed, **kwargs)
     if not hasattr(w, "width"):  # a tabular MDP: its tables as JSON
         if out_file.suffix.lower() != ".json":
             raise OrlError(f"--out {out_file}: {env_id} is no grid: write a .json world file")

@@ -38,7 +38,7 @@ def check_collect(policy: str, epsilon: float = DEFAULT_EPSILON) -> None:
         raise OrlError(f"epsilon = {epsilon!r} is not a probability: give a value in [0, 1]")
 
 
-def _behaviour(world: World, policy: str, epsilon: float, rng: np.random.Generator):
+def behaviour(world: World, policy: str, epsilon: float, rng: np.random.Generator):
     """The action rule of an episodic policy: state (learnable index) -> action."""
     if policy == "random-walk":
         return lambda state: int(rng.integers(world.n_actions))
@@ -73,7 +73,7 @@ def collect_transitions(
     if n < 0:
         raise OrlError(f"number of transitions {n} must be non-negative")
     env = Environment(world, rng, max_episode_steps)
-    act = _behaviour(world, policy, float(epsilon), rng)
+    act = behaviour(world, policy, float(epsilon), rng)
     li, a, o = (np.empty(n, dtype=np.int64) for _ in range(3))
     for t in range(n):
         step = env.step(act(env.state))
@@ -93,6 +93,7 @@ def collector(policy: str = "uniform", epsilon: float = DEFAULT_EPSILON):
 __all__ = [
     "COLLECT_POLICIES",
     "DEFAULT_EPSILON",
+    "behaviour",
     "check_collect",
     "collect_transitions",
     "collector",

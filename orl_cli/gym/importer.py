@@ -280,24 +280,22 @@ def collect(
     return states, a, nxt, rew
 
 
-def _episodes(world, env, gym_action, n, rng, policy, epsilon, on_progress, max_steps=1000):
-    """Episodic collection from the environment's own reset (see ``collect``)."""
-    expert = None
-    if policy == "epsilon-greedy":
-        from orl_cli.planning.solve import plan, sparse_model
+def _episodes(world, env, gym_action, n, rng, policy, epsilon, on_progress):
+    """Episodic collection from the environment's own reset (see ``collect``), acting by
+    ``datasets.collect.behaviour`` as orl's own episodes do."""
+    from orl_cli.datasets.collect import behaviour
+    from orl_cli.world.environment import MAX_EPISODE_STEPS
 
-        expert = plan(sparse_model(world, world.true_outcome_probs))
+    act = behaviour(world, policy, epsilon, rng)
     s_, a_, s2_ = (np.empty(n, dtype=np.int64) for _ in range(3))
     r_ = np.empty(n)
     state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
     for t in range(n):
-        a = int(rng.integers(world.n_actions))
-        if expert is not None and rng.random() >= epsilon:
-            a = int(expert[world.learnable_index[state]])
+        a = act(int(world.learnable_index[state]))
         s2, r, terminated, truncated, _ = env.step(int(gym_action[a]))
         s_[t], a_[t], s2_[t], r_[t] = state, a, s2, r
         state, steps = int(s2), steps + 1
-        if terminated or truncated or steps >= max_steps:
+        if terminated or truncated or steps >= MAX_EPISODE_STEPS:
             state, steps = int(env.reset(seed=int(rng.integers(2**31)))[0]), 0
         if on_progress is not None and t % PROGRESS_EVERY == PROGRESS_EVERY - 1:
             on_progress(t + 1)

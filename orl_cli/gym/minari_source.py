@@ -66,15 +66,15 @@ def _impossible(world, s, a, s2) -> float:
 
 
 def _orl_actions(world, gym_actions: np.ndarray, order: str) -> np.ndarray:
-    import json
+    from .importer import gym_source
 
     if order not in ACTION_ORDERS:
         raise OrlError(f"--actions {order!r}: use gym (Minari's own ids) or orl")
     if order == "orl":
         return gym_actions.astype(np.int64)
-    to_orl = np.full(max(json.loads(world.source)["actions"]) + 1, -1, dtype=np.int64)
-    for orl_id, gym_id in enumerate(json.loads(world.source)["actions"]):
-        to_orl[gym_id] = orl_id
+    gym_of = gym_source(world)["actions"]  # the Gymnasium id of each of orl's actions
+    to_orl = np.full(max(gym_of) + 1, -1, dtype=np.int64)
+    to_orl[gym_of] = np.arange(len(gym_of))
     bad = (gym_actions < 0) | (gym_actions >= len(to_orl))
     if bad.any():
         raise OrlError(f"the Minari dataset has action {gym_actions[bad][0]}: not the world's")
