@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 
 import numpy as np
 import pytest
 from helpers import ok, run
+from mdp_tables import gym_table, orl_table, value_iteration
 
 gym = pytest.importorskip("gymnasium")
 
@@ -30,49 +30,6 @@ ENVS = [
 ]
 
 
-def _gym_table(P, s, a):
-    """{next state: [probability, probability * reward, done]} of P[s][a]."""
-    out = defaultdict(lambda: [0.0, 0.0, None])
-    for p, s2, r, done in P[s][a]:
-        if p == 0:
-            continue
-        cell = out[int(s2)]
-        cell[0] += p
-        cell[1] += p * r
-        assert cell[2] in (None, bool(done))
-        cell[2] = bool(done)
-    return dict(out)
-
-
-def _orl_table(world, li, a):
-    out = defaultdict(lambda: [0.0, 0.0, None])
-    probs, rew = world.true_outcome_probs[li, a], world.outcome_rewards[li, a]
-    for o in np.flatnonzero(probs > 0):
-        cell = out[int(world.outcome_next_state[li, o])]
-        cell[0] += probs[o]
-        cell[1] += probs[o] * rew[o]
-        cell[2] = bool(world.outcome_terminal[li, o])
-    return dict(out)
-
-
-def _value_iteration(P, n_states, n_actions, gamma, start, tol=1e-13):
-    V = np.zeros(n_states)
-    while True:
-        Q = np.array(
-            [
-                [
-                    sum(p * (r + (0 if d else gamma * V[s2])) for p, s2, r, d in P[s][a])
-                    for a in range(n_actions)
-                ]
-                for s in range(n_states)
-            ]
-        )
-        V_new = Q.max(axis=1)
-        if np.max(np.abs(V_new - V)) < tol:
-            return V_new[start]
-        V = V_new
-
-
 @pytest.mark.parametrize(("env_id", "kwargs"), ENVS)
 def test_imported_world_is_the_environments_P(env_id, kwargs):
     env = gym.make(env_id, **kwargs).unwrapped
@@ -83,7 +40,7 @@ def test_imported_world_is_the_environments_P(env_id, kwargs):
     reachable = set()
     for li, s in enumerate(world.learnable_states):
         for a in range(4):
-            mine, theirs = _orl_table(world, li, a), _gym_table(P, int(s), actions[a])
+            mine, theirs = orl_table(world, li, a), gym_table(P, int(s), actions[a])
             assert mine.keys() == theirs.keys(), (s, a)
             for s2, (p, pr, done) in theirs.items():
                 assert mine[s2][0] == pytest.approx(p, abs=1e-15), (s, a, s2)
@@ -96,9 +53,7 @@ def test_imported_world_is_the_environments_P(env_id, kwargs):
         assert not world.terminal[s] or ends or s not in reachable or env_id.startswith("Cliff")
     start = int(np.argmax(env.initial_state_distrib))
     assert world.start == start
-    assert optimal_value(world) == pytest.approx(
-        _value_iteration(P, len(P), 4, world.gamma, start), abs=1e-9
-    )
+    assert optimal_value(world) == pytest.approx(value_iteration(P, world.gamma, start), abs=1e-9)
 
 
 def test_collected_data_follows_the_environment():
@@ -152,7 +107,7 @@ def test_cli_gym_import_maps_of_any_size(tmp_path):
     assert world.height == world.width == 5
     start = int(np.argmax(env.initial_state_distrib))
     assert optimal_value(world) == pytest.approx(
-        _value_iteration(env.P, len(env.P), 4, world.gamma, start), abs=1e-9
+        value_iteration(env.P, world.gamma, start), abs=1e-9
     )
     ok("gym", "import", "FrozenLake-v1", "--desc", "SFF,FHF,FFG", "--out", tmp_path / "d.toml")
     assert load_world(tmp_path / "d.toml").layout == ("SFF", "FHF", "FFG")

@@ -6,7 +6,6 @@ environment's P exactly, orl's optimal value is value iteration on P, and the wh
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 
 import numpy as np
 import pytest
@@ -14,6 +13,7 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 
 from helpers import ok, run  # noqa: E402
+from mdp_tables import gym_table, orl_table, value_iteration  # noqa: E402
 
 from orl_cli.datasets.dataset import load_dataset  # noqa: E402
 from orl_cli.gym.importer import world_from_gym  # noqa: E402
@@ -27,25 +27,6 @@ def taxi():
     return gym.make("Taxi-v4").unwrapped, world_from_gym("Taxi-v4")
 
 
-def value_iteration(P, gamma, start, tol=1e-12):
-    S, A = len(P), len(P[0])
-    V = np.zeros(S)
-    while True:
-        Q = np.array(
-            [
-                [
-                    sum(p * (r + (0 if d else gamma * V[s2])) for p, s2, r, d in P[s][a])
-                    for a in range(A)
-                ]
-                for s in range(S)
-            ]
-        )
-        new = Q.max(axis=1)
-        if np.abs(new - V).max() < tol:
-            return new[start]
-        V = new
-
-
 def test_the_world_is_the_environments_P(taxi):
     env, w = taxi
     assert isinstance(w, TabularWorld)
@@ -54,18 +35,7 @@ def test_the_world_is_the_environments_P(taxi):
     assert "stay, passenger in" in w.outcome_names and len(w.outcome_names) == 7
     for li, s in enumerate(w.learnable_states):
         for a in range(6):
-            theirs = defaultdict(lambda: [0.0, 0.0, None])
-            for p, s2, r, done in env.P[int(s)][a]:
-                theirs[int(s2)][0] += p
-                theirs[int(s2)][1] += p * r
-                theirs[int(s2)][2] = bool(done)
-            mine = defaultdict(lambda: [0.0, 0.0, None])
-            probs, rew = w.true_outcome_probs[li, a], w.outcome_rewards[li, a]
-            for k in np.flatnonzero(probs > 0):
-                cell = mine[int(w.outcome_next_state[li, k])]
-                cell[0] += probs[k]
-                cell[1] += probs[k] * rew[k]
-                cell[2] = bool(w.outcome_terminal[li, k])
+            theirs, mine = gym_table(env.P, int(s), a), orl_table(w, li, a)
             assert mine.keys() == theirs.keys(), (s, a)
             for s2, (prob, pr, done) in theirs.items():
                 assert mine[s2][:2] == pytest.approx([prob, pr], abs=1e-12), (s, a, s2)
