@@ -81,6 +81,20 @@ class WorldKeys:
         if not (classes.is_pre_calibration or world.is_terrain_world or own_data):
             content["obs"] = {"means": classes.means, "std": classes.std}
 
+    def classes_record(self) -> dict | None:
+        """The Gaussian classes this spec's observations are drawn from, for the manifest (the
+        report states them, ``report/fitted.py``): means, std and whether the std is the
+        fitted default; None where no classes apply (a user's data, a terrain world, discrete
+        observations)."""
+        if self.dataset or self.obs_kind != "gaussian" or self.world().is_terrain_world:
+            return None
+        c = self.classes or GaussianClasses()
+        return {
+            "means": [list(m) for m in c.means],
+            "std": c.std,
+            "default_std": self.obs_std is None,
+        }
+
     def world(self) -> World:
         """The world of these keys: layout or world_file (searched beside ``source``), or
         random_size with layout_seed; gamma and fail_* None mean the world's own; a

@@ -142,6 +142,7 @@ class Spec(WorldKeys):
     def to_dict(self) -> dict:
         d = asdict(self)
         d["version"] = __version__
+        d["observation_classes"] = self.classes_record()
         return d
 
 

@@ -143,6 +143,7 @@ class OnlineSpec(WorldKeys):
         d = asdict(self)
         d["kind"] = self.kind
         d["version"] = __version__
+        d["observation_classes"] = self.classes_record()
         return d
 
 

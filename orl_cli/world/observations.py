@@ -1,8 +1,8 @@
 """Observation vectors phi(u) of observed regions (paper sections 3 and 5.1, DESIGN.md).
 
 Gaussian: slippery and non-slippery regions draw their first two dimensions from two
-Gaussians (means (4, 4) and (1, 1), std 1.0 by default, chosen by calibration: the paper gives
-no parameters, only "quite separated" and its Figure 2); every further dimension is N(0, 1)
+Gaussians (means (4, 4) and (1, 1), std 0.75 by default, chosen by the held-out calibration:
+the paper gives no parameters, only "quite separated" and its Figure 2); every further dimension is N(0, 1)
 noise for all regions (the 10-D case of section 5.2).
 Discrete: integer-coded features for Naive Bayes gating (eq. 6); the first two are informative
 (levels 0..2, skewed towards 2 on slippery regions), the rest uniform noise.
@@ -18,11 +18,11 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.limits import check_magnitude
 
 GAUSS_MEANS = np.array([[1.0, 1.0], [4.0, 4.0]])  # row = class (0 normal, 1 slippery)
-# The std of the classes, chosen by the calibration experiment (calibrate-obs, docs/paper.md
-# "Which of the paper's claims hold, and under which observation noise"): at 1.0 Comp(2) is
-# among the best at N >= 100 as the paper says, and Table 1's numbers are as close to the
-# published ones as at 0.5 (0.0161 against 0.0163)
-GAUSS_STD = 1.0
+# The std of the classes, chosen on held-out seeds (calibrate-heldout-a/-b, base seeds 1 and 2,
+# disjoint from the reporting seed; docs/paper.md "Settings fitted to the paper"): the lowest
+# pooled mean |diff| from Table 1, the criterion written into the specs before the run. It was
+# 1.0 from a fit on the reporting seed itself (issue 14), and 0.5 before any fit.
+GAUSS_STD = 0.75
 PRE_CALIBRATION_STD = 0.5  # the default before the calibration (stores written then: 0.5)
 DISCRETE_PROBS = np.array([[0.7, 0.2, 0.1], [0.1, 0.2, 0.7]])
 OBS_KINDS = ("gaussian", "discrete")

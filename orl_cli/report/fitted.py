@@ -1,0 +1,122 @@
+"""The settings fitted to the paper's numbers, and on which seeds (DESIGN.md, issue 20).
+
+The paper publishes neither its observation distributions nor its smoothing; three settings
+were therefore fitted to its Table 1, and every report that uses them says so, with what the
+store's experiments actually used (the manifest's ``observation_classes``, written by
+``Spec.to_dict``):
+
+- the observation std of the two Gaussian classes: chosen by the held-out calibration
+  (``calibrate-heldout-a``/``-b``, their base seeds read from the shipped specs, disjoint from
+  the reporting seed), by the criterion the spec files declare before the run;
+- the classes' means (1, 1) and (4, 4): fixed by DESIGN.md from the paper's Figure 2, not fitted;
+- the smoothing lambda = 0.25 per outcome with the 9-outcome coding: fitted while planning,
+  on seeds that were not recorded, so not held out.
+"""
+
+from __future__ import annotations
+
+from orl_cli.estimators.base import SMOOTHING
+from orl_cli.world.observations import GAUSS_MEANS, GAUSS_STD
+
+from .calibration import REPORTING_SEED
+
+HELDOUT_SPECS = ("calibrate-heldout-a", "calibrate-heldout-b")
+# the experiments reported against the paper (its tables and Figure 3), with any spec that
+# names one of them in compare_with
+PAPER_EXPERIMENTS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
+HEAD = ("setting", "value in this store", "fitted to", "on which seeds")
+
+
+def calibration_seeds() -> list[int]:
+    """The base seeds of the shipped held-out calibration specs."""
+    from orl_cli.experiments.specs import load_specs
+
+    return sorted({int(s.base_seed) for name in HELDOUT_SPECS for s in load_specs(name)})
+
+
+def _records(manifest: dict) -> dict[str, dict | str]:
+    """paper experiment -> its recorded classes; a missing key (a store written before the
+    manifest recorded them) maps to ``"unrecorded"``."""
+    out = {}
+    for entry in manifest.get("experiments", {}).values():
+        spec = entry.get("spec") if isinstance(entry, dict) else None
+        if not isinstance(spec, dict) or not isinstance(spec.get("name"), str):
+            continue
+        if spec["name"] not in PAPER_EXPERIMENTS and not spec.get("compare_with"):
+            continue
+        if "observation_classes" not in spec:
+            if spec.get("obs_kind", "gaussian") == "gaussian" and not spec.get("dataset"):
+                out[spec["name"]] = "unrecorded"
+            continue
+        if isinstance(spec["observation_classes"], dict):
+            out[spec["name"]] = spec["observation_classes"]
+    return out
+
+
+def _std_text(records: dict) -> str:
+    """'0.75 (the fitted default): paper-2d, paper-10d; 1 (set by the spec): x' and so on."""
+    groups: dict[str, list[str]] = {}
+    for name, rec in sorted(records.items()):
+        if rec == "unrecorded":
+            key = "not recorded (a store written before orl recorded it)"
+        else:
+            std = float(rec.get("std", float("nan")))
+            fitted = rec.get("default_std") and std == GAUSS_STD
+            key = f"{std:g} " + ("(the fitted default)" if fitted else "(set by the spec)")
+        groups.setdefault(key, []).append(name)
+    return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items())
+
+
+def fitted_rows(manifest: dict) -> list[list[str]]:
+    """The table's rows; [] when no experiment of the store is held to the paper."""
+    records = _records(manifest)
+    if not records:
+        return []
+    seeds = calibration_seeds()
+    held_out = REPORTING_SEED not in seeds
+    means = " and ".join("(" + ", ".join(f"{x:g}" for x in m) + ")" for m in GAUSS_MEANS)
+    return [
+        [
+            "observation std (both classes, every informative dimension)",
+            _std_text(records),
+            f"Table 1 (default {GAUSS_STD:g}): the lowest pooled mean abs. diff., ties by Kendall"
+            f" tau (criterion declared in {', '.join(HELDOUT_SPECS)} before the run)",
+            f"base seeds {', '.join(map(str, seeds))}, "
+            + ("disjoint from" if held_out else "INCLUDING")
+            + f" the reporting seed {REPORTING_SEED}",
+        ],
+        ["observation means (normal, slippery)", means, "not fitted: DESIGN.md, Figure 2", "none"],
+        [
+            "smoothing lambda per outcome, 9-outcome coding",
+            f"{SMOOTHING:g}",
+            "Single task and Comp(1) near Table 1, while planning",
+            "not recorded: not held out",
+        ],
+    ]
+
+
+def render_fitted(manifest: dict, fmt: str) -> str:
+    """The table in ``fmt`` (md, latex or terminal); '' when it does not apply."""
+    rows = fitted_rows(manifest)
+    if not rows:
+        return ""
+    if fmt == "latex":
+        from .render import latex_escape
+
+        lines = ["\\paragraph{Settings fitted to the paper.}", "\\begin{tabular}{llll}"]
+        lines += ["\\toprule", " & ".join(HEAD) + r" \\", "\\midrule"]
+        lines += [" & ".join(latex_escape(c) for c in r) + r" \\" for r in rows]
+        return "\n".join(lines + ["\\bottomrule", "\\end{tabular}"]) + "\n"
+    if fmt == "md":
+        lines = ["### Settings fitted to the paper, and on which seeds", ""]
+        lines += ["| " + " | ".join(HEAD) + " |", "|" + "---|" * len(HEAD)]
+        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
+    lines = ["Settings fitted to the paper, and on which seeds", ""]
+    return (
+        "\n".join(lines + ["  " + "; ".join(f"{h}: {c}" for h, c in zip(HEAD, r)) for r in rows])
+        + "\n"
+    )
+
+
+def fitted_json(manifest: dict) -> list[dict]:
+    return [dict(zip(HEAD, r)) for r in fitted_rows(manifest)]
