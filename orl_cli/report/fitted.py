@@ -113,10 +113,13 @@ def render_fitted(manifest: dict, fmt: str) -> str:
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
     lines = ["Settings fitted to the paper, and on which seeds", ""]
     return (
-        "\n".join(lines + ["  " + "; ".join(f"{h}: {c}" for h, c in zip(HEAD, r)) for r in rows])
+        "\n".join(
+            lines
+            + ["  " + "; ".join(f"{h}: {c}" for h, c in zip(HEAD, r, strict=True)) for r in rows]
+        )
         + "\n"
     )
 
 
 def fitted_json(manifest: dict) -> list[dict]:
-    return [dict(zip(HEAD, r)) for r in fitted_rows(manifest)]
+    return [dict(zip(HEAD, r, strict=True)) for r in fitted_rows(manifest)]

@@ -2,8 +2,8 @@
 
 Gaussian: slippery and non-slippery regions draw their first two dimensions from two
 Gaussians (means (4, 4) and (1, 1), std 0.75 by default, chosen by the held-out calibration:
-the paper gives no parameters, only "quite separated" and its Figure 2); every further dimension is N(0, 1)
-noise for all regions (the 10-D case of section 5.2).
+the paper gives no parameters, only "quite separated" and its Figure 2); every further
+dimension is N(0, 1) noise for all regions (the 10-D case of section 5.2).
 Discrete: integer-coded features for Naive Bayes gating (eq. 6); the first two are informative
 (levels 0..2, skewed towards 2 on slippery regions), the rest uniform noise.
 """
