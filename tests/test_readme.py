@@ -402,3 +402,32 @@ def test_worlds_beyond_prose_numbers_are_the_reports():
         cells = report.read_text(encoding="utf-8")
         missing = [x for x in numbers if x not in cells]
         assert missing == [], f"{missing} are not in {report.name}"
+
+
+def test_paper_prose_numbers_are_the_reports():
+    """Every three-decimal number said of the paper's tables after them (random ties, where we
+    differ) is in the committed paper or ties report (issue 20: no number from no script)."""
+    text = PAPER.read_text(encoding="utf-8")
+    prose = text.split("<!-- /TIES -->", 1)[1].split("### Which of the paper's claims hold", 1)[0]
+    prose = re.sub(r"<!-- TABLES.*?<!-- /TABLES -->", "", prose, flags=re.S)
+    numbers = re.findall(r"(?<![\d.])\d\.\d{3}(?!\d)", prose)
+    assert len(numbers) >= 10, "the paragraphs lost their numbers"
+    cells = REPORT.read_text(encoding="utf-8") + TIES_REPORT.read_text(encoding="utf-8")
+    assert [x for x in numbers if x not in cells] == []
+
+
+def test_readme_states_the_fitted_settings_as_the_code_has_them():
+    from orl_cli.estimators.base import SMOOTHING
+    from orl_cli.report.calibration import REPORTING_SEED
+    from orl_cli.report.fitted import calibration_seeds
+    from orl_cli.world.observations import GAUSS_MEANS, GAUSS_STD
+
+    text = README.read_text(encoding="utf-8").split("### What the numbers rest on", 1)[1]
+    rows = {r.split("|")[1].strip(): r for r in table_rows(text.split("\n## ", 1)[0])[1:]}
+    std = rows["observation std of the two classes"]
+    assert f"| {GAUSS_STD:g} |" in std and f"reporting seed {REPORTING_SEED}" in std
+    seeds = calibration_seeds()
+    assert f"base seeds {seeds[0]} and {seeds[1]}" in std and len(seeds) == 2
+    means = " and ".join("(" + ", ".join(f"{x:g}" for x in m) + ")" for m in GAUSS_MEANS)
+    assert f"| {means} |" in rows["observation means of the two classes"]
+    assert f"| {SMOOTHING:g} |" in rows["smoothing λ per outcome, 9-outcome coding"]

@@ -68,7 +68,9 @@ def data(
     fail_slippery: float | None = typer.Option(None, help=FAIL_S_HELP),
     fail_normal: float | None = typer.Option(None, help=FAIL_N_HELP),
     obs_std: float | None = typer.Option(
-        None, help="Std of the Gaussian observation classes (paper's world; default 0.5)."
+        None,
+        help="Std of the Gaussian observation classes (paper's world; default 0.75, fitted on"
+        " held-out seeds: docs/paper.md).",
     ),
     obs_means: str | None = typer.Option(
         None, help="Means of the normal and slippery classes, e.g. 1,1:4,4 (the default)."

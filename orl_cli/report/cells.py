@@ -26,6 +26,8 @@ class Cell:
     paper_mean: float | None = None
     paper_std: float | None = None
     decimals: int = 3  # of mean, std and CI (online tables show step counts with 0)
+    prefix: str = ""  # a bound the number is: "≥ " or "≤ " (a ratio of censored step counts)
+    text: str | None = None  # shown instead of the number (e.g. "never": no ratio exists)
 
 
 @dataclass

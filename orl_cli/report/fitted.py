@@ -21,8 +21,8 @@ from orl_cli.world.observations import GAUSS_MEANS, GAUSS_STD
 from .calibration import REPORTING_SEED
 
 HELDOUT_SPECS = ("calibrate-heldout-a", "calibrate-heldout-b")
-# the experiments reported against the paper (its tables and Figure 3), with any spec that
-# names one of them in compare_with
+# the experiments reported against the paper (its tables and Figure 3); any spec that names
+# one of them in compare_with, or runs on the paper's layout, is stated too
 PAPER_EXPERIMENTS = ("paper-2d", "paper-10d", "fig3a", "fig3b")
 HEAD = ("setting", "value in this store", "fitted to", "on which seeds")
 
@@ -34,6 +34,15 @@ def calibration_seeds() -> list[int]:
     return sorted({int(s.base_seed) for name in HELDOUT_SPECS for s in load_specs(name)})
 
 
+def _on_the_papers_world(spec: dict) -> bool:
+    """A paper experiment, a variant held to one, or any spec (online ones too) on the paper's
+    default layout with its Gaussian classes."""
+    if spec["name"] in PAPER_EXPERIMENTS or spec.get("compare_with"):
+        return True
+    own = spec.get("world_file") or spec.get("random_size") is not None or spec.get("dataset")
+    return spec.get("layout") == "default" and not own
+
+
 def _records(manifest: dict) -> dict[str, dict | str]:
     """paper experiment -> its recorded classes; a missing key (a store written before the
     manifest recorded them) maps to ``"unrecorded"``."""
@@ -42,7 +51,7 @@ def _records(manifest: dict) -> dict[str, dict | str]:
         spec = entry.get("spec") if isinstance(entry, dict) else None
         if not isinstance(spec, dict) or not isinstance(spec.get("name"), str):
             continue
-        if spec["name"] not in PAPER_EXPERIMENTS and not spec.get("compare_with"):
+        if not _on_the_papers_world(spec):
             continue
         if "observation_classes" not in spec:
             if spec.get("obs_kind", "gaussian") == "gaussian" and not spec.get("dataset"):

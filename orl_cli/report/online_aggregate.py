@@ -156,6 +156,29 @@ def _setting(t: OnlineTable) -> str:
     return repr(sorted(spec.items())) + f"|d{t.obs_dim}"
 
 
+def ratio_cell(y, y_miss: int, x, miss: int, key: str, reps: int) -> Cell:
+    """Single task's mean steps ``y`` / the method's ``x`` with its bootstrap interval. A run
+    never within 5 % counts as its budget, so the ratio is a bound: at least it when only
+    Single task has such runs, at most it when only the method has; "never" when none of the
+    method's runs got there, and no number when both were cut short."""
+    if miss == len(x):
+        c = _cell(float("nan"), None, 1)
+        c.text = "never"
+        return c
+    rng = np.random.default_rng(_seed(key))
+    reps_ = [
+        rng.choice(y, len(y)).mean() / max(rng.choice(x, len(x)).mean(), 1.0) for _ in range(reps)
+    ]
+    c = _cell(float(y.mean() / max(x.mean(), 1.0)), percentile_interval(reps_), 1)
+    if miss and y_miss:
+        c.text = "n/a (both cut short)"
+    elif y_miss:
+        c.prefix = "≥ "
+    elif miss:
+        c.prefix = "≤ "
+    return c
+
+
 def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable | None:
     """Mean steps to 5 % of Single task / of each method, per (refit_every, strategy), over
     every online table of one setting; None when no setting has both Single task and another
@@ -189,14 +212,7 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
                 censored.append(f"{method} {miss}/{len(x)}")
             if method not in cols:
                 cols.append(method)
-            rng = np.random.default_rng(_seed(f"cadence|{row}|{method}"))
-            reps_ = [
-                rng.choice(y, len(y)).mean() / max(rng.choice(x, len(x)).mean(), 1.0)
-                for _ in range(reps)
-            ]
-            cells[(row, method)] = _cell(
-                float(y.mean() / max(x.mean(), 1.0)), percentile_interval(reps_), 1
-            )
+            cells[(row, method)] = ratio_cell(y, y_miss, x, miss, f"cadence|{row}|{method}", reps)
         where = f"Single task from {y_exp} ({len(y)} runs, {y_budget}-step budget)"
         if y_miss:
             where += f", {y_miss} of them never within 5 % (counted as the budget: a lower bound)"
@@ -218,9 +234,12 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
     )
     a.notes = notes + [
         "x fewer: Single task's mean steps to 5 % / the method's [95 % percentile bootstrap "
-        f"interval, {reps} replicates, each method's runs resampled]. It depends on the "
-        "cadence: an agent replans every refit_every steps, so Single task, whose model "
-        "changes with every sample, gains most from prompt replanning.",
+        f"interval, {reps} replicates, each method's runs resampled]; a run never within 5 % "
+        "counts as its budget, so the ratio is a bound where some runs were cut short: "
+        "'≥ x' when only Single task's were, '≤ x' when only the method's were, 'never' "
+        "when none of the method's runs got there. It depends on the cadence: an agent "
+        "replans every refit_every steps, so Single task, whose model changes with every "
+        "sample, gains most from prompt replanning.",
     ]
     return a
 

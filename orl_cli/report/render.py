@@ -27,8 +27,11 @@ def _num(x: float | None, decimals: int = 3) -> str:
 
 def _cell_parts(c: Cell, paper_std: bool = False) -> tuple[str, str, str]:
     """(mean ± std, ' [lo, hi]' or '', ' (paper x)', ' (paper x ± s)' or '')."""
+    if c.text is not None:
+        return c.text, "", ""
     d = c.decimals
     main = _num(c.mean, d) if c.std is None else f"{_num(c.mean, d)} ± {_num(c.std, d)}"
+    main = c.prefix + main
     ci = f" [{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]" if c.ci else ""
     pap = f" (paper {_paper_text(c, paper_std)})" if c.paper_mean is not None else ""
     return main, ci, pap
@@ -67,6 +70,8 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "ci": list(c.ci) if c.ci else None,
                 "paper_mean": c.paper_mean,
                 "paper_std": c.paper_std,
+                **({"bound": c.prefix.strip()} if c.prefix else {}),
+                **({"text": c.text} if c.text is not None else {}),
             }
             for (m, n), c in sorted(t.cells.items(), key=lambda kv: (kv[0][1], kv[0][0]))
         ]
@@ -202,6 +207,8 @@ _LATEX_UNICODE = {
     "τ": r"$\tau$",
     "α": r"$\alpha$",
     "<": r"$<$",
+    "≤": r"$\leq$",
+    "≥": r"$\geq$",
     ">": r"$>$",
 }
 
@@ -217,10 +224,13 @@ def latex_escape(text: str) -> str:
 def _latex_cell(c: Cell | None, paper_std: bool = False) -> str:
     if c is None:
         return "--"
+    if c.text is not None:
+        return latex_escape(c.text)
     d = c.decimals
     mean = _num(c.mean, d)
     bf = (lambda x: rf"\mathbf{{{x}}}") if c.bold else (lambda x: x)
     s = f"${bf(mean)}$" if c.std is None else rf"${bf(mean)} \pm {bf(_num(c.std, d))}$"
+    s = latex_escape(c.prefix) + s
     if c.ci:
         s += rf" {{\scriptsize $[{_num(c.ci[0], d)}, {_num(c.ci[1], d)}]$}}"
     if c.paper_mean is not None:
