@@ -233,6 +233,12 @@ def report_cmd(
     no_paper: bool = typer.Option(False, "--no-paper", help="Do not compare with the paper."),
     test: str = typer.Option("paired", help="Bolding test: paired (over runs) or welch."),
     alpha: float = typer.Option(0.001, help="Significance level of the bolding test."),
+    correction: str = typer.Option(
+        "none",
+        metavar="none|holm",
+        help="Multiple-comparison correction of the bolding: none (the paper's) or holm "
+        "(a column's p-values against its best Holm-Bonferroni adjusted). Claims keep none.",
+    ),
     bootstrap: bool = typer.Option(False, help="Add percentile bootstrap 95% CIs of the mean."),
     all_methods: bool = typer.Option(
         False, "--all-methods", help="Also show methods the paper leaves out of Tables 2 and 4."
@@ -252,6 +258,7 @@ def report_cmd(
 
     \b
     Example: orl report results/paper --out tables.md --out tables.tex
+    Example: orl report results/paper --correction holm --format md
     """
     from orl_cli.report.render import FORMATS, format_of, render, terminal_renderables
     from orl_cli.report.section import claims_text
@@ -265,6 +272,7 @@ def report_cmd(
         results,
         test=test,
         alpha=alpha,
+        correction=correction,
         bootstrap=bootstrap,
         paper=False if no_paper else paper,
         all_methods=all_methods,

@@ -21,6 +21,7 @@ class Cell:
     bold: bool = False
     best: bool = False
     p_value: float | None = None  # against the column's best (None: the best or untested)
+    p_adjusted: float | None = None  # the one compared with alpha (Holm's, or p_value)
     tested: bool = True
     ci: tuple[float, float] | None = None
     paper_mean: float | None = None
@@ -44,6 +45,7 @@ class Table:
     summary: list[str] = field(default_factory=list)
     paper_std_shown: bool = False  # cells read (paper mean ± std) instead of (paper mean)
     ties: str = "first"  # the tie rule of the planned policies (value tables of a spec's key)
+    correction: str = "none"  # of the bolding's p-values (significance.CORRECTIONS)
 
     @property
     def where(self) -> str:

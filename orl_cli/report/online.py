@@ -9,10 +9,10 @@ learning curve) and the acting agent's *return shortfall* per episode (the mean 
 finished episodes of V* minus the discounted return it collected). Cells are mean ± std
 over runs and bold follows the offline tables' rule (``report.mark_column``: the best row of
 each column and every row not significantly different from it, paired t-test over runs by
-default); every agent of a run shares its seed, so rows are paired by run. A run whose value
-never stays within the band counts as the whole budget (censored), and a note lists how many
-runs of each row are. A note names the columns a bold does not resolve (``_unresolved``).
-rliable's aggregates of these tables are in ``online_aggregate.py``.
+default, the same ``correction``); every agent of a run shares its seed, so rows are paired
+by run. A run whose value never stays within the band counts as the whole budget (censored),
+and a note lists how many runs of each row are. A note names the columns a bold does not
+resolve (``_unresolved``). rliable's aggregates of these tables are in ``online_aggregate.py``.
 
 The tables are ``report.Table`` objects, rendered by ``report.render`` like the others.
 """
@@ -29,7 +29,13 @@ from orl_cli.online.agent import steps_to_within
 
 from .cells import Cell, Table
 from .ordering import order_methods
-from .significance import bootstrap_ci, detectable_difference, mark_column, smallest_rank_p
+from .significance import (
+    bootstrap_ci,
+    correction_text,
+    detectable_difference,
+    mark_column,
+    smallest_rank_p,
+)
 
 WITHIN_PCT = (5, 1)
 HIGHER = {"value": True, "steps_to": False, "value_gap": False, "shortfall": False}
@@ -137,7 +143,9 @@ def _report_steps(spec: dict, df: pd.DataFrame) -> list[int]:
     return list(report_steps(int(spec.get("steps", budget)), int(every), spec.get("report_steps")))
 
 
-def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> OnlineTable:
+def online_table(
+    df, spec: dict, test: str, alpha: float, bootstrap: bool, correction: str = "none"
+) -> OnlineTable:
     """The table of one (experiment, run id, obs_dim) group of online rows."""
     first = df.iloc[0]
     exp, run_id, obs_dim = str(first["experiment"]), str(first["run_id"]), int(first["obs_dim"])
@@ -156,9 +164,9 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     opt = float(runs["optimal"].iloc[0])
     for col in cols:
         samples = {r: per_row[r][col].dropna() for r in labels}
-        marks = mark_column(samples, HIGHER[col[0]], test, alpha)
+        marks = mark_column(samples, HIGHER[col[0]], test, alpha, correction)
         if test == "paired":
-            unresolved += _unresolved(col, samples, marks, alpha, opt)
+            unresolved += _unresolved(col, samples, marks, _level(marks, alpha, correction), opt)
         for r, x in samples.items():
             if not len(x):
                 continue
@@ -166,6 +174,7 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
             c.decimals = DECIMALS[col[0]]
             c.bold, c.best = r in marks.bold, r == marks.best
             c.p_value, c.tested = marks.p_values.get(r), r not in marks.untested
+            c.p_adjusted = marks.adjusted.get(r)
             if bootstrap:
                 c.ci = bootstrap_ci(x, f"{exp}|{run_id}|{obs_dim}|online|{r}|{col}")
             cells[(r, col)] = c
@@ -177,7 +186,7 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
     t.samples, t.spec = per_row, spec
     t.optimal = {c: opt for c in cols if c[0] == "value"}
     t.budget, t.censored = int(runs["budget"].max()), censored
-    t.ties = str(spec.get("ties", "first"))
+    t.ties, t.correction = str(spec.get("ties", "first")), correction
     t.notes = _notes(t, test, alpha, runs, spec, unresolved)
     if derived:
         t.notes.insert(
@@ -187,6 +196,13 @@ def online_table(df, spec: dict, test: str, alpha: float, bootstrap: bool) -> On
             "terminal transitions pay (the paper's world: +1 at G, -1 at an edge).",
         )
     return t
+
+
+def _level(marks, alpha: float, correction: str) -> float:
+    """The level at which a row's difference is surely called significant: alpha, or with
+    Holm's correction alpha / m (m the column's tested rows), since any p below it is
+    rejected whatever the column's other p-values."""
+    return alpha / max(len(marks.p_values), 1) if correction == "holm" else alpha
 
 
 def _unresolved(col, samples, marks, alpha: float, optimal: float) -> list[tuple]:
@@ -218,7 +234,7 @@ def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolv
         f"Bold: the best row in each column (highest value; fewest steps; lowest gap or "
         "shortfall) and "
         f"every row whose difference from it is not significant at alpha = {alpha:g} by {how}; "
-        "no correction for multiple comparisons.",
+        f"{correction_text(t.correction)}.",
         "value @ t: the exact value from S, on the true model, of the policy planned on the "
         "agent's model after t steps; steps to x%: the first checkpoint (every "
         f"{every} steps) from which that value stays within x% of the optimum; value gap: "
@@ -265,10 +281,16 @@ def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolv
                 f"{t.column_label(col)} ({len(flagged)} bold rows, {r} up to "
                 f"{gap:.{dec}f} from the best{detect})"
             )
+        holm = (
+            "; with the Holm correction a difference is detected surely at alpha / m, m the "
+            "column's tested rows"
+            if t.correction == "holm"
+            else ""
+        )
         notes.append(
             f"Not resolved at alpha = {alpha:g} with these runs (bold, yet more than "
             f"{GAP_FLAG:.0%} of the optimum (values, gaps) or of the best (steps, shortfall) "
-            f"from the best): {'; '.join(items)}."
+            f"from the best{holm}): {'; '.join(items)}."
         )
     counts = sorted(set(runs.groupby(["method", "strategy"]).size()))
     span = f"{counts[0]}-{counts[-1]}" if len(counts) > 1 else f"{counts[0]}"
@@ -276,7 +298,9 @@ def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolv
     return notes
 
 
-def online_tables(store, *, test="paired", alpha=0.001, bootstrap=False) -> list[OnlineTable]:
+def online_tables(
+    store, *, test="paired", alpha=0.001, bootstrap=False, correction="none"
+) -> list[OnlineTable]:
     """The online tables of a ``ResultStore`` (none if it holds no online rows)."""
     from orl_cli.store.taskfiles import ONLINE_FILES
 
@@ -287,7 +311,7 @@ def online_tables(store, *, test="paired", alpha=0.001, bootstrap=False) -> list
     tables = []
     for (exp, run_id, _), g in df.groupby(["experiment", "run_id", "obs_dim"], sort=True):
         spec = specs.get(f"{exp}/{run_id}", {}).get("spec", {})
-        tables.append(online_table(g, spec, test, alpha, bootstrap))
+        tables.append(online_table(g, spec, test, alpha, bootstrap, correction))
     return tables
 
 

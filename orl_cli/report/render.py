@@ -51,7 +51,12 @@ def _finite(x):
 
 
 def tables_json(tables: list[Table]) -> list[dict]:
-    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell."""
+    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell.
+
+    A cell's ``p_value`` is the test's against its column's best, ``p_adjusted`` the one the
+    bolding compared with alpha (Holm's with the table's ``correction`` ``holm``, else the
+    same).
+    """
     out = []
     for t in tables:
         cells = [
@@ -64,6 +69,7 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "bold": c.bold,
                 "best": c.best,
                 "p_value": _finite(c.p_value),
+                "p_adjusted": _finite(c.p_adjusted),
                 "ci": list(c.ci) if c.ci else None,
                 "paper_mean": c.paper_mean,
                 "paper_std": c.paper_std,
@@ -78,6 +84,7 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "obs_dim": t.obs_dim,
                 "metric": t.metric,
                 "paper_table": t.paper_table,
+                "correction": None if getattr(t, "kind", None) else t.correction,
                 "methods": list(t.methods),
                 "ns": list(t.ns),
                 "cells": cells,

@@ -3,8 +3,9 @@
 Two-sided t-tests over runs (``paired``: ``scipy.stats.ttest_rel`` over runs matched by run
 index, the default, since all methods of a run share one dataset; ``welch``:
 ``scipy.stats.ttest_ind(equal_var=False)``), the bolding of a column (the best method and
-every method not significantly different from it at ``alpha``; no correction for multiple
-comparisons), and percentile-bootstrap confidence intervals of a mean, seeded per cell.
+every method not significantly different from it at ``alpha``; by default no correction for
+multiple comparisons, the paper's procedure, or the Holm-Bonferroni adjustment of the column's
+p-values), and percentile-bootstrap confidence intervals of a mean, seeded per cell.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import warnings
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,7 @@ from scipy import stats
 from orl_cli.errors import OrlError
 
 TESTS = ("paired", "welch")
+CORRECTIONS = ("none", "holm")
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20140101
 
@@ -28,6 +30,39 @@ BOOTSTRAP_SEED = 20140101
 def check_test(test: str) -> None:
     if test not in TESTS:
         raise OrlError(f"unknown test {test!r}: use one of {', '.join(TESTS)}")
+
+
+def check_correction(correction: str) -> None:
+    if correction not in CORRECTIONS:
+        raise OrlError(f"unknown correction {correction!r}: use one of {', '.join(CORRECTIONS)}")
+
+
+def correction_text(correction: str) -> str:
+    """What the bolding note says of the correction (the clause after the test)."""
+    check_correction(correction)
+    if correction == "none":
+        return "no correction for multiple comparisons"
+    return (
+        "the p-values of a column's comparisons with its best are Holm-Bonferroni adjusted "
+        "(step-down, over the methods tested in that column) before the comparison with alpha, "
+        "so more cells are bold than without, never fewer"
+    )
+
+
+def holm_adjust(p_values: dict[str, float]) -> dict[str, float]:
+    """Holm-Bonferroni adjusted p-values of one family of comparisons.
+
+    With the m p-values in ascending order p_(1) <= ... <= p_(m), the adjusted
+    p~_(i) = max over j <= i of min(1, (m - j + 1) p_(j)): step-down, monotone in p, capped at 1.
+    ``p~ < alpha`` is exactly Holm's procedure at ``alpha`` (reject H_(i) when every
+    p_(j), j <= i, is below alpha / (m - j + 1)), which bounds the family-wise error rate.
+    """
+    order = sorted(p_values, key=p_values.__getitem__)  # ties: any order gives the same values
+    m, running, out = len(order), 0.0, {}
+    for i, key in enumerate(order):
+        running = max(running, min(1.0, (m - i) * p_values[key]))
+        out[key] = running
+    return out
 
 
 def check_alpha(alpha: float) -> None:
@@ -71,13 +106,16 @@ def p_value(a: pd.Series, b: pd.Series, test: str = "paired") -> float | None:
 
 @dataclass
 class ColumnMarks:
-    """Bolding of one column: the best method, the bold ones, the p-values against the best."""
+    """Bolding of one column: the best method, the bold ones, the p-values against the best
+    (``p_values`` as the test gives them, ``adjusted`` the ones compared with alpha: the same
+    without a correction)."""
 
     best: str | None
     bold: set[str]
     p_values: dict[str, float]
     untested: list[str]
     single_run: bool
+    adjusted: dict[str, float] = field(default_factory=dict)
 
 
 def mark_column(
@@ -85,14 +123,17 @@ def mark_column(
     higher_is_better: bool,
     test: str = "paired",
     alpha: float = 0.001,
+    correction: str = "none",
 ) -> ColumnMarks:
     """Bold the best method and every method not significantly different from it at alpha.
 
     ``samples`` maps method -> values indexed by run, in row order (ties on the mean go to
-    the earlier method).
+    the earlier method). ``correction``: ``none`` compares each p-value with alpha as it is
+    (the paper's procedure), ``holm`` compares the column's Holm-adjusted p-values.
     """
     check_test(test)
     check_alpha(alpha)
+    check_correction(correction)
     clean = {m: pd.Series(s, dtype=float).dropna() for m, s in samples.items()}
     means = {m: float(s.mean()) for m, s in clean.items() if len(s)}
     if not means:
@@ -100,18 +141,18 @@ def mark_column(
     sign = -1.0 if higher_is_better else 1.0
     best = min(means, key=lambda m: (sign * means[m], list(clean).index(m)))
     single = max(len(s) for s in clean.values()) <= 1
-    bold, pvals, untested = {best}, {}, []
+    pvals, untested = {}, []
     for m in means:
         if m == best:
             continue
         p = p_value(clean[m], clean[best], test)
         if p is None:
             untested.append(m)
-            continue
-        pvals[m] = p
-        if p >= alpha:
-            bold.add(m)
-    return ColumnMarks(best, bold, pvals, untested, single)
+        else:
+            pvals[m] = p
+    adjusted = holm_adjust(pvals) if correction == "holm" else dict(pvals)
+    bold = {best} | {m for m, p in adjusted.items() if p >= alpha}
+    return ColumnMarks(best, bold, pvals, untested, single, adjusted)
 
 
 def smallest_rank_p(n_runs: int) -> float:

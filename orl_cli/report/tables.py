@@ -15,7 +15,8 @@ Fixed choices (stated under every table):
   ``welch`` (``scipy.stats.ttest_ind(equal_var=False)``). Identical samples are not
   significantly different. A method that cannot be tested (fewer than 2 runs, or fewer than 2
   runs shared with the best for the paired test) is not bold; so in a column with one run only
-  the best is bold. No correction for multiple comparisons.
+  the best is bold. No correction for multiple comparisons by default (the paper's procedure);
+  ``correction="holm"`` compares the column's Holm-Bonferroni adjusted p-values with ``alpha``.
 - Optional percentile-bootstrap 95% confidence interval of the mean over runs (2000 resamples,
   seeded per cell, so a cell's interval does not depend on the other cells).
 - The paper's experiments (``paper-2d``: Tables 1-2, ``paper-10d``: Tables 3-4) are compared
@@ -42,7 +43,15 @@ from .cells import Cell, Table, fmt_n
 from .ordering import order_methods
 from .published import METRICS, PAPER_OPTIMAL_VALUE, PAPER_RUNS, load_published
 from .render import FORMATS
-from .significance import BOOTSTRAP_RESAMPLES, bootstrap_ci, check_alpha, check_test, mark_column
+from .significance import (
+    BOOTSTRAP_RESAMPLES,
+    bootstrap_ci,
+    check_alpha,
+    check_correction,
+    check_test,
+    correction_text,
+    mark_column,
+)
 
 TABLE1_ORDER = PAPER_ORDER  # Table 1 lists every method, in the order of the estimators
 SHORT_ORDER = ("Comp(CV)", "Sim(CV)", "Comp(1)", "Single task")
@@ -72,6 +81,7 @@ def build_tables(
     *,
     test: str = "paired",
     alpha: float = 0.001,
+    correction: str = "none",
     bootstrap: bool = False,
     paper: pd.DataFrame | None = None,
     all_methods: bool = False,
@@ -88,10 +98,12 @@ def build_tables(
     tables it is held to (a spec's ``compare_with``).
     ``ties``: (experiment, run id) -> the tie rule of its plans where not ``first`` (a spec's
     ``ties``), named in the value tables' captions and labels.
+    ``correction``: of the bolding's p-values within a column, ``none`` or ``holm``.
     """
     like = paper_like or {}
     check_test(test)
     check_alpha(alpha)
+    check_correction(correction)
     _check_frame(df)
     keys = ["experiment", "run_id", "obs_dim", "n", "run", "method"]
     df = df.copy()
@@ -116,8 +128,7 @@ def build_tables(
                 str(run_id),
                 int(obs_dim),
                 metric,
-                test,
-                alpha,
+                (test, alpha, correction),
                 bootstrap,
                 paper,
                 all_methods,
@@ -144,7 +155,9 @@ def build_tables(
     return tables
 
 
-def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, paper, all_methods):
+def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper, all_methods):
+    """One table; ``bolding``: (test, alpha, correction) of ``mark_column``."""
+    test, alpha, correction = bolding
     spec = PAPER_TABLES.get((like, metric))
     paper_table = spec[0] if spec and spec[1] == obs_dim else None
     preferred = spec[2] if paper_table else TABLE1_ORDER
@@ -167,7 +180,7 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, pa
     }
     for n in ns:
         samples = {m: groups[(n, m)] for m in methods if (n, m) in groups}
-        marks = mark_column(samples, higher, test, alpha)
+        marks = mark_column(samples, higher, test, alpha, correction)
         if marks.single_run:
             single_cols.append(n)
         for m, s in samples.items():
@@ -178,6 +191,7 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, pa
                 bold=m in marks.bold,
                 best=m == marks.best,
                 p_value=marks.p_values.get(m),
+                p_adjusted=marks.adjusted.get(m),
                 tested=m not in marks.untested,
             )
             if bootstrap:
@@ -190,6 +204,7 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, pa
         if not marks.single_run:
             untested += [(m, n) for m in marks.untested]
     table = Table(exp, run_id, obs_dim, metric, paper_table, methods, ns, cells)
+    table.correction = correction
     if metric == "value" and "optimal_value" in data.columns:
         opt = data.groupby("n")["optimal_value"].agg(["mean", "min", "max"])
         opt = opt[opt["mean"].notna()]
@@ -202,7 +217,7 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, pa
                 table.paper_optimal = PAPER_OPTIMAL_VALUE
             if ((opt["max"] - opt["min"]).abs() > 1e-12).any():
                 table.notes.append("The optimal value differs between rows of one N: the mean.")
-    table.notes += _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns)
+    table.notes += _notes(bolding, metric, single_cols, untested, counts, bootstrap)
     if hidden:
         table.notes.append(
             f"Rows as in the paper; also in the store, not shown: {', '.join(hidden)} "
@@ -216,7 +231,8 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, test, alpha, bootstrap, pa
     return table
 
 
-def _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns) -> list[str]:
+def _notes(bolding, metric, single_cols, untested, counts, bootstrap) -> list[str]:
+    test, alpha, correction = bolding
     notes = ["Cells: mean ± sample standard deviation (ddof = 1) over runs."]
     what = "lowest KL" if metric == "kl" else "highest value"
     if test == "paired":
@@ -229,7 +245,7 @@ def _notes(test, alpha, metric, single_cols, untested, counts, bootstrap, ns) ->
     notes.append(
         f"Bold: the best method in each column ({what}) and every method whose difference "
         f"from it is not significant at alpha = {alpha:g} by {how}; identical samples count as "
-        "not different; no correction for multiple comparisons."
+        f"not different; {correction_text(correction)}."
     )
     if single_cols:
         cols = ", ".join(fmt_n(n) for n in single_cols)
@@ -355,6 +371,7 @@ def report_bundle(
     fmt: str = "terminal",
     test: str = "paired",
     alpha: float = 0.001,
+    correction: str = "none",
     bootstrap: bool = False,
     paper: str | Path | None | bool = None,
     all_methods: bool = False,
@@ -363,6 +380,7 @@ def report_bundle(
     """(tables, the store's rows, its manifest, the published numbers or None).
 
     ``paper``: the published tables' CSV path, None (the shipped one) or False (none).
+    ``correction``: of the bolding's p-values in a column (``none``, the paper's, or ``holm``).
     """
     from orl_cli.store.results import ResultStore
 
@@ -370,14 +388,16 @@ def report_bundle(
         raise OrlError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
     check_test(test)
     check_alpha(alpha)
+    check_correction(correction)
     from .online import online_tables
 
     published = None if paper is False else load_published(paper)
     store = ResultStore(store_dir)
-    online = online_tables(store, test=test, alpha=alpha, bootstrap=bootstrap)
+    bolding = dict(test=test, alpha=alpha, correction=correction)
+    online = online_tables(store, bootstrap=bootstrap, **bolding)
     df = store.read(empty_ok=bool(online))  # a store of online experiments only is fine
     manifest = store.manifest()
-    options = dict(test=test, alpha=alpha, bootstrap=bootstrap, all_methods=all_methods)
+    options = dict(bootstrap=bootstrap, all_methods=all_methods, **bolding)
     options.update(paper_like=paper_like(manifest), ties=tie_rules(manifest))
     tables = build_tables(df, paper=published, paper_std=paper_std, **options) if len(df) else []
     from .online_aggregate import online_aggregates

@@ -190,6 +190,29 @@ def test_report_table_and_bolding(spec_file, tmp_path):
     assert r"steps to 5\%" in latex and r"\label{tab:orl-tiny-online-main-d2-online}" in latex
 
 
+def test_holm_correction_of_the_online_bolding(spec_file, tmp_path):
+    from orl_cli.report.significance import holm_adjust
+
+    run_sweep(load_spec(spec_file), ResultStore(tmp_path / "s"))
+    (plain,) = online_tables(ResultStore(tmp_path / "s"), alpha=0.3)
+    (holm,) = online_tables(ResultStore(tmp_path / "s"), alpha=0.3, correction="holm")
+    differ = 0
+    for col in plain.ns:
+        cells = {r: holm.cells[(r, col)] for r in holm.methods if (r, col) in holm.cells}
+        raw = {r: c.p_value for r, c in cells.items() if c.p_value is not None}
+        for r, p in holm_adjust(raw).items():
+            assert cells[r].p_adjusted == pytest.approx(p) and cells[r].bold == (p >= 0.3)
+        bold = {r for r, c in cells.items() if c.bold}
+        before = {
+            r for r in plain.methods if (r, col) in plain.cells and plain.cells[(r, col)].bold
+        }
+        assert before <= bold  # adjusted p-values are larger: more bold, never fewer
+        differ += bold != before
+    assert differ  # steps to 5 % and 1 %: every 300 ± 0 row bold beside the best, with Holm
+    assert any("Holm-Bonferroni adjusted" in n for n in holm.notes)
+    assert any("no correction for multiple comparisons" in n for n in plain.notes)
+
+
 def test_censored_runs_count_as_the_budget(spec_file, tmp_path):
     run_sweep(load_spec(spec_file), ResultStore(tmp_path / "s"))
     (t,) = online_tables(ResultStore(tmp_path / "s"))

@@ -463,6 +463,39 @@ def test_cli_report_several_outs_each_in_the_format_of_its_suffix(tiny_store, tm
     assert res.exit_code == 0 and tex.read_text() == render(tables, "md")
 
 
+def holm_by_definition(ps: list[float]) -> list[float]:
+    """p~_(i) = max over j <= i of min(1, (m - j + 1) p_(j)), written out."""
+    order = sorted(range(len(ps)), key=ps.__getitem__)
+    m, out = len(ps), [0.0] * len(ps)
+    for i, k in enumerate(order):
+        out[k] = max(min(1.0, (m - j) * ps[order[j]]) for j in range(i + 1))
+    return out
+
+
+def test_cli_report_holm_correction_in_json(tiny_store):
+    import json
+
+    res = invoke("report", tiny_store, "--json", "--alpha", "0.5", "--correction", "holm")
+    assert res.exit_code == 0, res.stderr
+    tables = json.loads(res.stdout)["tables"]
+    checked = 0
+    for t in tables:
+        assert t["correction"] == "holm"
+        assert any("Holm-Bonferroni adjusted" in s for s in t["notes"])
+        for n in t["ns"]:
+            tested = [c for c in t["cells"] if c["n"] == n and c["p_value"] is not None]
+            want = holm_by_definition([c["p_value"] for c in tested])
+            for c, w in zip(tested, want, strict=True):
+                assert c["p_adjusted"] == pytest.approx(w, rel=1e-12)
+                assert c["bold"] == (w >= 0.5)
+                checked += 1
+    assert checked >= 8
+    plain = json.loads(invoke("report", tiny_store, "--json", "--alpha", "0.5").stdout)
+    for t in plain["tables"]:
+        assert t["correction"] == "none"
+        assert all(c["p_adjusted"] == c["p_value"] for c in t["cells"])
+
+
 def test_cli_report_help_has_an_example():
     res = invoke("report", "--help")
     assert res.exit_code == 0 and "Example: orl report" in res.stdout
@@ -475,6 +508,7 @@ def test_cli_report_help_has_an_example():
         (["--test", "student"], "unknown test 'student'"),
         (["--alpha", "0"], "strictly between 0 and 1"),
         (["--alpha", "1.5"], "strictly between 0 and 1"),
+        (["--correction", "bh"], "unknown correction 'bh': use one of none, holm"),
         (["--paper", "/nonexistent/paper.csv"], "not found"),
         (["--paper", "/nonexistent/paper.csv", "--no-paper"], "not both"),
     ],
