@@ -46,6 +46,7 @@ class Table:
     paper_std_shown: bool = False  # cells read (paper mean ± std) instead of (paper mean)
     ties: str = "first"  # the tie rule of the planned policies (value tables of a spec's key)
     correction: str = "none"  # of the bolding's p-values (significance.CORRECTIONS)
+    samples: dict | None = None  # row -> its runs' values, a frame indexed by run, a column each
 
     @property
     def where(self) -> str:

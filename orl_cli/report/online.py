@@ -50,7 +50,6 @@ class OnlineTable(Table):
 
     budget: int = 0
     censored: dict | None = None  # (row, pct) -> runs that never stayed within
-    samples: dict | None = None  # row -> its per-run summaries (a frame indexed by run)
     spec: dict | None = None
 
     @property

@@ -6,28 +6,28 @@ its runs are resampled), and the probability of improvement of each method over 
 with the same strategy, P(X better than Y), ties counting 1/2. Over all of a store's online
 tables: how many times fewer interactions each method needs than Single task to stay within
 5 % of the optimum, per replanning cadence (``refit_every``) and strategy, because the ratio
-depends on it.
+depends on it. The IQM and improvement tables are built as the offline ones are
+(``aggregate_tables.py``).
 """
 
 from __future__ import annotations
 
-import zlib
-from dataclasses import dataclass
-
 import numpy as np
 
-from .aggregate import (
-    REPS,
-    iqm,
-    percentile_interval,
-    probability_of_improvement_ci,
-    stratified_bootstrap,
+from .aggregate import REPS, percentile_interval
+from .aggregate_tables import (
+    AggregateTable,
+    aggregate_of,
+    improvement_cells,
+    improvement_note,
+    interval_cell,
+    iqm_cells,
+    iqm_note,
+    seed_of,
 )
-from .cells import Cell, Table
 from .online import DECIMALS, HIGHER, OnlineTable
 
 SINGLE_TASK = "Single task"
-SEED = 20211006  # the bootstrap's, with the cell's key
 # spec keys that do not change what an agent faces or how it learns: the cadence ratio pools
 # the Single task runs of one experiment with the other methods of another when the rest agree
 NOT_SETTING = (
@@ -45,109 +45,40 @@ NOT_SETTING = (
 )
 
 
-def _seed(key: str) -> np.random.SeedSequence:
-    return np.random.SeedSequence([SEED, zlib.crc32(key.encode())])
-
-
-@dataclass
-class AggregateTable(Table):
-    """A table of point estimates with intervals (cells with ``std`` None)."""
-
-    caption: str = ""
-    kind: str = "iqm"
-    headers: dict | None = None  # column -> header
-    row_header: str = "Method"
-
-    sources: tuple[str, ...] = ()  # the experiments a pooled table draws on
-
-    @property
-    def description(self) -> str:
-        if self.sources:  # pooled over experiments: name them all
-            where = f"{', '.join(self.sources)}, {self.obs_dim}-D observations"
-            return f"{self.caption} ({where})"
-        return f"{self.caption} ({self.where})"
-
-    @property
-    def title(self) -> str:
-        return self.description
-
-    @property
-    def label(self) -> str:
-        return self.label_of(f"online-{self.kind}")
-
-    def column_label(self, col, latex: bool = False) -> str:
-        text = self.headers[col]
-        return text.replace("%", "\\%") if latex else text
-
-
 def _headers(t: OnlineTable) -> dict:
     return {c: t.column_label(c) for c in t.ns}
 
 
-def _cell(value: float, ci, decimals: int) -> Cell:
-    c = Cell(value, None, 0, ci=ci)
-    c.decimals = decimals
-    return c
+def _key(t: OnlineTable) -> str:
+    return f"{t.experiment}|{t.run_id}|{t.obs_dim}"
 
 
 def iqm_table(t: OnlineTable, reps: int = REPS) -> AggregateTable:
     """Interquartile mean [95 % stratified bootstrap interval] of every column of ``t``."""
-    cells = {}
-    for r in t.methods:
-        for col in t.ns:
-            x = t.samples[r][col].dropna().to_numpy()
-            if len(x) < 1:
-                continue
-            key = f"{t.experiment}|{t.run_id}|{t.obs_dim}|iqm|{r}|{col}"
-            value, ci = stratified_bootstrap(x, iqm, reps=reps, seed=_seed(key))
-            c = _cell(value, ci, DECIMALS[col[0]])
-            c.count = len(x)
-            cells[(r, col)] = c
+    cells = iqm_cells(t, _key(t), lambda col: DECIMALS[col[0]], reps)
     caption = "Online learning, interquartile mean [95 % stratified bootstrap interval] over runs"
-    a = AggregateTable(t.experiment, t.run_id, t.obs_dim, "online", None, list(t.methods), [], {})
-    a.ns, a.cells, a.ties, a.caption, a.headers = list(t.ns), cells, t.ties, caption, _headers(t)
-    a.notes = [
-        "IQM: the mean of the middle 50 % of the runs' scores (scipy.stats.trim_mean, 25 % cut "
-        "at each end), rliable's aggregate; interval: the percentile interval of "
-        f"{reps} stratified bootstrap replicates (the runs resampled within each task; one "
-        "world here, so one task). Columns as in the table above.",
-    ]
+    a = aggregate_of(t, t.methods, cells, "iqm", caption, _headers(t))
+    a.notes = [iqm_note(reps)]
     return a
 
 
 def improvement_table(t: OnlineTable, reps: int = REPS) -> AggregateTable | None:
     """P(method better than Single task, same strategy) [95 % interval] for every column."""
-    rows, cells = [], {}
+    rows = []
     for r in t.methods:
         method, _, strategy = r.partition(", ")
-        ref = f"{SINGLE_TASK}, {strategy}"
-        if method == SINGLE_TASK or ref not in t.samples:
-            continue
-        rows.append(r)
-        for col in t.ns:
-            sign = 1.0 if HIGHER[col[0]] else -1.0  # higher scores are better for P(X > Y)
-            x = sign * t.samples[r][col].dropna().to_numpy()
-            y = sign * t.samples[ref][col].dropna().to_numpy()
-            if not len(x) or not len(y):
-                continue
-            key = f"{t.experiment}|{t.run_id}|{t.obs_dim}|poi|{r}|{col}"
-            p, ci = probability_of_improvement_ci(x, y, reps=reps, seed=_seed(key))
-            cells[(r, col)] = _cell(p, ci, 2)
+        if method != SINGLE_TASK and f"{SINGLE_TASK}, {strategy}" in t.samples:
+            rows.append(r)
     if not rows:
         return None
-    a = AggregateTable(t.experiment, t.run_id, t.obs_dim, "online", None, rows, [], {}, kind="poi")
-    a.ns, a.cells, a.ties, a.headers = list(t.ns), cells, t.ties, _headers(t)
-    a.caption = (
+    refs = {(r, col): f"{SINGLE_TASK}, {r.partition(', ')[2]}" for r in rows for col in t.ns}
+    cells = improvement_cells(t, refs, lambda col: HIGHER[col[0]], _key(t), reps)
+    caption = (
         "Online learning, probability of improvement over Single task with the same strategy, "
         "P(X better than Y) [95 % interval]"
     )
-    a.notes = [
-        "P(X better than Y): over all pairs (a run of X, a run of Y), 1 if X's is better "
-        "(higher value; fewer steps; lower gap or shortfall), 1/2 if tied, 0 otherwise, "
-        "averaged (the Mann-Whitney statistic / (n_X n_Y), rliable's probability of "
-        "improvement); 0.5: no difference; interval: the percentile interval of "
-        f"{reps} replicates resampling X's and Y's runs independently within each task.",
-    ]
+    a = aggregate_of(t, rows, cells, "poi", caption, _headers(t))
+    a.notes = [improvement_note(reps, "higher value; fewer steps; lower gap or shortfall")]
     return a
 
 
@@ -178,7 +109,7 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
         row = f"refit every {every}, {strategy}"
         rows.append(row)
         y, y_miss, y_budget, y_exp = slot[SINGLE_TASK]
-        cells[(row, SINGLE_TASK)] = _cell(float(y.mean()), None, 0)
+        cells[(row, SINGLE_TASK)] = interval_cell(float(y.mean()), None, 0)
         if SINGLE_TASK not in cols:
             cols.append(SINGLE_TASK)
         censored = []
@@ -189,12 +120,12 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
                 censored.append(f"{method} {miss}/{len(x)}")
             if method not in cols:
                 cols.append(method)
-            rng = np.random.default_rng(_seed(f"cadence|{row}|{method}"))
+            rng = np.random.default_rng(seed_of(f"cadence|{row}|{method}"))
             reps_ = [
                 rng.choice(y, len(y)).mean() / max(rng.choice(x, len(x)).mean(), 1.0)
                 for _ in range(reps)
             ]
-            cells[(row, method)] = _cell(
+            cells[(row, method)] = interval_cell(
                 float(y.mean() / max(x.mean(), 1.0)), percentile_interval(reps_), 1
             )
         where = f"Single task from {y_exp} ({len(y)} runs, {y_budget}-step budget)"

@@ -205,6 +205,10 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper,
             untested += [(m, n) for m in marks.untested]
     table = Table(exp, run_id, obs_dim, metric, paper_table, methods, ns, cells)
     table.correction = correction
+    table.samples = {  # for the aggregates (--aggregate): a method's runs, a column per N
+        m: pd.DataFrame({n: groups[(n, m)] for n in ns if (n, m) in groups}).reindex(columns=ns)
+        for m in methods
+    }
     if metric == "value" and "optimal_value" in data.columns:
         opt = data.groupby("n")["optimal_value"].agg(["mean", "min", "max"])
         opt = opt[opt["mean"].notna()]
