@@ -240,6 +240,13 @@ def report_cmd(
         "(a column's p-values against its best Holm-Bonferroni adjusted). Claims keep none.",
     ),
     bootstrap: bool = typer.Option(False, help="Add percentile bootstrap 95% CIs of the mean."),
+    aggregate: bool = typer.Option(
+        False,
+        "--aggregate",
+        help="Follow each offline table with rliable's: interquartile mean with stratified "
+        "bootstrap 95% CIs, probability of improvement over the column's best (online "
+        "tables always have theirs).",
+    ),
     all_methods: bool = typer.Option(
         False, "--all-methods", help="Also show methods the paper leaves out of Tables 2 and 4."
     ),
@@ -258,7 +265,7 @@ def report_cmd(
 
     \b
     Example: orl report results/paper --out tables.md --out tables.tex
-    Example: orl report results/paper --correction holm --format md
+    Example: orl report results/paper --correction holm --aggregate --format md
     """
     from orl_cli.report.render import FORMATS, format_of, render, terminal_renderables
     from orl_cli.report.section import claims_text
@@ -277,6 +284,7 @@ def report_cmd(
         paper=False if no_paper else paper,
         all_methods=all_methods,
         paper_std=paper_std,
+        aggregate=aggregate,
     )
 
     if as_json:

@@ -1,7 +1,8 @@
 """rliable's aggregates of a report table, as tables: the interquartile mean of each cell's runs
 with its stratified bootstrap 95 % interval, and the probability of improvement of a row over
 a reference row (``aggregate.py`` computes them). One piece for both kinds of table: the online
-tables (``online_aggregate.py`` picks Single task as the reference).
+tables (``online_aggregate.py`` picks Single task as the reference) and, with
+``orl report --aggregate``, the offline ones (the reference is the column's best method).
 
 A table's rows' runs are ``Table.samples`` (row -> a frame indexed by run, a column per table
 column); each cell's bootstrap is seeded from the table, the row and the column, so the same
@@ -16,9 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .aggregate import REPS, iqm, probability_of_improvement_ci, stratified_bootstrap
-from .cells import Cell, Table
+from .cells import METRIC_TEXT, Cell, Table, fmt_n
 
 SEED = 20211006  # the bootstrap's, with the cell's key
+OFFLINE_BETTER = {"kl": "lower KL", "value": "higher value"}
+OFFLINE_HIGHER = {"kl": False, "value": True}
 
 
 def seed_of(key: str) -> np.random.SeedSequence:
@@ -31,7 +34,7 @@ class AggregateTable(Table):
 
     caption: str = ""
     kind: str = "iqm"
-    headers: dict | None = None  # column -> header (None: the N headers)
+    headers: dict | None = None  # column -> header (None: the N headers of an offline table)
     row_header: str = "Method"
 
     sources: tuple[str, ...] = ()  # the experiments a pooled table draws on
@@ -125,13 +128,75 @@ def improvement_note(reps: int, better: str) -> str:
     )
 
 
+# --- the offline tables (orl report --aggregate) -------------------------------------------
+def _key(t: Table) -> str:
+    return f"{t.experiment}|{t.run_id}|{t.obs_dim}|{t.metric}"
+
+
+def _metric_text(t: Table) -> str:
+    text = METRIC_TEXT[t.metric]
+    return f"{text[0].upper()}{text[1:]}"
+
+
+def _of_table(t: Table) -> str:
+    return f", the runs of Table {t.paper_table}" if t.paper_table else ""
+
+
+def offline_iqm_table(t: Table, reps: int = REPS) -> AggregateTable:
+    """Interquartile mean [95 % stratified bootstrap interval] of every cell of ``t``."""
+    cells = iqm_cells(t, _key(t), lambda col: 3, reps)
+    caption = (
+        f"{_metric_text(t)}: interquartile mean [95 % stratified bootstrap interval] over "
+        f"runs{_of_table(t)}"
+    )
+    a = aggregate_of(t, t.methods, cells, "iqm", caption)
+    a.notes = [iqm_note(reps)]
+    return a
+
+
+def column_best(t: Table) -> dict:
+    """column -> the method marked best there (the bolding's: by mean, ties to the earlier)."""
+    return {n: m for (m, n), c in t.cells.items() if c.best}
+
+
+def offline_improvement_table(t: Table, reps: int = REPS) -> AggregateTable | None:
+    """P(method better than the column's best) [95 % interval]; None with one method."""
+    if len(t.methods) < 2:
+        return None
+    best = column_best(t)
+    refs = {(m, n): best[n] for n in t.ns if n in best for m in t.methods if m != best[n]}
+    higher = OFFLINE_HIGHER[t.metric]
+    cells = improvement_cells(t, refs, lambda col: higher, _key(t), reps)
+    caption = (
+        f"{_metric_text(t)}: probability of improvement over the column's best method, "
+        f"P(X better than Y) [95 % interval]{_of_table(t)}"
+    )
+    a = aggregate_of(t, t.methods, cells, "poi", caption)
+    ys = "; ".join(f"{fmt_n(n)} {best[n]}" for n in t.ns if n in best)
+    a.notes = [
+        f"Y: the best method of each column by mean, as bold takes it (its own cell –): {ys}.",
+        improvement_note(reps, OFFLINE_BETTER[t.metric]),
+    ]
+    return a
+
+
+def offline_aggregates(t: Table, reps: int = REPS) -> list[AggregateTable]:
+    """The IQM table of an offline table, and its improvement table (with two methods or more)."""
+    poi = offline_improvement_table(t, reps)
+    return [offline_iqm_table(t, reps)] + ([poi] if poi is not None else [])
+
+
 __all__ = [
     "AggregateTable",
+    "column_best",
     "improvement_cells",
     "improvement_note",
     "interval_cell",
     "iqm_cells",
     "iqm_note",
     "aggregate_of",
+    "offline_aggregates",
+    "offline_improvement_table",
+    "offline_iqm_table",
     "seed_of",
 ]

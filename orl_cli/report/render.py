@@ -55,8 +55,8 @@ def tables_json(tables: list[Table]) -> list[dict]:
 
     A cell's ``p_value`` is the test's against its column's best, ``p_adjusted`` the one the
     bolding compared with alpha (Holm's with the table's ``correction`` ``holm``, else the
-    same).
-    """
+    same); ``aggregate`` names an rliable table's kind (``iqm``, ``poi``, ``cadence``), else
+    null."""
     out = []
     for t in tables:
         cells = [
@@ -83,6 +83,7 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "run_id": t.run_id,
                 "obs_dim": t.obs_dim,
                 "metric": t.metric,
+                "aggregate": getattr(t, "kind", None),
                 "paper_table": t.paper_table,
                 "correction": None if getattr(t, "kind", None) else t.correction,
                 "methods": list(t.methods),

@@ -380,11 +380,14 @@ def report_bundle(
     paper: str | Path | None | bool = None,
     all_methods: bool = False,
     paper_std: bool = False,
+    aggregate: bool = False,
 ):
     """(tables, the store's rows, its manifest, the published numbers or None).
 
     ``paper``: the published tables' CSV path, None (the shipped one) or False (none).
     ``correction``: of the bolding's p-values in a column (``none``, the paper's, or ``holm``).
+    ``aggregate``: follow each offline table with its rliable tables (IQM, probability of
+    improvement over the column's best); the online tables always have theirs.
     """
     from orl_cli.store.results import ResultStore
 
@@ -404,6 +407,10 @@ def report_bundle(
     options = dict(bootstrap=bootstrap, all_methods=all_methods, **bolding)
     options.update(paper_like=paper_like(manifest), ties=tie_rules(manifest))
     tables = build_tables(df, paper=published, paper_std=paper_std, **options) if len(df) else []
+    if aggregate:  # each offline table, then its aggregates
+        from .aggregate_tables import offline_aggregates
+
+        tables = [x for t in tables for x in (t, *offline_aggregates(t))]
     from .online_aggregate import online_aggregates
 
     return tables + online + online_aggregates(online), df, manifest, published

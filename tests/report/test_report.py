@@ -496,6 +496,31 @@ def test_cli_report_holm_correction_in_json(tiny_store):
         assert all(c["p_adjusted"] == c["p_value"] for c in t["cells"])
 
 
+def test_cli_report_aggregate_adds_rliable_tables_after_each(tiny_store):
+    res = invoke("report", tiny_store, "--format", "md", "--aggregate", "--no-paper")
+    assert res.exit_code == 0, res.stderr
+    tables = report(tiny_store, aggregate=True, paper=False)
+    assert res.stdout == render(tables, "md")
+    assert [(t.metric, getattr(t, "kind", None)) for t in tables] == [
+        ("kl", None),
+        ("kl", "iqm"),
+        ("kl", "poi"),
+        ("value", None),
+        ("value", "iqm"),
+        ("value", "poi"),
+    ]
+    again = invoke("report", tiny_store, "--format", "md", "--aggregate", "--no-paper")
+    assert again.stdout == res.stdout  # seeded: the same store, the same intervals
+    # without the flag: the tables as before, and nothing else
+    plain = report(tiny_store, paper=False)
+    assert [render([t], "md") for t in tables if not hasattr(t, "kind")] == [
+        render([t], "md") for t in plain
+    ]
+    text = invoke("report", tiny_store, "--format", "md", "--no-paper").stdout
+    assert text == render(plain, "md") and "interquartile" not in text
+    assert "interquartile mean" in res.stdout and "probability of improvement" in res.stdout
+
+
 def test_cli_report_help_has_an_example():
     res = invoke("report", "--help")
     assert res.exit_code == 0 and "Example: orl report" in res.stdout
