@@ -54,7 +54,12 @@ def _finite(x):
 
 
 def tables_json(tables: list[Table]) -> list[dict]:
-    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell."""
+    """The tables as plain JSON-ready dicts (``orl report --json``): one entry per cell.
+
+    A cell's ``p_value`` is the test's against its column's best, ``p_adjusted`` the one the
+    bolding compared with alpha (Holm's with the table's ``correction`` ``holm``, else the
+    same); ``aggregate`` names an rliable table's kind (``iqm``, ``poi``, ``cadence``), else
+    null."""
     out = []
     for t in tables:
         cells = [
@@ -67,6 +72,7 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "bold": c.bold,
                 "best": c.best,
                 "p_value": _finite(c.p_value),
+                "p_adjusted": _finite(c.p_adjusted),
                 "ci": list(c.ci) if c.ci else None,
                 "paper_mean": c.paper_mean,
                 "paper_std": c.paper_std,
@@ -82,7 +88,9 @@ def tables_json(tables: list[Table]) -> list[dict]:
                 "run_id": t.run_id,
                 "obs_dim": t.obs_dim,
                 "metric": t.metric,
+                "aggregate": getattr(t, "kind", None),
                 "paper_table": t.paper_table,
+                "correction": None if getattr(t, "kind", None) else t.correction,
                 "methods": list(t.methods),
                 "ns": list(t.ns),
                 "cells": cells,

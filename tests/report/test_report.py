@@ -445,9 +445,22 @@ def test_cli_report_to_stdout_and_file(tiny_store, tmp_path):
     assert r"\begin{tabular}" in out.read_text()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.tex"]  # no temp file left
     res2 = invoke("report", tiny_store, "--format", "latex", "--out", out, "--bootstrap")
-    assert res2.exit_code == 0 and out.read_text() == render(
-        report(tiny_store, bootstrap=True), "latex"
+    assert res2.exit_code == 0 and out.read_text() == with_fitted(
+        tiny_store, report(tiny_store, bootstrap=True), "latex"
     )
+
+
+def with_fitted(store, tables, fmt: str) -> str:
+    """The report as the CLI writes it for a store on the paper's world: the tables, then the
+    settings fitted to the paper (report/fitted.py)."""
+    import json
+
+    from orl_cli.report.fitted import render_fitted
+
+    manifest = json.loads((store / "manifest.json").read_text())
+    section = render_fitted(manifest, fmt)
+    assert section, "the tiny store is on the paper's world: its report states the settings"
+    return render(tables, fmt) + "\n" + section
 
 
 def test_cli_report_several_outs_each_in_the_format_of_its_suffix(tiny_store, tmp_path):
@@ -455,12 +468,70 @@ def test_cli_report_several_outs_each_in_the_format_of_its_suffix(tiny_store, tm
     res = invoke("report", tiny_store, "--out", md, "--out", tex, "--out", txt)
     assert res.exit_code == 0, res.stderr
     tables = report(tiny_store)
-    assert md.read_text() == render(tables, "md")
-    assert tex.read_text() == render(tables, "latex")
-    assert txt.read_text() == render(tables, "terminal")
+    assert md.read_text() == with_fitted(tiny_store, tables, "md")
+    assert tex.read_text() == with_fitted(tiny_store, tables, "latex")
+    assert txt.read_text() == with_fitted(tiny_store, tables, "terminal")
     assert res.stderr.count("wrote ") == 3 and res.stdout == ""
     res = invoke("report", tiny_store, "--format", "md", "--out", tex)  # --format wins
-    assert res.exit_code == 0 and tex.read_text() == render(tables, "md")
+    assert res.exit_code == 0 and tex.read_text() == with_fitted(tiny_store, tables, "md")
+
+
+def holm_by_definition(ps: list[float]) -> list[float]:
+    """p~_(i) = max over j <= i of min(1, (m - j + 1) p_(j)), written out."""
+    order = sorted(range(len(ps)), key=ps.__getitem__)
+    m, out = len(ps), [0.0] * len(ps)
+    for i, k in enumerate(order):
+        out[k] = max(min(1.0, (m - j) * ps[order[j]]) for j in range(i + 1))
+    return out
+
+
+def test_cli_report_holm_correction_in_json(tiny_store):
+    import json
+
+    res = invoke("report", tiny_store, "--json", "--alpha", "0.5", "--correction", "holm")
+    assert res.exit_code == 0, res.stderr
+    tables = json.loads(res.stdout)["tables"]
+    checked = 0
+    for t in tables:
+        assert t["correction"] == "holm"
+        assert any("Holm-Bonferroni adjusted" in s for s in t["notes"])
+        for n in t["ns"]:
+            tested = [c for c in t["cells"] if c["n"] == n and c["p_value"] is not None]
+            want = holm_by_definition([c["p_value"] for c in tested])
+            for c, w in zip(tested, want, strict=True):
+                assert c["p_adjusted"] == pytest.approx(w, rel=1e-12)
+                assert c["bold"] == (w >= 0.5)
+                checked += 1
+    assert checked >= 8
+    plain = json.loads(invoke("report", tiny_store, "--json", "--alpha", "0.5").stdout)
+    for t in plain["tables"]:
+        assert t["correction"] == "none"
+        assert all(c["p_adjusted"] == c["p_value"] for c in t["cells"])
+
+
+def test_cli_report_aggregate_adds_rliable_tables_after_each(tiny_store):
+    res = invoke("report", tiny_store, "--format", "md", "--aggregate", "--no-paper")
+    assert res.exit_code == 0, res.stderr
+    tables = report(tiny_store, aggregate=True, paper=False)
+    assert res.stdout == render(tables, "md")
+    assert [(t.metric, getattr(t, "kind", None)) for t in tables] == [
+        ("kl", None),
+        ("kl", "iqm"),
+        ("kl", "poi"),
+        ("value", None),
+        ("value", "iqm"),
+        ("value", "poi"),
+    ]
+    again = invoke("report", tiny_store, "--format", "md", "--aggregate", "--no-paper")
+    assert again.stdout == res.stdout  # seeded: the same store, the same intervals
+    # without the flag: the tables as before, and nothing else
+    plain = report(tiny_store, paper=False)
+    assert [render([t], "md") for t in tables if not hasattr(t, "kind")] == [
+        render([t], "md") for t in plain
+    ]
+    text = invoke("report", tiny_store, "--format", "md", "--no-paper").stdout
+    assert text == render(plain, "md") and "interquartile" not in text
+    assert "interquartile mean" in res.stdout and "probability of improvement" in res.stdout
 
 
 def test_cli_report_help_has_an_example():
@@ -475,6 +546,7 @@ def test_cli_report_help_has_an_example():
         (["--test", "student"], "unknown test 'student'"),
         (["--alpha", "0"], "strictly between 0 and 1"),
         (["--alpha", "1.5"], "strictly between 0 and 1"),
+        (["--correction", "bh"], "unknown correction 'bh': use one of none, holm"),
         (["--paper", "/nonexistent/paper.csv"], "not found"),
         (["--paper", "/nonexistent/paper.csv", "--no-paper"], "not both"),
     ],
