@@ -16,7 +16,9 @@ rliable's ``metrics.py`` and ``library.py``:
   divided by ``n_x * n_y``, then averaged over tasks; its interval resamples the runs of X
   and Y independently within each task;
 - **performance profile** (``performance_profile``): the fraction of runs (pooled over
-  tasks) whose score is above tau, for each tau.
+  tasks) whose score is above tau, for each tau; its band (``performance_profile_ci``) is
+  the percentile interval, at each tau, of the profiles of stratified bootstrap replicates
+  (rliable's ``create_performance_profile``).
 """
 
 from __future__ import annotations
@@ -99,10 +101,28 @@ def performance_profile(scores, taus) -> np.ndarray:
     return np.array([float(np.mean(a > t)) for t in np.asarray(taus, dtype=float)])
 
 
+def performance_profile_ci(scores, taus, *, reps=REPS, seed=0, confidence=CONFIDENCE):
+    """``(profile, low, high)`` at each tau: the performance profile and the percentile
+    interval of the profiles of ``reps`` stratified bootstrap replicates (from ``seed``)."""
+    a = _scores(scores)
+    taus = np.asarray(taus, dtype=float)
+    if taus.ndim != 1 or not taus.size:
+        raise OrlError(f"taus of shape {taus.shape}: give a list of thresholds")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, a.shape[0], size=(reps, *a.shape))  # the runs, within each task
+    pooled = np.take_along_axis(a[None], idx, axis=1).reshape(reps, -1)
+    # one tau at a time: a (reps, scores, taus) array would grow with runs x taus
+    profiles = np.column_stack([(pooled > t).mean(axis=1) for t in taus])
+    tail = (1 - confidence) / 2
+    low, high = np.quantile(profiles, [tail, 1 - tail], axis=0)
+    return performance_profile(a, taus), low, high
+
+
 __all__ = [
     "iqm",
     "percentile_interval",
     "performance_profile",
+    "performance_profile_ci",
     "probability_of_improvement",
     "probability_of_improvement_ci",
     "stratified_bootstrap",

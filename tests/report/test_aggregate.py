@@ -14,6 +14,7 @@ from orl_cli.report.aggregate import (
     iqm,
     percentile_interval,
     performance_profile,
+    performance_profile_ci,
     probability_of_improvement,
     probability_of_improvement_ci,
     stratified_bootstrap,
@@ -88,6 +89,30 @@ def test_percentile_interval_and_profiles():
     assert (lo, hi) == pytest.approx((2.5, 97.5))
     prof = performance_profile([0.1, 0.5, 0.9, 0.5], [0.0, 0.5, 1.0])
     np.testing.assert_allclose(prof, [1.0, 0.25, 0.0])  # strictly above tau
+
+
+def test_profile_band_by_hand():
+    # scores 0 and 1, tau 0.5: a replicate holds 0, 1 or 2 copies of the 1 with probability
+    # 1/4, 1/2, 1/4, so its profile is 0, 1/2 or 1 and the 95 % interval runs from 0 to 1
+    prof, lo, hi = performance_profile_ci([0.0, 1.0], [0.5], reps=4000, seed=2)
+    assert (prof[0], lo[0], hi[0]) == (0.5, 0.0, 1.0)
+    # one run or equal scores: every replicate is the data, the band is the profile
+    for scores in ([0.7], [0.7, 0.7, 0.7]):
+        prof, lo, hi = performance_profile_ci(scores, [0.0, 0.7, 1.0], reps=50, seed=0)
+        np.testing.assert_array_equal(prof, [1.0, 0.0, 0.0])  # strictly above tau
+        np.testing.assert_array_equal(lo, prof)
+        np.testing.assert_array_equal(hi, prof)
+    # the replicates resample each task's runs: a task of 0s and a task of 1s always give
+    # one half of all scores above 0.5, however the runs are drawn
+    tasks = np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
+    prof, lo, hi = performance_profile_ci(tasks, [0.5], reps=200, seed=1)
+    assert prof[0] == lo[0] == hi[0] == 0.5
+    x = np.linspace(0, 1, 20)
+    prof, lo, hi = performance_profile_ci(x, [0.25, 0.5, 0.75], seed=3)
+    np.testing.assert_allclose(prof, performance_profile(x, [0.25, 0.5, 0.75]))
+    assert (lo <= prof).all() and (prof <= hi).all() and (lo < hi).all()
+    with pytest.raises(OrlError, match="thresholds"):
+        performance_profile_ci(x, [])
 
 
 def test_improvement_interval_covers_the_estimate():
