@@ -6,7 +6,9 @@ its runs are resampled), and the probability of improvement of each method over 
 with the same strategy, P(X better than Y), ties counting 1/2. Over all of a store's online
 tables: how many times fewer interactions each method needs than Single task to stay within
 5 % of the optimum, per replanning cadence (``refit_every``) and strategy, because the ratio
-depends on it.
+depends on it. And for each online table the performance profile of every row
+(``online_profile``, drawn by ``figures/online.py``): the fraction of its runs whose normalised
+value at the last reported step exceeds tau, with a stratified bootstrap 95 % band.
 """
 
 from __future__ import annotations
@@ -16,10 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orl_cli.online.agent import VALUE_TOL
+
 from .aggregate import (
     REPS,
     iqm,
     percentile_interval,
+    performance_profile_ci,
     probability_of_improvement_ci,
     stratified_bootstrap,
 )
@@ -225,6 +230,76 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
     return a
 
 
+@dataclass
+class OnlineProfile:
+    """The performance profile of every row of an online table: ``profile[row][i]`` is the
+    fraction of the row's runs whose score exceeds ``taus[i]``, ``low``/``high`` its band;
+    the score is the normalised value at ``step`` (``normalised_value``)."""
+
+    experiment: str
+    run_id: str
+    obs_dim: int
+    step: int
+    optimal: float
+    taus: np.ndarray
+    rows: list[str]
+    scores: dict  # row -> its runs' scores
+    profile: dict  # row -> fraction above each tau
+    low: dict
+    high: dict
+    reps: int
+
+
+def normalised_value(values, optimal: float) -> np.ndarray:
+    """1 - (V* - V) / |V*|: 1 at the optimum, 0.95 five per cent of |V*| below it (the
+    tables' "within 5 %"), V / V* when V* > 0. A value within VALUE_TOL of the optimum is
+    optimal (the agents' rule): rounding must not lift a run above the optimum."""
+    v = np.asarray(values, dtype=float)
+    score = 1.0 - (optimal - v) / abs(optimal)
+    return np.where(v >= optimal - VALUE_TOL, 1.0, score)
+
+
+def profile_taus(scores) -> np.ndarray:
+    """The thresholds where a profile of ``scores`` changes (each distinct score), from just
+    below them all (and below 0.9, so that the tables' 5 % and 1 % show) to 1: drawn as
+    steps, the profile is exact between them."""
+    lowest = min(float(np.min(scores)), 0.9)
+    return np.unique(np.concatenate([[lowest - 0.05 * (1 - lowest), 1.0], scores]))
+
+
+def online_profile(t: OnlineTable, taus=None, reps: int = REPS) -> OnlineProfile | None:
+    """The performance profile of each row of ``t`` at its last reported step (None when the
+    optimum is 0, which no normalisation divides by, or no run has a value there)."""
+    step = max(x for kind, x in t.ns if kind == "value")
+    optimal = float(t.optimal[("value", step)])
+    rows = [r for r in t.methods if t.samples[r][("value", step)].notna().any()]
+    if optimal == 0 or not rows:
+        return None
+    scores = {r: normalised_value(t.samples[r][("value", step)].dropna(), optimal) for r in rows}
+    taus = profile_taus(np.concatenate(list(scores.values()))) if taus is None else taus
+    taus = np.asarray(taus, dtype=float)
+    profile, low, high = {}, {}, {}
+    for r in rows:
+        key = f"{t.experiment}|{t.run_id}|{t.obs_dim}|profile|{r}"
+        profile[r], low[r], high[r] = performance_profile_ci(
+            scores[r], taus, reps=reps, seed=_seed(key)
+        )
+    return OnlineProfile(
+        t.experiment,
+        t.run_id,
+        t.obs_dim,
+        int(step),
+        optimal,
+        taus,
+        rows,
+        scores,
+        profile,
+        low,
+        high,
+        reps,
+    )
+
+
 def online_aggregates(tables: list, reps: int = REPS) -> list[AggregateTable]:
     """For each online table its IQM and improvement tables, then the cadence table."""
     online = [t for t in tables if isinstance(t, OnlineTable)]
@@ -240,8 +315,11 @@ def online_aggregates(tables: list, reps: int = REPS) -> list[AggregateTable]:
 
 __all__ = [
     "AggregateTable",
+    "OnlineProfile",
     "cadence_table",
     "improvement_table",
     "iqm_table",
+    "normalised_value",
     "online_aggregates",
+    "online_profile",
 ]
