@@ -4,7 +4,8 @@
 ``plan_policy`` plans on a model of displacement probabilities (the planners of
 ``orl_cli.planning.solve``: the greedy policy of the Bellman optimality equation, paper
 section 2) and keeps, for every learnable state, the chosen action and the policy's exact
-value under that model, ``V = (I - gamma P_pi)^-1 r_pi``. A policy file (Parquet,
+value under that model, ``V = (I - gamma P_pi)^-1 r_pi``; ``policy_values_on`` evaluates it
+exactly on another model (the truth). A policy file (Parquet,
 ``orl.kind = policy``; schema in docs/formats.md) holds one row ``(state, action, value)``
 per learnable state.
 """
@@ -118,11 +119,17 @@ def plan_policy(
     )
 
 
+def policy_values_on(world: World, outcome_probs: np.ndarray, policy: Policy) -> np.ndarray:
+    """Exact value of ``policy`` from every learnable state (``policy.states``' order) on
+    another model (e.g. the truth), with the world's rewards (as ``metrics.policy_value``
+    evaluates)."""
+    return np.asarray(evaluate_policy(sparse_model(world, outcome_probs), policy.actions))
+
+
 def policy_value_on(world: World, outcome_probs: np.ndarray, policy: Policy) -> float:
-    """Exact value from S of ``policy`` on another model (e.g. the truth), with the world's
-    rewards (as ``metrics.policy_value`` evaluates)."""
-    model = sparse_model(world, outcome_probs)
-    return float(evaluate_policy(model, policy.actions)[model.start])
+    """Exact value from S of ``policy`` on another model (e.g. the truth)."""
+    values = policy_values_on(world, outcome_probs, policy)
+    return float(values[np.searchsorted(policy.states, policy.start)])
 
 
 # --- files ------------------------------------------------------------------------------------
@@ -179,6 +186,7 @@ __all__ = [
     "Policy",
     "plan_policy",
     "policy_value_on",
+    "policy_values_on",
     "read_policy",
     "write_policy",
 ]
