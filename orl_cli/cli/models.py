@@ -387,7 +387,10 @@ def plan_cmd(
     model: str = PLANNED_MODEL,
     out_file: Path = typer.Option(..., "--out", help="Policy file to write (Parquet)."),
     png: Path | None = typer.Option(
-        None, "--png", help="Also draw the policy: arrows, value as colour (.png or .pdf)."
+        None,
+        "--png",
+        help="Also draw the policy (.png or .pdf): arrows over its value under the model and "
+        "its true value, the terrains marked.",
     ),
     truth: str | None = typer.Option(None, help=TRUTH_HELP),
     planner: str = typer.Option("policy-iteration", help="policy-iteration or value-iteration."),
@@ -405,7 +408,7 @@ def plan_cmd(
     \b
     Example: orl plan runs/d1 --model true --out runs/d1/policy.parquet --png runs/d1/policy.png
     """
-    from orl_cli.figures.policy import check_figure_path, draw_policy
+    from orl_cli.figures.policy import check_drawable, check_figure_path, draw_policy
     from orl_cli.planning.policy import plan_policy, policy_value_on, write_policy
 
     if png is not None:
@@ -415,13 +418,14 @@ def plan_cmd(
     ds, probs, p_true, planned_rewards, origin = _dataset_and_model(
         directory, model, truth, rewards
     )
+    if png is not None:
+        check_drawable(ds.world)  # before planning
     origin["rewards"] = rewards_text(planned_rewards)
     policy = plan_policy(ds.world, probs, planner, planned_rewards, origin, *rule)
     write_policy(out_file, ds.world, policy)
     if png is not None:
         label = origin.get("method", "the true model" if model == "true" else model)
-        title = f"greedy policy planned on {label}: value from S {policy.start_value:.4f}"
-        draw_policy(png, ds.world, policy, title)
+        draw_policy(png, ds.world, policy, f"greedy policy planned on {label}", p_true)
     true_value = None if p_true is None else policy_value_on(ds.world, p_true, policy)
     info = {
         **policy.meta,

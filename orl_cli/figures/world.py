@@ -56,7 +56,8 @@ def terrain_colours(world) -> list[str]:
     return [t.colour or next(spare) for t in world.terrain_set]
 
 
-def _describe(t) -> str:
+def terrain_label(t) -> str:
+    """A terrain named with what it does (ends, bounces, teleports, or its moves)."""
     if t.terminal:
         return f"{t.name} (ends, reward {t.reward:g})"
     if t.blocking:
@@ -92,7 +93,7 @@ def terrain_figure(world):
         ax.tick_params(which="both", bottom=False, left=False, labelbottom=False, labelleft=False)
     used = set(np.unique(world.terrain_of).tolist())
     handles = [
-        Patch(facecolor=colours[i], edgecolor="grey", label=_describe(t))
+        Patch(facecolor=colours[i], edgecolor="grey", label=terrain_label(t))
         for i, t in enumerate(world.terrain_set)
         if i in used
     ]

@@ -10,6 +10,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from helpers import ok, run
+from matplotlib.quiver import Quiver
 
 from orl_cli.datasets.dataset import load_dataset
 from orl_cli.errors import OrlError
@@ -136,13 +137,13 @@ def test_figure_draws_one_arrow_per_state_in_its_direction(small_world):
     policy = plan_policy(w, w.true_outcome_probs)
     fig = policy_figure(w, policy)
     ax = fig.axes[0]
-    (quiver,) = ax.collections
+    (quiver,) = [c for c in ax.collections if isinstance(c, Quiver)]
     deltas = np.asarray(ACTION_DELTAS)[policy.actions]
     np.testing.assert_array_equal(quiver.U, deltas[:, 1])  # right is +x
     np.testing.assert_array_equal(quiver.V, -deltas[:, 0])  # up is +y on the screen
     rows, cols = np.divmod(policy.states, w.width)
     np.testing.assert_array_equal(quiver.get_offsets(), np.column_stack([cols, rows]))
-    image = ax.images[0].get_array()
+    image = ax.images[-1].get_array()  # the values, over the terrains
     assert (
         image.mask.reshape(-1)[w.terminal].all() and not image.mask.reshape(-1)[~w.terminal].any()
     )
@@ -154,7 +155,8 @@ def test_figure_of_a_terrain_world_labels_cells_without_a_policy(terrain_world):
     fig = policy_figure(w, plan_policy(w, w.true_outcome_probs))
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.texts] == ["G", "%", "c", "c", "S"]
-    assert len(ax.collections[0].U) == w.n_learnable
+    (quiver,) = [c for c in ax.collections if isinstance(c, Quiver)]
+    assert len(quiver.U) == w.n_learnable
 
 
 # --- the CLI --------------------------------------------------------------------------------
