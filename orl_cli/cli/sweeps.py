@@ -312,6 +312,9 @@ def figures_cmd(
 ):
     """Figures 1, 2, 3(a) and 3(b) of the paper; 3(a)/3(b) need the fig3a/fig3b experiments.
 
+    Also each offline experiment's KL and value against N, and each online experiment's
+    learning, value-gap and shortfall curves and performance profile (EXPERIMENT_profile).
+
     \b
     Example: orl figures results/paper --out figures --format pdf
     """
