@@ -131,6 +131,8 @@ def store_figures(
 
 
 def _world_figures(spec, exp, out, fmt, notes, paper_world) -> list[Path]:
+    from orl_cli.world.worlds import World
+
     from .common import save
     from .world import observations_figure, world_figure
 
@@ -145,6 +147,9 @@ def _world_figures(spec, exp, out, fmt, notes, paper_world) -> list[Path]:
             f"{exp}: its world and observations skipped (its spec in the manifest holds a "
             "value of the wrong type: edited by hand?)"
         )
+        return []
+    if not isinstance(world, World):  # Taxi, a CSV log: states without cells to draw
+        notes.append(f"{exp}: its world and observations skipped (a tabular MDP, no grid)")
         return []
     same = world.fingerprint == paper_world.fingerprint and classes is None
     if same:

@@ -52,3 +52,15 @@ def test_an_online_store_on_another_world_gets_no_paper_world(tmp_path):
     names = {p.name for p in (tmp_path / "f").iterdir()}
     assert "fig1_world.png" not in names and "fig2_observations.png" not in names
     assert "Figures 1-2 (the paper's world) skipped" in res.stdout + res.stderr
+
+
+def test_a_tabular_world_gets_its_curves_and_a_note_instead_of_its_world(tmp_path):
+    """Taxi has states but no grid: orl figures of make beyond's store raised AttributeError
+    drawing its world."""
+    store = tmp_path / "store"
+    spec = _spec(tmp_path, "taxi", 'world = "taxi-v4.json"')
+    ok("run", spec, "--results", store, "--runs", 1, "-q")
+    res = ok("figures", store, "--out", tmp_path / "figs")
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == ["taxi_d2_kl_vs_n.png", "taxi_d2_value_vs_n.png"]
+    assert "taxi: its world and observations skipped (a tabular MDP, no grid)" in res.stderr
