@@ -86,7 +86,7 @@ ties: install
 	$(BIN)/orl run paper-2d --ties random --results $(TIES) --jobs $(JOBS)
 	$(BIN)/orl report $(TIES) --out $(TIES)/report.md
 
-# Observational RL in the loop: agents that collect their own data (about 7 min at --jobs 2
+# Observational RL in the loop: agents that collect their own data (about 15 min at --jobs 2
 # on a shared 2-core machine; resumable like the others).
 ONLINE ?= results/online
 online: install

@@ -59,6 +59,17 @@ def test_online_ratios_are_the_reports():
     report = REPORT.read_text(encoding="utf-8")
     m = re.search(r"### Interactions to stay within 5 %.*?(?=\n### |\Z)", report, re.S)
     assert m, f"{REPORT.name} has no cadence table (rerun make online)"
-    ratios = set(re.findall(r"\| (\d+\.\d) \[", m.group(0)))
+    ratios = set(re.findall(r"\| (?:[≥≤] )?(\d+\.\d) \[", m.group(0)))
     assert claimed, "docs/online.md states no interactions ratio"
     assert claimed <= ratios, f"ratios in docs/online.md not in the report: {claimed - ratios}"
+
+
+def test_online_prose_numbers_are_the_reports():
+    """Every decimal number of "What the numbers say" is in the committed report (no number
+    from no script, issue 20)."""
+    text = ONLINE.read_text(encoding="utf-8")
+    prose = text.split("What the numbers say about sharing", 1)[1].split("**Time and", 1)[0]
+    numbers = re.findall(r"(?<![\d.])\d+\.\d+(?!\d)", prose)
+    assert len(numbers) >= 12, "the paragraphs lost their numbers"
+    report = REPORT.read_text(encoding="utf-8")
+    assert [x for x in numbers if x not in report] == []
