@@ -22,7 +22,12 @@ from orl_cli.datasets.dataset import (
 )
 from orl_cli.datasets.modelfile import read_model, write_model
 from orl_cli.errors import OrlError
-from orl_cli.world.observations import DISCRETE_PROBS, GaussianClasses, sample_observations
+from orl_cli.world.observations import (
+    DISCRETE_PROBS,
+    GAUSS_STD,
+    GaussianClasses,
+    sample_observations,
+)
 from orl_cli.world.regions import RegionMap
 from orl_cli.world.terrains import ACTION_DELTAS, STAY, outcome_index
 from orl_cli.world.worlds import World
@@ -102,11 +107,13 @@ def test_empirical_frequencies_match_true_model(default_world):
 CLASSES = np.repeat([0, 1], 3000)
 
 
-@pytest.mark.parametrize(("std", "accuracy"), [(1.0, 0.98), (0.5, 0.999)])
+@pytest.mark.parametrize(("std", "accuracy"), [(GAUSS_STD, 0.995), (1.0, 0.98), (0.5, 0.999)])
 def test_gaussian_2d_classes_are_separated(std, accuracy):
-    """The default std (1.0, calibrated) and the one before the calibration (0.5)."""
+    """The default std (0.75, fitted on held-out seeds), the one fitted on the reporting seed
+    (1.0) and the one before any calibration (0.5); nearest-mean accuracy Phi(3 / (sqrt(2)
+    std)): 0.9977, 0.983, 0.99999."""
     x = sample_observations(CLASSES, 2, "gaussian", _rng(3), stds=std)
-    if std == 1.0:
+    if std == GAUSS_STD:
         np.testing.assert_array_equal(x, sample_observations(CLASSES, 2, "gaussian", _rng(3)))
     assert x.shape == (6000, 2) and x.dtype.kind == "f"
     for cls, mean in ((0, 1.0), (1, 4.0)):

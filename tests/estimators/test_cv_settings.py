@@ -66,7 +66,12 @@ def test_default_grids_spelled_out_are_the_paper_methods(ds):
 def test_shipped_specs_keep_their_fingerprints():
     """Fingerprints of the paper's specs before labels took CV settings (main at 3586902),
     the legacy ones of manifest schema 1, by which the stores written then are recognised;
-    and their setting fingerprints (schema 2), the same for specs that differ in methods."""
+    and their setting fingerprints (schema 2), the same for specs that differ in methods.
+    Those were written at the observation std of that time, 1.0: with ``obs_std = 1.0`` the
+    specs keep them; at today's default (0.75, issue 20) the setting is another, and so are
+    its fingerprints."""
+    import dataclasses
+
     before = {
         "paper-2d": "166c39344707aa04",
         "paper-10d": "c6d3972deae9fa1a",
@@ -74,11 +79,16 @@ def test_shipped_specs_keep_their_fingerprints():
         "fig3b": "e6c8dc7bc535919c",
     }
     specs = {s.name: s for p in shipped_specs() for s in load_specs(p)}
-    assert {name: specs[name].legacy_fingerprint() for name in before} == before
-    settings = {name: specs[name].fingerprint for name in before}
+    at_1 = {name: dataclasses.replace(specs[name], obs_std=1.0) for name in before}
+    assert {name: at_1[name].legacy_fingerprint() for name in before} == before
     kl_only = "ef40349ab2eb5c0f"  # the paper world, 2-D, kl only: fig3a and fig3b share it
-    assert settings == {"paper-2d": "12e43b051a7a3f32", "paper-10d": "12e43b051a7a3f32",
-                        "fig3a": kl_only, "fig3b": kl_only}  # fmt: skip
+    assert {name: at_1[name].fingerprint for name in before} == {
+        "paper-2d": "12e43b051a7a3f32", "paper-10d": "12e43b051a7a3f32",
+        "fig3a": kl_only, "fig3b": kl_only,
+    }  # fmt: skip
+    now = {name: specs[name].fingerprint for name in before}
+    assert now == {"paper-2d": "fbf14a99aaf7abb0", "paper-10d": "fbf14a99aaf7abb0",
+                   "fig3a": "9b714f62f2c56b54", "fig3b": "9b714f62f2c56b54"}  # fmt: skip
 
 
 def test_a_spec_sets_cv_settings_and_the_report_names_them(tmp_path):

@@ -140,21 +140,23 @@ def _counts(default_world, seed, dim, folds=3):
     return c, obs
 
 
-def _same_result(a: C.EMResult, b: C.EMResult, history=True, alpha=True):
+def _same_result(
+    a: C.EMResult, b: C.EMResult, history=True, alpha=True, tol=TOL, log_rtol=TOL, alpha_tol=1e-8
+):
     """Equal iteration counts and convergence; parameters, gates, tables to 1e-10 (alpha,
     which the tables do not pin down where reg = 0 leaves it flat, to 1e-8 unless not)."""
     np.testing.assert_array_equal(a.n_iter, b.n_iter)
     np.testing.assert_array_equal(a.converged, b.converged)
     for name in ("beta", "posterior"):
-        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=TOL)
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=tol)
     # the gate as probabilities to 1e-10; its logs, which reach -17 where a component is
     # unlikely, to 1e-10 relative
-    np.testing.assert_allclose(np.exp(b.log_gate), np.exp(a.log_gate), rtol=0, atol=TOL)
-    np.testing.assert_allclose(b.log_gate, a.log_gate, rtol=TOL, atol=TOL)
-    np.testing.assert_allclose(b.region_tables("prior"), a.region_tables("prior"), atol=TOL)
+    np.testing.assert_allclose(np.exp(b.log_gate), np.exp(a.log_gate), rtol=0, atol=tol)
+    np.testing.assert_allclose(b.log_gate, a.log_gate, rtol=log_rtol, atol=tol)
+    np.testing.assert_allclose(b.region_tables("prior"), a.region_tables("prior"), atol=tol)
     np.testing.assert_allclose(b.lower_bound, a.lower_bound, rtol=TOL)
     if alpha:
-        np.testing.assert_allclose(b.theta[0], a.theta[0], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(b.theta[0], a.theta[0], rtol=0, atol=alpha_tol)
     if history:
         assert len(a.history) == len(b.history)
         for x, y in zip(a.history, b.history, strict=True):
@@ -165,13 +167,37 @@ def _fit(engine, *args, **kw):
     return em_fit(*args, engine=engine, **kw)
 
 
+def _own_sensitivity(a: C.EMResult, counts, obs, *args, **kw) -> tuple[float, float, float]:
+    """How far the NumPy reference itself moves when the observations change in their last
+    bits (relative 1e-15, two draws): absolutely on tables, beta and posterior, relatively on
+    the log gate, absolutely on the gate's weights alpha. The two engines sum in different
+    orders, so they cannot agree more closely than the problem allows."""
+    rng = np.random.default_rng(0)
+    worst, log_rel, alpha = 0.0, 0.0, 0.0
+    for _ in range(2):
+        c = _fit("numpy", counts, obs * (1 + 1e-15 * rng.standard_normal(obs.shape)), *args, **kw)
+        pairs = ((a.beta, c.beta), (a.posterior, c.posterior))
+        pairs += ((a.region_tables("prior"), c.region_tables("prior")),)
+        worst = max([worst] + [float(np.abs(x - y).max()) for x, y in pairs])
+        rel = np.abs(a.log_gate - c.log_gate) / np.maximum(np.abs(a.log_gate), 1.0)
+        log_rel = max(log_rel, float(rel.max()))
+        alpha = max(alpha, float(np.abs(a.theta[0] - c.theta[0]).max()))
+    return worst, log_rel, alpha
+
+
 @pytest.mark.parametrize("dim, M", [(2, 2), (2, 3), (10, 2), (3, 1)])
 def test_em_fit_every_fold_grid_point_and_restart(default_world, dim, M):
     counts, obs = _counts(default_world, 3, dim)
     args = (counts, obs, M, [1e-3, 0.1, 1.0])
     a = _fit("numpy", *args, seed=3, record=True)
     b = _fit("compiled", *args, seed=3, record=True)
-    _same_result(a, b)
+    # 1e-10, or 4x the reference's own spread under last-bit changes where the fit is that
+    # ill-conditioned (M = 3 at 2-D, std 0.75: 3.2e-9 on the tables and the posterior, the
+    # engines 1.5e-9; log gates near -31, relative, 8e-8 and 1.4e-7; the flat gate weights)
+    noise, log_rel, alpha = _own_sensitivity(a, counts, obs, M, [1e-3, 0.1, 1.0], seed=3)
+    assert noise < 1e-8 and log_rel < 1e-6 and alpha < 1e-4, (noise, log_rel, alpha)
+    tols = dict(tol=max(TOL, 4 * noise), log_rtol=max(TOL, 4 * log_rel))
+    _same_result(a, b, alpha_tol=max(1e-8, 4 * alpha), **tols)
     assert M == 1 or a.n_iter.min() < a.n_iter.max()  # problems of their own lengths
 
 

@@ -24,11 +24,19 @@ def _run(default_world, seed=3, **kw):
 
 
 def test_shipped_online_specs_keep_their_fingerprints():
-    # computed before the 'ties' key existed (main at 8c0d0b5)
-    assert load_spec("online-2d").fingerprint == "333057b0f4b6d485"
-    assert load_spec("online-2d-single").fingerprint == "79fa7635cda2cfd9"
-    assert load_spec("online-2d").with_ties("random").fingerprint != "333057b0f4b6d485"
-    assert load_spec("online-2d").with_ties("first").fingerprint == "333057b0f4b6d485"
+    """At the observation std they were written with (1.0) the shipped online specs keep their
+    fingerprints; at today's default (0.75) they have new ones."""
+    import dataclasses
+
+    at_1 = {
+        n: dataclasses.replace(load_spec(n), obs_std=1.0) for n in ("online-2d", "online-2d-single")
+    }
+    assert at_1["online-2d"].fingerprint == "333057b0f4b6d485"
+    assert at_1["online-2d-single"].fingerprint == "79fa7635cda2cfd9"
+    assert load_spec("online-2d").fingerprint == "075368bc31298c5c"
+    assert load_spec("online-2d-single").fingerprint == "4ff67202511548cb"
+    assert load_spec("online-2d").with_ties("random").fingerprint != "075368bc31298c5c"
+    assert load_spec("online-2d").with_ties("first").fingerprint == "075368bc31298c5c"
 
 
 def test_random_ties_change_the_agent_and_repeat_with_its_seed(default_world):

@@ -103,7 +103,7 @@ def test_paper_specs_plan_with_the_worlds_rewards_and_keep_their_fingerprints():
     from orl_cli.experiments.specs import load_spec
 
     spec = load_spec("paper-2d")
-    assert spec.rewards == "world" and spec.fingerprint == "12e43b051a7a3f32"
+    assert spec.rewards == "world" and spec.fingerprint == "fbf14a99aaf7abb0"  # std 0.75
 
 
 def test_no_warning_when_every_cell_was_entered(default_world):
