@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from rich.console import Console
+from rich.text import Text
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.plaintext import is_utf8, printable, printable_lines
@@ -50,6 +51,10 @@ class PlainConsole(Console):
 
     def print(self, *objects, **kwargs) -> None:
         objects = tuple(printable_lines(o) if isinstance(o, str) else o for o in objects)
+        if all(isinstance(o, str | Text) for o in objects):
+            # a message is one line however long its path: rich would break it at the
+            # console's width (80 columns when not a terminal), in the middle of the path
+            kwargs.setdefault("soft_wrap", True)
         super().print(*objects, **kwargs)
 
 

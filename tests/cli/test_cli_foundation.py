@@ -102,6 +102,17 @@ def test_world_random_prints_and_writes_layout(tmp_path):
     assert read_layout(f) == random_layout(9, 4)
 
 
+def test_a_long_path_is_printed_on_one_line(tmp_path):
+    """A message naming a path longer than the console is one line: copied from the terminal
+    or read by a script, the path is whole (rich would break it at 80 columns)."""
+    f = tmp_path / ("deep-" * 30) / "layout.txt"
+    f.parent.mkdir()
+    res = ok("world", "random", "--size", "9", "--seed", "4", "--out", f)
+    assert len(str(f)) > 120 and res.stderr == f"wrote {f}\n"
+    res = run("fit", tmp_path / ("missing-" * 20), "--method", "Comp(1)", "--out", tmp_path / "m")
+    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
 # --- data and eval ------------------------------------------------------------------------
 def test_data_then_eval_true_model(tmp_path, default_world):
     d = tmp_path / "d"
