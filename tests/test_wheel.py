@@ -54,6 +54,9 @@ def wheel_env(tmp_path_factory):
 
 def _orl(venv: Path, work: Path, *args: str) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    # the wheel's compiled EM loop has no numba cache yet: compiling it would cost ~30 s of
+    # the test, which is about the package data; the engines' equality is tested elsewhere
+    env["ORL_EM"] = "numpy"
     return subprocess.run(
         [str(venv / "bin" / "orl"), *args], cwd=work, capture_output=True, text=True, env=env
     )

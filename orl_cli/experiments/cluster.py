@@ -17,6 +17,23 @@ from orl_cli.errors import OrlError
 from orl_cli.utils.limits import workers_for
 
 
+def _refused_at_once(address: str) -> None:
+    """A tcp:// scheduler that refuses the connection is an error now: dask's Client would
+    retry it for its whole timeout (10 s) before saying the same."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    if parts.scheme != "tcp" or not parts.hostname or parts.port is None:
+        return  # other protocols, or no port: dask's own connect decides
+    try:
+        socket.create_connection((parts.hostname, parts.port), timeout=5).close()
+    except ConnectionRefusedError as exc:
+        raise OrlError(f"cannot reach the dask scheduler at {address}: {exc}") from None
+    except OSError:
+        return  # a timeout or no route: dask's connect, with its own timeout, reports it
+
+
 class DaskCluster:
     """A lazily started dask client (local cluster or external scheduler), a context manager.
 
@@ -75,6 +92,7 @@ class DaskCluster:
 
             # losing the scheduler is orl's one-line error (_result), not dask's log lines
             logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
+            _refused_at_once(self.scheduler)
             try:
                 return Client(self.scheduler, timeout="10s")
             except (OSError, TimeoutError, ValueError) as exc:
