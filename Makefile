@@ -90,7 +90,7 @@ ties: install
 # on a shared 2-core machine; resumable like the others).
 ONLINE ?= results/online
 online: install
-	$(BIN)/orl run online-2d online-2d-single online-2d-cadence --results $(ONLINE) --jobs $(JOBS)
+	$(BIN)/orl run online-2d online-2d-single online-2d-cadence online-2d-known1 --results $(ONLINE) --jobs $(JOBS)
 	$(BIN)/orl report $(ONLINE) --out $(ONLINE)/report.md
 	$(BIN)/orl figures $(ONLINE) --out $(ONLINE)
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orl_cli.online.agent import VALUE_TOL
+from orl_cli.online.agent import KNOWN_COUNT, VALUE_TOL
 
 from .aggregate import REPS, percentile_interval, performance_profile_ci
 from .aggregate_tables import (
@@ -117,6 +117,17 @@ def ratio_cell(y, y_miss: int, x, miss: int, key: str, reps: int) -> Cell:
     return c
 
 
+def first_of(tables: list[OnlineTable], setting: str) -> OnlineTable:
+    return next(t for t in tables if _setting(t) == setting)
+
+
+def _known_text(t: OnlineTable) -> str:
+    """', R-MAX known_count K' where a spec sets another threshold than the default: the
+    number of tries before a pair is trusted moves Single task's steps most of all."""
+    k = (t.spec or {}).get("known_count", KNOWN_COUNT)
+    return "" if k is None or float(k) == KNOWN_COUNT else f", known_count {float(k):g}"
+
+
 def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable | None:
     """Mean steps to 5 % of Single task / of each method, per (refit_every, strategy), over
     every online table of one setting; None when no setting has both Single task and another
@@ -135,8 +146,8 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
     for (setting, every, strategy), slot in sorted(groups.items(), key=lambda kv: kv[0][1:]):
         if SINGLE_TASK not in slot or len(slot) < 2:
             continue
-        first = first or next(t for t in tables if _setting(t) == setting)
-        row = f"refit every {every}, {strategy}"
+        first = first or first_of(tables, setting)
+        row = f"refit every {every}, {strategy}" + _known_text(first_of(tables, setting))
         rows.append(row)
         y, y_miss, y_budget, y_exp = slot[SINGLE_TASK]
         cells[(row, SINGLE_TASK)] = interval_cell(float(y.mean()), None, 0)
@@ -165,7 +176,7 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
     a = AggregateTable(first.experiment, first.run_id, first.obs_dim, "online", None, rows, [], {})
     a.ns, a.cells, a.headers, a.kind = cols, cells, headers, "cadence"
     a.row_header = "Replanning, strategy"
-    a.sources = tuple(sorted({t.experiment for t in tables if _setting(t) == _setting(first)}))
+    a.sources = tuple(sorted({e for slot in groups.values() for (_, _, _, e) in slot.values()}))
     a.caption = (
         "Interactions to stay within 5 % of the optimum: Single task's mean steps, and how many "
         "times fewer each method needs, per replanning cadence and strategy"

@@ -40,3 +40,14 @@ def test_both_cut_short_is_no_bound_at_all():
 
 def test_latex_spells_the_bounds():
     assert latex_escape("≥ ") == "$\\geq$ " and latex_escape("≤") == "$\\leq$"
+
+
+def test_a_row_names_the_r_max_threshold_when_a_spec_sets_another():
+    from types import SimpleNamespace
+
+    from orl_cli.online.exploration import KNOWN_COUNT
+    from orl_cli.report.online_aggregate import _known_text
+
+    assert _known_text(SimpleNamespace(spec={})) == ""
+    assert _known_text(SimpleNamespace(spec={"known_count": KNOWN_COUNT})) == ""
+    assert _known_text(SimpleNamespace(spec={"known_count": 1.0})) == ", known_count 1"
