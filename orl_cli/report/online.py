@@ -30,17 +30,18 @@ from orl_cli.online.agent import steps_to_within
 from .cells import Cell, Table
 from .ordering import order_methods
 from .significance import (
+    GAP_FLAG,
     bootstrap_ci,
     correction_text,
-    detectable_difference,
     mark_column,
     smallest_rank_p,
+    sure_level,
+    unresolved_bold,
 )
 
 WITHIN_PCT = (5, 1)
 HIGHER = {"value": True, "steps_to": False, "value_gap": False, "shortfall": False}
 DECIMALS = {"value": 3, "steps_to": 0, "value_gap": 1, "shortfall": 3}
-GAP_FLAG = 0.05  # a bold row this far from the best (fraction of |V*|, |best|) is flagged
 
 
 @dataclass
@@ -165,7 +166,8 @@ def online_table(
         samples = {r: per_row[r][col].dropna() for r in labels}
         marks = mark_column(samples, HIGHER[col[0]], test, alpha, correction)
         if test == "paired":
-            unresolved += _unresolved(col, samples, marks, _level(marks, alpha, correction), opt)
+            level = sure_level(marks, alpha, correction)
+            unresolved += _unresolved(col, samples, marks, level, opt)
         for r, x in samples.items():
             if not len(x):
                 continue
@@ -197,27 +199,14 @@ def online_table(
     return t
 
 
-def _level(marks, alpha: float, correction: str) -> float:
-    """The level at which a row's difference is surely called significant: alpha, or with
-    Holm's correction alpha / m (m the column's tested rows), since any p below it is
-    rejected whatever the column's other p-values."""
-    return alpha / max(len(marks.p_values), 1) if correction == "holm" else alpha
-
-
 def _unresolved(col, samples, marks, alpha: float, optimal: float) -> list[tuple]:
-    """(column, row, gap from the best, the difference the paired t-test at alpha could
-    detect) for each bold row farther than GAP_FLAG from the best: bold that does not mean
-    close (the runs are too few or too spread to tell)."""
+    """``unresolved_bold`` of one column, scaled by |V*| for values and gaps, by |best|
+    otherwise; (column, row, gap, detectable) each."""
     if marks.best is None:
         return []
-    best = samples[marks.best]
-    scale = abs(optimal) if col[0] in ("value", "value_gap") else abs(float(best.mean()))
-    out = []
-    for r in sorted(marks.bold - {marks.best}, key=list(samples).index):
-        gap = abs(float(samples[r].mean()) - float(best.mean()))
-        if scale and gap > GAP_FLAG * scale:
-            out.append((col, r, gap, detectable_difference(samples[r], best, alpha)))
-    return out
+    best = float(samples[marks.best].mean())
+    scale = abs(optimal) if col[0] in ("value", "value_gap") else abs(best)
+    return [(col, *u) for u in unresolved_bold(samples, marks, alpha, scale)]
 
 
 def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolved) -> list[str]:

@@ -189,3 +189,28 @@ def bootstrap_ci(
     means = x[rng.integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
     lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
     return float(lo), float(hi)
+
+
+GAP_FLAG = 0.05  # a bold row this far from the best (a fraction of the scale) is flagged
+
+
+def sure_level(marks: ColumnMarks, alpha: float, correction: str) -> float:
+    """The level at which a row's difference is surely called significant: alpha, or with
+    Holm's correction alpha / m (m the column's tested rows), since any p below it is
+    rejected whatever the column's other p-values."""
+    return alpha / max(len(marks.p_values), 1) if correction == "holm" else alpha
+
+
+def unresolved_bold(samples: dict, marks: ColumnMarks, alpha: float, scale: float) -> list:
+    """(row, gap from the best, the smallest difference the paired t-test at ``alpha`` could
+    detect) for each bold row farther than GAP_FLAG x ``scale`` from the best: bold that does
+    not mean close, because the runs are too few or too spread to tell."""
+    if marks.best is None or not scale:
+        return []
+    best = samples[marks.best]
+    out = []
+    for r in sorted(marks.bold - {marks.best}, key=list(samples).index):
+        gap = abs(float(samples[r].mean()) - float(best.mean()))
+        if gap > GAP_FLAG * scale:
+            out.append((r, gap, detectable_difference(samples[r], best, alpha)))
+    return out

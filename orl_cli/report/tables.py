@@ -45,12 +45,15 @@ from .published import METRICS, PAPER_OPTIMAL_VALUE, PAPER_RUNS, load_published
 from .render import FORMATS
 from .significance import (
     BOOTSTRAP_RESAMPLES,
+    GAP_FLAG,
     bootstrap_ci,
     check_alpha,
     check_correction,
     check_test,
     correction_text,
     mark_column,
+    sure_level,
+    unresolved_bold,
 )
 
 TABLE1_ORDER = PAPER_ORDER  # Table 1 lists every method, in the order of the estimators
@@ -178,9 +181,15 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper,
         (int(n), str(m)): grp.set_index("run")[metric].astype(float).sort_index()
         for (n, m), grp in data.groupby(["n", "method"], sort=True)
     }
+    optimal = _optimal_by_n(data) if metric == "value" else {}
+    unresolved = []
     for n in ns:
         samples = {m: groups[(n, m)] for m in methods if (n, m) in groups}
         marks = mark_column(samples, higher, test, alpha, correction)
+        if test == "paired" and marks.best is not None:
+            scale = abs(optimal.get(n, float(samples[marks.best].mean())))
+            level = sure_level(marks, alpha, correction)
+            unresolved += [(n, *u) for u in unresolved_bold(samples, marks, level, scale)]
         if marks.single_run:
             single_cols.append(n)
         for m, s in samples.items():
@@ -222,6 +231,8 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper,
             if ((opt["max"] - opt["min"]).abs() > 1e-12).any():
                 table.notes.append("The optimal value differs between rows of one N: the mean.")
     table.notes += _notes(bolding, metric, single_cols, untested, counts, bootstrap)
+    if unresolved:
+        table.notes.append(_unresolved_note(unresolved, metric, alpha, correction))
     if hidden:
         table.notes.append(
             f"Rows as in the paper; also in the store, not shown: {', '.join(hidden)} "
@@ -279,6 +290,34 @@ def _notes(bolding, metric, single_cols, untested, counts, bootstrap) -> list[st
             f"({BOOTSTRAP_RESAMPLES} resamples, seeded; none with one run)."
         )
     return notes
+
+
+def _optimal_by_n(data: pd.DataFrame) -> dict[int, float]:
+    if "optimal_value" not in data.columns:
+        return {}
+    opt = data.groupby("n")["optimal_value"].mean()
+    return {int(n): float(v) for n, v in opt.items() if not math.isnan(v)}
+
+
+def _unresolved_note(unresolved: list, metric: str, alpha: float, correction: str) -> str:
+    """Columns whose bold rows lie more than GAP_FLAG from the best (of the optimum for
+    values, of the best for KL): bold there means "not resolved with these runs", not "as
+    good"; with the smallest difference the test could have detected."""
+    by_n: dict = {}
+    for n, r, gap, d in unresolved:
+        by_n.setdefault(n, []).append((r, gap, d))
+    items = []
+    for n, flagged in by_n.items():
+        r, gap, _ = max(flagged, key=lambda f: f[1])
+        ds = [d for _, _, d in flagged if d is not None]
+        detect = f"; the test detects only differences above {min(ds):.3f}" if ds else ""
+        items.append(f"{fmt_n(n)} ({len(flagged)} bold, {r} up to {gap:.3f} from the best{detect})")
+    of = "of the optimal value" if metric == "value" else "of the best's KL"
+    holm = ", at alpha / m with the Holm correction" if correction == "holm" else ""
+    return (
+        f"Not resolved at alpha = {alpha:g} with these runs{holm} (bold, yet farther from the "
+        f"best than {GAP_FLAG:.0%} {of}): {'; '.join(items)}."
+    )
 
 
 FEW_RUNS_T = 5.0  # a critical |t| above this: the test separates only gross differences

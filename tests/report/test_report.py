@@ -591,3 +591,22 @@ def test_failed_report_write_is_one_line_and_leaves_no_temp_file(tiny_store, tmp
     assert res.exit_code == 2 and res.stderr.count("\n") == 1
     assert "cannot write" in res.stderr and "No space left" in res.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bold_row_far_from_the_best_is_said_to_be_unresolved():
+    """Bold means 'not significantly different', not 'as good': where a bold row lies more
+    than 5 % of the best's KL from it, the note names the column, the row, the gap and the
+    smallest difference the paired t-test at alpha could have detected, t * sd / sqrt(n)."""
+    best = [0.10, 0.11, 0.09, 0.10, 0.10]
+    noisy = [0.30, 0.05, 0.20, 0.01, 0.19]  # mean 0.15: 50 % worse, not significant
+    df = frame("x", "kl", {("Comp(1)", 50): best, ("Sim(CV)", 50): noisy})
+    (t,) = build_tables(df, alpha=0.001)
+    assert t.cells[("Sim(CV)", 50)].bold
+    (note,) = [s for s in t.notes if s.startswith("Not resolved")]
+    d = np.subtract(noisy, best)
+    detect = stats.t.ppf(1 - 0.001 / 2, 4) * d.std(ddof=1) / np.sqrt(5)
+    assert f"N = 50 (1 bold, Sim(CV) up to {0.05:.3f} from the best" in note
+    assert f"the test detects only differences above {detect:.3f})" in note
+    close = frame("x", "kl", {("Comp(1)", 50): best, ("Sim(CV)", 50): [b + 0.001 for b in best]})
+    (t2,) = build_tables(close, alpha=0.001)
+    assert not any(s.startswith("Not resolved") for s in t2.notes)  # within 5 %: nothing said
