@@ -80,6 +80,33 @@ def alive(identity) -> bool:
     return identity is not None and process_identity(identity[0]) == identity
 
 
+def descendants(pid: int) -> set:
+    """Every live descendant of pid, from /proc (children of children included), each as its
+    ``process_identity``: a descendant that has ended is never confused with a new process
+    that got its pid while the test waits."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, pp in parents.items() if pp in frontier} - out
+        out |= frontier
+    return {i for i in map(process_identity, out) if i is not None}
+
+
+def command_line(identity) -> str:
+    """The command line of the process of ``process_identity`` ("" once it has ended)."""
+    try:
+        text = Path(f"/proc/{identity[0]}/cmdline").read_bytes().replace(b"\0", b" ")
+    except OSError:
+        return ""
+    return text.decode(errors="replace") if alive(identity) else ""
+
+
 # A small terrain world: ice slides sideways, mud holds, a wall bounces, a cliff teleports to S.
 TINY_TERRAINS = '''schema_version = 2
 name = "tiny-terrains"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from helpers import SAFETY_NET, alive, process_identity, wait_for
+from helpers import SAFETY_NET, alive, descendants, wait_for
 
 from orl_cli.experiments.specs import load_spec
 from orl_cli.experiments.sweep import run_sweep, stable_columns
@@ -95,24 +95,6 @@ def test_a_second_run_of_a_spec_waits_for_the_first_ones_tasks(tmp_path):
 
 
 # --- signals ----------------------------------------------------------------------------------
-def _descendants(pid: int) -> set:
-    """Every live descendant of pid, from /proc (children of children included), each as its
-    ``process_identity``: a descendant that has ended is never confused with a new process
-    that got its pid while the test waits."""
-    parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents[int(stat.parent.name)] = int(fields[1])
-    out, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, pp in parents.items() if pp in frontier} - out
-        out |= frontier
-    return {i for i in map(process_identity, out) if i is not None}
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 # seed 1: the same paths at other random points, > 30 s each under load (make test-slow)
 @pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
@@ -126,14 +108,14 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
     kids = set()
 
     def opened_and_stored() -> bool:  # the sweep has opened the store and stored enough
-        kids.update(_descendants(proc.pid))
+        kids.update(descendants(proc.pid))
         return (store / "manifest.json").exists() and (
             len(list(store.glob("a/main/*.parquet"))) >= wait_for_files
         )
 
     wait_for(opened_and_stored, proc, what="the sweep storing its tasks")
     time.sleep(rng.uniform(0, 0.5))  # the random point: any outcome below is a pass
-    kids |= _descendants(proc.pid)
+    kids |= descendants(proc.pid)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=SAFETY_NET)
     if sig == signal.SIGTERM:
