@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 from orl_cli.errors import OrlError
 from orl_cli.utils.limits import workers_for
+from orl_cli.utils.signals import signals_deferred
 
 
 class DaskCluster:
@@ -56,13 +57,13 @@ class DaskCluster:
         """The client, started now if this is the first work; a local cluster grows to
         ``workers_for(jobs, n_todo)`` workers if it has fewer."""
         if self.client is None:
-            self.client = self._start(n_todo)
+            self._start(n_todo)
         elif self.cluster is not None and workers_for(self.jobs, n_todo) > self.workers:
             self.workers = workers_for(self.jobs, n_todo)
             self.cluster.scale(self.workers)  # the new workers get local_cluster's options
         return self.client
 
-    def _start(self, n_todo: int):
+    def _start(self, n_todo: int) -> None:
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
@@ -76,18 +77,23 @@ class DaskCluster:
             # losing the scheduler is orl's one-line error (_result), not dask's log lines
             logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
             try:
-                return Client(self.scheduler, timeout="10s")
+                self.client = Client(self.scheduler, timeout="10s")
+                return
             except (OSError, TimeoutError, ValueError) as exc:
                 raise OrlError(
                     f"cannot reach the dask scheduler at {self.scheduler}: {exc}"
                 ) from None
         self.workers = workers_for(self.jobs, n_todo)
         try:
-            self.cluster = local_cluster(LocalCluster, self.workers)
-        except BaseException:  # Ctrl-C or SIGTERM while it starts: no reference to close it
-            close_leftover_clusters()
-            raise
-        return Client(self.cluster)
+            # a cluster closed half-started prints tracebacks (a nanny failing, a worker
+            # process finding its pipe closed): Ctrl-C or SIGTERM now stops it once it is up
+            with signals_deferred():
+                self.cluster = local_cluster(LocalCluster, self.workers)
+                self.client = Client(self.cluster)
+        except BaseException:
+            if self.cluster is None:  # failed, or a second signal: no reference to close it
+                close_leftover_clusters()
+            raise  # with a reference, close() closes it (the caller's 'with')
 
     def map(self, fn: Callable, spec, keys: Iterable) -> Iterator:
         """``fn(spec, key)`` of every key, yielded as each finishes. All keys are taken
@@ -166,7 +172,8 @@ def cluster_for(backend: str, jobs: int, scheduler: str | None = None):
 
 def local_cluster(LocalCluster, workers: int):
     """A local dask cluster on 127.0.0.1 with no dashboard (no HTTP port opened), quiet:
-    its workers ignore SIGINT, so Ctrl-C reaches this process alone and prints one line."""
+    its workers ignore SIGINT, also while they start (``daskquiet``), so Ctrl-C reaches this
+    process alone and prints one line."""
     import copy
     import logging
 
@@ -183,6 +190,7 @@ def local_cluster(LocalCluster, workers: int):
             scheduler_kwargs={"dashboard": False},
             silence_logs=logging.CRITICAL,  # a task's error still reaches us as an exception
             preload=["orl_cli.experiments.daskquiet"],
+            preload_nanny=["orl_cli.experiments.daskquiet"],
             # the workers' config as of now, also for the ones scale() adds later (a nanny
             # gives its worker dask's config of the moment, merged with this)
             config={"distributed": copy.deepcopy(dask.config.get("distributed"))},

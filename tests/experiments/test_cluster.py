@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from helpers import SAFETY_NET, wait_for
+from helpers import SAFETY_NET, alive, command_line, descendants, wait_for
 from typer.testing import CliRunner
 
 import orl_cli.cli.sweeps as cli_sweeps
@@ -117,6 +117,57 @@ def test_the_cluster_is_closed_after_ctrl_c(tmp_path, started, monkeypatch):
     assert res.exit_code == 130 and "resume" in res.output
     assert len(started) == 1 and started[0].status.name == "closed"
     assert len(list((tmp_path / "s").rglob("*.parquet"))) == 1  # the one finished task
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc for processes")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_while_the_local_cluster_starts_prints_one_line(tmp_path, sig):
+    """Ctrl-C (to the process group, as a terminal sends it) or SIGTERM (to orl alone) while
+    the local cluster's worker processes are still importing (issue 22): one 'interrupted:'
+    line, 130 or 143, nothing half-written, no process left. Before, a worker's
+    KeyboardInterrupt traceback, a nanny's 'Task exception was never retrieved', a worker's
+    EOFError or the resource tracker's leaked-semaphore warnings followed the line."""
+    spec = tmp_path / "a.toml"
+    spec.write_text(OFFLINE.format(name="a", ns=[20, 30], runs=4, seed=3))
+    store = tmp_path / "s"
+    cmd = [sys.executable, "-m", "orl_cli", "run", str(spec), "--results", str(store), "-q"]
+    cmd += ["--backend", "dask", "--jobs", "2"]
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # its own group, for the Ctrl-C of a terminal
+    )  # fmt: skip
+    kids: set = set()
+
+    def a_worker_importing() -> bool:  # spawned, half-way through importing distributed
+        kids.update(descendants(proc.pid))
+        return any("spawn_main" in command_line(k) and _maps(k, "psutil") for k in kids)
+
+    try:
+        assert wait_for(a_worker_importing, proc, what="a dask worker process importing")
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=SAFETY_NET)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 128 + sig, err
+    assert err.startswith("interrupted: 0/8 tasks of a") and err.count("\n") == 1, err
+    manifest = store / "manifest.json"
+    assert not manifest.exists() or "a/main" in json.loads(manifest.read_text())["experiments"]
+    assert not list(store.rglob("*.tmp")) and not list(store.rglob("*.parquet"))
+    wait_for(lambda: not any(alive(k) for k in kids), what="the cluster's processes ending")
+
+
+def _maps(identity, name: str) -> bool:
+    """The process has a file of ``name`` mapped (psutil's C extension, one that distributed
+    always imports, about a third of the way through its imports)."""
+    try:
+        return name in Path(f"/proc/{identity[0]}/maps").read_text()
+    except OSError:
+        return False
 
 
 def test_an_unused_cluster_starts_nothing_and_closes_twice_quietly():
