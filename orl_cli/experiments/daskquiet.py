@@ -19,19 +19,24 @@ from __future__ import annotations
 
 import logging
 import signal
+import threading
 
 
 def dask_setup(server) -> None:  # the hook dask calls in each nanny and each worker
-    from distributed import Nanny
+    if _is_nanny(server):  # in orl's process
+        if threading.current_thread() is not threading.main_thread():  # not orl's Ctrl-C
+            from multiprocessing import resource_tracker
 
-    if isinstance(server, Nanny):  # in orl's process: this thread only, not orl's Ctrl-C
-        from multiprocessing import resource_tracker
-
-        # launching multiprocessing's tracker unblocks SIGINT in the launching thread (it
-        # blocks it around the spawn, then unblocks it, whatever the mask was): launch it
-        # now, before the spawn of the worker does
-        resource_tracker.ensure_running()
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            # launching multiprocessing's tracker unblocks SIGINT in the launching thread (it
+            # blocks it around the spawn, then unblocks it, whatever the mask was): launch it
+            # now, before the spawn of the worker does
+            resource_tracker.ensure_running()
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         return
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a worker process
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+def _is_nanny(server) -> bool:
+    """By its class's name: dask itself is imported in ``cluster.py`` alone."""
+    return any(c.__name__ == "Nanny" for c in type(server).__mro__)
