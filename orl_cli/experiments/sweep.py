@@ -22,6 +22,7 @@ import math
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -139,19 +140,27 @@ class SweepReport:
 
 
 def _loky(spec, keys, jobs) -> Iterable:
-    from joblib import Parallel, delayed
+    from joblib import delayed
 
-    par = Parallel(
+    return loky_parallel(jobs)(delayed(_keyed)(spec, k) for k in keys)
+
+
+def loky_parallel(jobs: int):
+    """joblib's ``Parallel`` on ``jobs`` loky workers that exit with this process
+    (``die_with_parent``), giving results as they finish."""
+    from joblib import Parallel
+
+    return Parallel(
         n_jobs=jobs,
         backend="loky",
         return_as="generator_unordered",
         initializer=die_with_parent,
         initargs=(os.getpid(),),
     )
-    return par(delayed(_keyed)(spec, k) for k in keys)
 
 
-PARENT_POLL_SECONDS = 0.5
+PARENT_POLL_SECONDS = 0.1
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def die_with_parent(parent: int) -> None:
@@ -160,8 +169,13 @@ def die_with_parent(parent: int) -> None:
 
     A SIGKILLed orl runs no clean-up; its loky workers would otherwise wait for work for
     minutes, holding the pool's semaphores and memory-mapping folders (which loky's resource
-    tracker removes once the last worker is gone). A daemon thread polls the parent id.
+    tracker removes once the last worker is gone). On Linux the kernel sends the worker SIGKILL
+    the moment the thread of ``parent`` that started it ends (``prctl(PR_SET_PDEATHSIG)``;
+    loky starts workers from the main thread or its executor's manager thread, which outlive
+    them), even while the worker is in a long call that holds the GIL. Elsewhere, and for a
+    parent that died before the request, a daemon thread polls the parent id.
     """
+    _parent_death_signal(signal.SIGKILL)
 
     def watch():
         while os.getppid() == parent:
@@ -169,6 +183,22 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="orl-parent-watch", daemon=True).start()
+
+
+def _parent_death_signal(signum: int) -> bool:
+    """Ask the kernel (Linux) to send ``signum`` to this process when its parent thread ends;
+    False where it cannot (another system, a libc without prctl)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return False
+    # the arguments after the option are unsigned longs (glibc reads them with va_arg)
+    args = (ctypes.c_ulong(int(signum)), *(ctypes.c_ulong(0) for _ in range(3)))
+    return prctl(PR_SET_PDEATHSIG, *args) == 0
 
 
 def _stop_loky_workers() -> None:
@@ -182,8 +212,6 @@ def _stop_loky_workers() -> None:
 
 def stop_workers() -> None:
     """Stop the warm loky workers once no sweep is left to run (if any were started)."""
-    import sys
-
     module = sys.modules.get("joblib.externals.loky.reusable_executor")
     executor = getattr(module, "_executor", None)
     if executor is not None:

@@ -128,7 +128,8 @@ def test_signal_at_a_random_point_then_resume(tmp_path, sig, seed):
             assert "run the same command again to resume" in err and "Traceback" not in err
     else:
         assert proc.returncode == -signal.SIGKILL
-    # workers poll for their parent twice a second; then loky's tracker removes the folders
+    # workers end with their parent (PR_SET_PDEATHSIG, else a poll every 0.1 s); then loky's
+    # tracker removes the folders
     wait_for(lambda: not any(alive(k) for k in kids), what="the workers ending")
     assert not [k for k in kids if alive(k)], "orphan processes"
     shm = Path("/dev/shm")
