@@ -25,10 +25,13 @@ $(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
 	$(BIN)/python -m orl_cli.estimators.em_compiled
 	touch $(WARM)
 
-# test: the default suite (slow cases left out, pyproject.toml's addopts); test-slow: only
-# the cases marked slow (about 15 min, so not in `make test` nor CI); test-all: both
+# test: the default suite (slow cases left out, pyproject.toml's addopts) on TEST_JOBS
+# processes (pytest-xdist, a test file to a process, so each file's tests keep their order;
+# TEST_JOBS=0 runs it in this process); test-slow: only the cases marked slow (about 15 min,
+# so not in `make test` nor CI); test-all: both
+TEST_JOBS ?= 2
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadfile
 
 test-slow: install
 	$(BIN)/python -m pytest -m slow

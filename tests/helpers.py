@@ -150,3 +150,15 @@ char = "G"
 terminal = true
 reward = 1.0
 '''
+
+
+def store_of_spec(root: Path, spec_text: str, store: str = "results") -> Path:
+    """A result store in ``root`` filled by the sweep of a spec file written from
+    ``spec_text`` (``root/tiny.toml``); for module-scoped fixtures of tiny stores."""
+    from orl_cli.experiments.specs import load_spec
+    from orl_cli.experiments.sweep import run_sweep
+    from orl_cli.store.results import ResultStore
+
+    (root / "tiny.toml").write_text(spec_text)
+    run_sweep(load_spec(root / "tiny.toml"), ResultStore(root / store))
+    return root / store

@@ -219,8 +219,14 @@ def test_class7_superlu_out_of_memory_is_one_line_with_the_limit(tmp_path, monke
     def broken(*args, **kwargs):
         raise SystemError("gstrf was called with invalid arguments")
 
+    from collections import OrderedDict
+
+    from orl_cli.planning import metrics
+
     monkeypatch.setattr(sla, "splu", broken)
     monkeypatch.setattr(sla, "spsolve", broken)
+    # plans are kept by content: one made by an earlier test in this process needs no solve
+    monkeypatch.setattr(metrics, "_plans", OrderedDict())
     monkeypatch.setenv(MEMORY_ENV, LIMIT)
     for args in (["world", "show"], ["world", "show", "--random-size", "40"]):
         line = check_clean_error(tmp_path, args, "ran out of memory")

@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import ok
+from helpers import ok, store_of_spec
 
-from orl_cli.experiments.specs import load_spec
-from orl_cli.experiments.sweep import run_sweep
 from orl_cli.report.online import online_tables
 from orl_cli.report.online_aggregate import normalised_value, online_profile, profile_taus
 from orl_cli.store.results import ResultStore
@@ -32,10 +30,7 @@ base_seed = 2
 
 @pytest.fixture(scope="module")
 def online_store(tmp_path_factory):
-    root = tmp_path_factory.mktemp("online")
-    (root / "tiny.toml").write_text(SPEC)
-    run_sweep(load_spec(root / "tiny.toml"), ResultStore(root / "s"))
-    return root / "s"
+    return store_of_spec(tmp_path_factory.mktemp("online"), SPEC, "s")
 
 
 def test_figures_write_the_profile_beside_the_curves(online_store, tmp_path):

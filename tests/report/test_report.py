@@ -11,19 +11,17 @@ import subprocess
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import store_of_spec
 from scipy import stats
 from typer.testing import CliRunner
 
 from orl_cli.cli.app import app
 from orl_cli.errors import OrlError
-from orl_cli.experiments.specs import load_spec
-from orl_cli.experiments.sweep import run_sweep
 from orl_cli.report.ordering import natural_key
 from orl_cli.report.published import DEFAULT_PAPER_CSV, load_published
 from orl_cli.report.render import latex_escape, render
 from orl_cli.report.significance import bootstrap_ci, mark_column, p_value
 from orl_cli.report.tables import TABLE1_ORDER, build_tables, report
-from orl_cli.store.results import ResultStore
 
 runner = CliRunner()
 
@@ -108,12 +106,14 @@ def test_clear_winner_is_the_only_bold_and_p_values_are_scipys():
 
 
 def test_tie_and_identical_methods_are_all_bold():
-    a = BASE + RNG.normal(0, 0.01, 10)
-    b = a + RNG.normal(0, 0.01, 10)  # same mean up to noise: not significant
+    rng = np.random.default_rng(7)  # its own draws: the outcome must not depend on test order
+    a = BASE + rng.normal(0, 0.01, 10)
+    noise = rng.normal(0, 0.01, 10)
+    b = a + 0.003 + (noise - noise.mean())  # worse by 0.003 on the mean: not significant
     samples = {"A": series(a), "B": series(b), "A copy": series(a), "far": series(a + 1)}
     marks = mark_column(samples, higher_is_better=False)
     assert marks.bold == {"A", "B", "A copy"}
-    assert marks.p_values["A copy"] == 1.0 or marks.best == "A copy"
+    assert marks.best == "A" and marks.p_values["A copy"] == 1.0  # a tie goes to the first
 
 
 def test_higher_is_better_for_value_and_ties_on_the_mean_go_to_the_earlier_row():
@@ -413,10 +413,7 @@ base_seed = 5
 
 @pytest.fixture(scope="module")
 def tiny_store(tmp_path_factory):
-    d = tmp_path_factory.mktemp("store")
-    (d / "tiny.toml").write_text(SPEC)
-    run_sweep(load_spec(d / "tiny.toml"), ResultStore(d / "results"))
-    return d / "results"
+    return store_of_spec(tmp_path_factory.mktemp("store"), SPEC)
 
 
 def test_report_of_a_real_store_is_deterministic(tiny_store):
