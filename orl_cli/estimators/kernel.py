@@ -10,10 +10,10 @@ those steps (1.5 times as fast, on a 200x200 world, as blocks of whole rows, whi
 memory at every step). Peak memory is (1 + S) tiles plus the result, linear in U; each entry
 is the one the whole (U, U) kernel gives up to rounding (~1e-16 relative), so tiling is exact.
 
-The kernel is not truncated: on the paper's observations (two classes 3 sqrt(2) apart, std 1)
-fewer than 0.3% of the pairs of a 100x100 world have a kernel value below 1e-12 at sigma = 1.5
-(2.7% in 10-D) and none at sigma = 10 (all above 0.17): a sparse kernel of the pairs that
-matter would hold nearly all of them.
+The kernel is not truncated: on the paper's observations (two classes 3 sqrt(2) apart, std
+0.75) 0.03% of the pairs of a 100x100 world have a kernel value below 1e-12 at sigma = 1.5
+(1.4% in 10-D) and none at sigma = 10 (all above 0.26): a sparse kernel of the pairs that
+matter would hold nearly all of them (a 3000-region sample of random_layout(100, 0)).
 """
 
 from __future__ import annotations
