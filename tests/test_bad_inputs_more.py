@@ -650,6 +650,9 @@ LATE_CASES = {
     "unreachable scheduler": lambda t: _run(
         t, _spec(t), "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"
     ),
+    "scheduler port out of range": lambda t: _run(
+        t, _spec(t), "--backend", "dask", "--scheduler", "tcp://127.0.0.1:99999"
+    ),
     "learn --out a directory": lambda t: [
         "learn",
         "--steps",

@@ -25,10 +25,17 @@ def _refused_at_once(address: str) -> None:
     from urllib.parse import urlsplit
 
     parts = urlsplit(address)
-    if parts.scheme != "tcp" or not parts.hostname or parts.port is None:
+    try:
+        port = parts.port
+    except ValueError:  # beyond 0..65535
+        raise OrlError(
+            f"--scheduler {address}: the port is not one of 0..65535: give the scheduler's "
+            "address, e.g. tcp://host:8786"
+        ) from None
+    if parts.scheme != "tcp" or not parts.hostname or port is None:
         return  # other protocols, or no port: dask's own connect decides
     try:
-        socket.create_connection((parts.hostname, parts.port), timeout=5).close()
+        socket.create_connection((parts.hostname, port), timeout=5).close()
     except ConnectionRefusedError as exc:
         raise OrlError(f"cannot reach the dask scheduler at {address}: {exc}") from None
     except OSError:

@@ -24,7 +24,8 @@ import threading
 
 def dask_setup(server) -> None:  # the hook dask calls in each nanny and each worker
     if _is_nanny(server):  # in orl's process
-        if threading.current_thread() is not threading.main_thread():  # not orl's Ctrl-C
+        on_thread = threading.current_thread() is not threading.main_thread()  # not orl's
+        if on_thread and hasattr(signal, "pthread_sigmask"):  # POSIX only (not Windows)
             from multiprocessing import resource_tracker
 
             # launching multiprocessing's tracker unblocks SIGINT in the launching thread (it

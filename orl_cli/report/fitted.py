@@ -15,6 +15,8 @@ store's experiments actually used (the manifest's ``observation_classes``, writt
 
 from __future__ import annotations
 
+import math
+
 from orl_cli.estimators.base import SMOOTHING
 from orl_cli.world.observations import GAUSS_MEANS, GAUSS_STD
 
@@ -43,36 +45,80 @@ def _on_the_papers_world(spec: dict) -> bool:
     return spec.get("layout") == "default" and not own
 
 
-def _records(manifest: dict) -> dict[str, dict | str]:
-    """paper experiment -> its recorded classes; a missing key (a store written before the
-    manifest recorded them) maps to ``"unrecorded"``."""
+def _number(x) -> float | None:
+    ok = isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    return float(x) if ok else None
+
+
+def _records(manifest: dict) -> dict[str, dict]:
+    """paper experiment -> the classes its observations were drawn from, as far as the
+    manifest tells: ``{"std": ..., "means": ..., "how": ...}``; ``how`` is "default", "spec",
+    "old default" (the default of an orl that had another), "unrecorded" (a store written
+    before manifests recorded the classes, with no std in its spec) or "unreadable"."""
     out = {}
     for entry in manifest.get("experiments", {}).values():
         spec = entry.get("spec") if isinstance(entry, dict) else None
         if not isinstance(spec, dict) or not isinstance(spec.get("name"), str):
             continue
-        if not _on_the_papers_world(spec):
+        if not _on_the_papers_world(spec) or spec.get("obs_kind", "gaussian") != "gaussian":
             continue
-        if "observation_classes" not in spec:
-            if spec.get("obs_kind", "gaussian") == "gaussian" and not spec.get("dataset"):
-                out[spec["name"]] = "unrecorded"
-            continue
-        if isinstance(spec["observation_classes"], dict):
-            out[spec["name"]] = spec["observation_classes"]
-    return out
+        out[spec["name"]] = _record(spec)
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _record(spec: dict) -> dict | None:
+    if "observation_classes" not in spec:  # written before manifests recorded the classes
+        std = _number(spec.get("obs_std"))
+        return {"std": std, "means": None, "how": "spec" if std is not None else "unrecorded"}
+    rec = spec["observation_classes"]
+    if rec is None:
+        return None  # no Gaussian classes apply
+    if not isinstance(rec, dict) or _number(rec.get("std")) is None:
+        return {"std": None, "means": None, "how": "unreadable"}
+    std, means = _number(rec["std"]), _means(rec.get("means"))
+    if rec.get("default_std") is True:
+        how = "default" if std == GAUSS_STD else "old default"
+    else:
+        how = "spec"
+    return {"std": std, "means": means, "how": how}
+
+
+def _means(m) -> str | None:
+    """'(1, 1) and (4, 4)' of two recorded mean vectors; None when they are not that."""
+    ok = isinstance(m, list) and len(m) == 2 and all(isinstance(v, list) and v for v in m)
+    if not ok or any(_number(x) is None for v in m for x in v):
+        return None
+    return " and ".join("(" + ", ".join(f"{float(x):g}" for x in v) + ")" for v in m)
+
+
+HOW = {
+    "default": "(the fitted default)",
+    "spec": "(set by the spec)",
+    "old default": "(the default of the orl that wrote it, not today's)",
+}
 
 
 def _std_text(records: dict) -> str:
     """'0.75 (the fitted default): paper-2d, paper-10d; 1 (set by the spec): x' and so on."""
     groups: dict[str, list[str]] = {}
     for name, rec in sorted(records.items()):
-        if rec == "unrecorded":
+        if rec["how"] == "unrecorded":
             key = "not recorded (a store written before orl recorded it)"
+        elif rec["how"] == "unreadable":
+            key = "unreadable (the manifest's observation_classes edited by hand?)"
         else:
-            std = float(rec.get("std", float("nan")))
-            fitted = rec.get("default_std") and std == GAUSS_STD
-            key = f"{std:g} " + ("(the fitted default)" if fitted else "(set by the spec)")
+            key = f"{rec['std']:g} {HOW[rec['how']]}"
         groups.setdefault(key, []).append(name)
+    return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items())
+
+
+def _means_text(records: dict, default: str) -> str:
+    """The means each experiment used; the default's where the manifest does not say."""
+    groups: dict[str, list[str]] = {}
+    for name, rec in sorted(records.items()):
+        groups.setdefault(rec["means"] or default, []).append(name)
+    if len(groups) == 1:
+        return next(iter(groups))
     return "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items())
 
 
@@ -83,7 +129,7 @@ def fitted_rows(manifest: dict) -> list[list[str]]:
         return []
     seeds = calibration_seeds()
     held_out = REPORTING_SEED not in seeds
-    means = " and ".join("(" + ", ".join(f"{x:g}" for x in m) + ")" for m in GAUSS_MEANS)
+    means = _means_text(records, _means(GAUSS_MEANS.tolist()))
     return [
         [
             "observation std (both classes, every informative dimension)",

@@ -37,6 +37,7 @@ from .significance import (
     smallest_rank_p,
     sure_level,
     unresolved_bold,
+    unresolved_item,
 )
 
 WITHIN_PCT = (5, 1)
@@ -200,12 +201,14 @@ def online_table(
 
 
 def _unresolved(col, samples, marks, alpha: float, optimal: float) -> list[tuple]:
-    """``unresolved_bold`` of one column, scaled by |V*| for values and gaps, by |best|
-    otherwise; (column, row, gap, detectable) each."""
+    """``unresolved_bold`` of one column, scaled by |V*| for values and the shortfall, by
+    |best| for steps and the value gap; (column, row, gap, detectable) each."""
     if marks.best is None:
         return []
     best = float(samples[marks.best].mean())
-    scale = abs(optimal) if col[0] in ("value", "value_gap") else abs(best)
+    # values and the shortfall per episode are in value units: a fraction of |V*|; steps and
+    # the value gap (value x steps) are not: a fraction of the best's own
+    scale = abs(optimal) if col[0] in ("value", "shortfall") else abs(best)
     return [(col, *u) for u in unresolved_bold(samples, marks, alpha, scale)]
 
 
@@ -261,14 +264,7 @@ def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolv
             by_col.setdefault(col, []).append((r, gap, d))
         items = []
         for col, flagged in by_col.items():
-            dec = DECIMALS[col[0]]
-            r, gap, _ = max(flagged, key=lambda f: f[1])
-            ds = [d for _, _, d in flagged if d is not None]
-            detect = f"; the test detects only differences above {min(ds):.{dec}f}" if ds else ""
-            items.append(
-                f"{t.column_label(col)} ({len(flagged)} bold rows, {r} up to "
-                f"{gap:.{dec}f} from the best{detect})"
-            )
+            items.append(f"{t.column_label(col)} ({unresolved_item(flagged, DECIMALS[col[0]])})")
         holm = (
             "; with the Holm correction a difference is detected surely at alpha / m, m the "
             "column's tested rows"
@@ -277,7 +273,7 @@ def _notes(t: OnlineTable, test, alpha, runs: pd.DataFrame, spec: dict, unresolv
         )
         notes.append(
             f"Not resolved at alpha = {alpha:g} with these runs (bold, yet more than "
-            f"{GAP_FLAG:.0%} of the optimum (values, gaps) or of the best (steps, shortfall) "
+            f"{GAP_FLAG:.0%} of the optimum (values, shortfall) or of the best (steps, gaps) "
             f"from the best{holm}): {'; '.join(items)}."
         )
     counts = sorted(set(runs.groupby(["method", "strategy"]).size()))

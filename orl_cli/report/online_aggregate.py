@@ -97,17 +97,22 @@ def _setting(t: OnlineTable) -> str:
 def ratio_cell(y, y_miss: int, x, miss: int, key: str, reps: int) -> Cell:
     """Single task's mean steps ``y`` / the method's ``x`` with its bootstrap interval. A run
     never within 5 % counts as its budget, so the ratio is a bound: at least it when only
-    Single task has such runs, at most it when only the method has; "never" when none of the
-    method's runs got there, and no number when both were cut short."""
+    Single task has such runs, at most it when only the method has (when none of the
+    method's runs got there: at most Single task's steps / its budget, no interval); no
+    number when both were cut short."""
+    ratio = float(y.mean() / max(x.mean(), 1.0))
     if miss == len(x):
-        c = interval_cell(float("nan"), None, 1)
-        c.text = "never"
+        c = interval_cell(ratio, None, 1)
+        if y_miss:
+            c.text = "n/a (both cut short)"
+        else:
+            c.text = f"≤ {ratio:.1f} (none within by {x.max():.0f})"
         return c
     rng = np.random.default_rng(seed_of(key))
     reps_ = [
         rng.choice(y, len(y)).mean() / max(rng.choice(x, len(x)).mean(), 1.0) for _ in range(reps)
     ]
-    c = interval_cell(float(y.mean() / max(x.mean(), 1.0)), percentile_interval(reps_), 1)
+    c = interval_cell(ratio, percentile_interval(reps_), 1)
     if miss and y_miss:
         c.text = "n/a (both cut short)"
     elif y_miss:
@@ -125,7 +130,32 @@ def _known_text(t: OnlineTable) -> str:
     """', R-MAX known_count K' where a spec sets another threshold than the default: the
     number of tries before a pair is trusted moves Single task's steps most of all."""
     k = (t.spec or {}).get("known_count", KNOWN_COUNT)
-    return "" if k is None or float(k) == KNOWN_COUNT else f", known_count {float(k):g}"
+    if not isinstance(k, int | float) or isinstance(k, bool) or float(k) == KNOWN_COUNT:
+        return ""
+    return f", known_count {float(k):g}"
+
+
+def _row_labels(tables: list[OnlineTable], kept: list) -> list[str]:
+    """'refit every E, strategy[, known_count K]' per group; where groups of other settings
+    would share one (another obs_dim, seed, world...), the observation dimension is added,
+    then the experiments the group's rows come from, so that no row hides another."""
+
+    def widen(labels: list[str], extra) -> list[str]:
+        return [
+            f"{lab}{extra(k)}" if labels.count(lab) > 1 else lab for k, lab in enumerate(labels)
+        ]
+
+    def dim(k: int) -> str:
+        return f", {first_of(tables, kept[k][0][0]).obs_dim}-D"
+
+    def sources(k: int) -> str:
+        return " (" + ", ".join(sorted({e for (*_, e) in kept[k][1].values()})) + ")"
+
+    labels = [
+        f"refit every {every}, {strategy}" + _known_text(first_of(tables, setting))
+        for (setting, every, strategy), _ in kept
+    ]
+    return widen(widen(labels, dim), sources)
 
 
 def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable | None:
@@ -143,14 +173,19 @@ def cadence_table(tables: list[OnlineTable], reps: int = REPS) -> AggregateTable
             if method not in slot or slot[method][2] < t.budget:
                 slot[method] = (x, miss, t.budget, t.experiment)
     rows, cols, cells, notes, first = [], [], {}, [], None
-    for (setting, every, strategy), slot in sorted(groups.items(), key=lambda kv: kv[0][1:]):
-        if SINGLE_TASK not in slot or len(slot) < 2:
-            continue
+    kept = [
+        (key, slot)
+        for key, slot in sorted(groups.items(), key=lambda kv: kv[0][1:])
+        if SINGLE_TASK in slot and len(slot) >= 2
+    ]
+    labels = _row_labels(tables, kept)
+    for ((setting, _, _), slot), row in zip(kept, labels, strict=True):
         first = first or first_of(tables, setting)
-        row = f"refit every {every}, {strategy}" + _known_text(first_of(tables, setting))
         rows.append(row)
         y, y_miss, y_budget, y_exp = slot[SINGLE_TASK]
         cells[(row, SINGLE_TASK)] = interval_cell(float(y.mean()), None, 0)
+        if y_miss:  # its censored runs count as the budget: the mean is a lower bound
+            cells[(row, SINGLE_TASK)].prefix = "≥ "
         if SINGLE_TASK not in cols:
             cols.append(SINGLE_TASK)
         censored = []

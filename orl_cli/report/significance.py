@@ -214,3 +214,16 @@ def unresolved_bold(samples: dict, marks: ColumnMarks, alpha: float, scale: floa
         if gap > GAP_FLAG * scale:
             out.append((r, gap, detectable_difference(samples[r], best, alpha)))
     return out
+
+
+def unresolved_item(flagged: list, decimals: int) -> str:
+    """'2 bold, B up to 0.035 from the best; for B the test detects only differences above
+    0.041' of one column's ``unresolved_bold`` rows (row, gap, detectable): the farthest row,
+    with the detectable difference of that same row."""
+    r, gap, d = max(flagged, key=lambda f: f[1])
+    detect = (
+        f"; for {r} the test detects only differences above {d:.{decimals}f}"
+        if d is not None
+        else ""
+    )
+    return f"{len(flagged)} bold, {r} up to {gap:.{decimals}f} from the best{detect}"

@@ -54,6 +54,7 @@ from .significance import (
     mark_column,
     sure_level,
     unresolved_bold,
+    unresolved_item,
 )
 
 TABLE1_ORDER = PAPER_ORDER  # Table 1 lists every method, in the order of the estimators
@@ -308,10 +309,7 @@ def _unresolved_note(unresolved: list, metric: str, alpha: float, correction: st
         by_n.setdefault(n, []).append((r, gap, d))
     items = []
     for n, flagged in by_n.items():
-        r, gap, _ = max(flagged, key=lambda f: f[1])
-        ds = [d for _, _, d in flagged if d is not None]
-        detect = f"; the test detects only differences above {min(ds):.3f}" if ds else ""
-        items.append(f"{fmt_n(n)} ({len(flagged)} bold, {r} up to {gap:.3f} from the best{detect})")
+        items.append(f"{fmt_n(n)} ({unresolved_item(flagged, 3)})")
     of = "of the optimal value" if metric == "value" else "of the best's KL"
     holm = ", at alpha / m with the Holm correction" if correction == "holm" else ""
     return (

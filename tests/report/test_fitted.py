@@ -97,3 +97,31 @@ def test_orl_data_help_gives_the_default_std():
 
     res = CliRunner().invoke(app, ["data", "--help"], env={"COLUMNS": "400"})
     assert res.exit_code == 0 and f"default {GAUSS_STD:g}, fitted on" in res.stdout
+
+
+def test_a_hand_edited_or_old_manifest_is_stated_not_a_traceback():
+    bad = [paper_spec(name, observation_classes=v) for name, v in
+           (("paper-2d", {"std": None}), ("paper-10d", "x"), ("fig3a", {"std": [1]}))]  # fmt: skip
+    std = fitted_rows(manifest_of(*bad))[0][1]
+    assert std.startswith("unreadable (") and std.endswith("fig3a, paper-10d, paper-2d")
+    old = paper_spec(obs_std=1.0)
+    del old["observation_classes"]  # written before, but its spec says the std
+    assert fitted_rows(manifest_of(old))[0][1] == "1 (set by the spec): paper-2d"
+
+
+def test_a_default_of_an_older_orl_is_not_called_todays():
+    spec = paper_spec(observation_classes={"std": 1.0, "default_std": True, "means": None})
+    assert (
+        "1 (the default of the orl that wrote it, not today's)"
+        in fitted_rows(manifest_of(spec))[0][1]
+    )
+
+
+def test_the_means_row_says_what_the_store_used():
+    own = paper_spec(
+        "paper-10d",
+        observation_classes={"std": GAUSS_STD, "default_std": True, "means": [[2, 2], [3, 3]]},
+    )
+    means = fitted_rows(manifest_of(paper_spec(), own))[1][1]
+    assert means == "(2, 2) and (3, 3): paper-10d; (1, 1) and (4, 4): paper-2d"
+    assert fitted_rows(manifest_of(paper_spec()))[1][1] == "(1, 1) and (4, 4)"

@@ -607,3 +607,13 @@ def test_a_bold_row_far_from_the_best_is_said_to_be_unresolved():
     close = frame("x", "kl", {("Comp(1)", 50): best, ("Sim(CV)", 50): [b + 0.001 for b in best]})
     (t2,) = build_tables(close, alpha=0.001)
     assert not any(s.startswith("Not resolved") for s in t2.notes)  # within 5 %: nothing said
+
+
+def test_the_unresolved_note_gives_the_farthest_rows_own_detectable_difference():
+    from orl_cli.report.significance import unresolved_item
+
+    flagged = [("B", 0.05, 0.109), ("A", 0.161, 1.258)]
+    assert unresolved_item(flagged, 3) == (
+        "2 bold, A up to 0.161 from the best; for A the test detects only differences above 1.258"
+    )
+    assert unresolved_item([("A", 0.2, None)], 1) == "1 bold, A up to 0.2 from the best"
