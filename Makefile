@@ -114,6 +114,7 @@ bench: install
 	$(BIN)/python benchmarks/bench.py
 	$(BIN)/python benchmarks/em_limit.py
 	$(BIN)/python benchmarks/em_engines.py
+	$(BIN)/python benchmarks/single_fit_engine.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
 	ulimit -v 16000000; $(BIN)/python benchmarks/memory_estimates.py
 

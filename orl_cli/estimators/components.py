@@ -17,6 +17,8 @@ The default ``tol`` (1e-5 per transition) is 100 times stricter than scikit-lear
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import copy
 import inspect
 import math
@@ -206,12 +208,30 @@ def em_fit(
 
 
 ENGINES = ("compiled", "numpy")
+# a process that fits once: below this many regions the NumPy loop finishes before the compiled
+# one is loaded (~1.1 s of CPU from numba's cache); benchmarks/single_fit_engine.py
+SINGLE_FIT_COMPILED_FROM = 1500
+_DEFAULT_ENGINE: contextvars.ContextVar[str] = contextvars.ContextVar("engine", default="compiled")
+
+
+@contextlib.contextmanager
+def engine_for_one_fit(n_regions: int):
+    """Within: em_fit's default engine for a process that fits once (``orl fit``): NumPy on
+    fewer than SINGLE_FIT_COMPILED_FROM regions, the compiled loop on more (a sweep, ``orl
+    compare`` and ``orl learn`` fit many times and keep the compiled one); ``ORL_EM`` and an
+    ``engine`` argument still decide first."""
+    token = _DEFAULT_ENGINE.set("numpy" if n_regions < SINGLE_FIT_COMPILED_FROM else "compiled")
+    try:
+        yield
+    finally:
+        _DEFAULT_ENGINE.reset(token)
 
 
 def use_compiled(engine, cls, lam) -> bool:
-    """Whether em_fit runs the compiled loop: ``engine`` (else ``ORL_EM``, else 'compiled')
-    asks for it, the gating is softmax and numba imports."""
-    engine = engine or os.environ.get("ORL_EM") or "compiled"
+    """Whether em_fit runs the compiled loop: ``engine`` (else ``ORL_EM``, else the default,
+    'compiled' but within ``engine_for_one_fit``) asks for it, the gating is softmax and
+    numba imports."""
+    engine = engine or os.environ.get("ORL_EM") or _DEFAULT_ENGINE.get()
     if engine not in ENGINES:
         raise OrlError(f"unknown EM engine {engine!r}: use {' or '.join(ENGINES)}")
     if engine == "numpy" or cls is not SoftmaxGating or not lam > 0:

@@ -321,3 +321,27 @@ def test_the_performance_page_quotes_the_stored_measurements():
         assert r["params_differ"] == r["n_iter_differ"] == r["converged_differ"] == 0
         assert r["kl_max_abs_diff"] < 3e-7
     assert [w for w in want if w not in doc] == []
+
+
+def test_one_fit_of_few_regions_runs_on_numpy_and_the_rest_as_asked(monkeypatch):
+    """``orl fit`` (engine_for_one_fit): NumPy below SINGLE_FIT_COMPILED_FROM regions, the
+    compiled loop from there on; ORL_EM and an engine argument decide first; outside, the
+    default stays the compiled loop (sweeps, orl compare, orl learn)."""
+    from orl_cli.estimators.components import (
+        SINGLE_FIT_COMPILED_FROM,
+        engine_for_one_fit,
+        use_compiled,
+    )
+    from orl_cli.estimators.gating import SoftmaxGating
+
+    monkeypatch.delenv("ORL_EM", raising=False)
+    assert use_compiled(None, SoftmaxGating, 0.25)
+    with engine_for_one_fit(SINGLE_FIT_COMPILED_FROM - 1):
+        assert not use_compiled(None, SoftmaxGating, 0.25)
+        assert use_compiled("compiled", SoftmaxGating, 0.25)
+        monkeypatch.setenv("ORL_EM", "compiled")
+        assert use_compiled(None, SoftmaxGating, 0.25)
+        monkeypatch.delenv("ORL_EM")
+    with engine_for_one_fit(SINGLE_FIT_COMPILED_FROM):
+        assert use_compiled(None, SoftmaxGating, 0.25)
+    assert use_compiled(None, SoftmaxGating, 0.25)  # reset on the way out
