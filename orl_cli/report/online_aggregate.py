@@ -101,24 +101,19 @@ def ratio_cell(y, y_miss: int, x, miss: int, key: str, reps: int) -> Cell:
     method's runs got there: at most Single task's steps / its budget, no interval); no
     number when both were cut short."""
     ratio = float(y.mean() / max(x.mean(), 1.0))
+    c = interval_cell(ratio, None, 1)
+    if miss and y_miss:
+        c.text = "n/a (both cut short)"
+        return c
     if miss == len(x):
-        c = interval_cell(ratio, None, 1)
-        if y_miss:
-            c.text = "n/a (both cut short)"
-        else:
-            c.text = f"≤ {ratio:.1f} (none within by {x.max():.0f})"
+        c.text = f"≤ {ratio:.1f} (none within by {x.max():.0f})"
         return c
     rng = np.random.default_rng(seed_of(key))
     reps_ = [
         rng.choice(y, len(y)).mean() / max(rng.choice(x, len(x)).mean(), 1.0) for _ in range(reps)
     ]
-    c = interval_cell(ratio, percentile_interval(reps_), 1)
-    if miss and y_miss:
-        c.text = "n/a (both cut short)"
-    elif y_miss:
-        c.prefix = "≥ "
-    elif miss:
-        c.prefix = "≤ "
+    c.ci = percentile_interval(reps_)
+    c.prefix = "≥ " if y_miss else "≤ " if miss else ""
     return c
 
 

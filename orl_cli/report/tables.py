@@ -182,7 +182,7 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper,
         (int(n), str(m)): grp.set_index("run")[metric].astype(float).sort_index()
         for (n, m), grp in data.groupby(["n", "method"], sort=True)
     }
-    optimal = _optimal_by_n(data) if metric == "value" else {}
+    optimal, optimal_differs = _optimal_by_n(data) if metric == "value" else ({}, False)
     unresolved = []
     for n in ns:
         samples = {m: groups[(n, m)] for m in methods if (n, m) in groups}
@@ -219,18 +219,12 @@ def _one_table(g, like, exp, run_id, obs_dim, metric, bolding, bootstrap, paper,
         m: pd.DataFrame({n: groups[(n, m)] for n in ns if (n, m) in groups}).reindex(columns=ns)
         for m in methods
     }
-    if metric == "value" and "optimal_value" in data.columns:
-        opt = data.groupby("n")["optimal_value"].agg(["mean", "min", "max"])
-        opt = opt[opt["mean"].notna()]
-        if len(opt):
-            table.optimal = {
-                int(n): float(r["min"] if r["max"] == r["min"] else r["mean"])
-                for n, r in opt.iterrows()
-            }
-            if paper is not None and paper_table:
-                table.paper_optimal = PAPER_OPTIMAL_VALUE
-            if ((opt["max"] - opt["min"]).abs() > 1e-12).any():
-                table.notes.append("The optimal value differs between rows of one N: the mean.")
+    if optimal:
+        table.optimal = optimal
+        if paper is not None and paper_table:
+            table.paper_optimal = PAPER_OPTIMAL_VALUE
+        if optimal_differs:
+            table.notes.append("The optimal value differs between rows of one N: the mean.")
     table.notes += _notes(bolding, metric, single_cols, untested, counts, bootstrap)
     if unresolved:
         table.notes.append(_unresolved_note(unresolved, metric, alpha, correction))
@@ -293,11 +287,17 @@ def _notes(bolding, metric, single_cols, untested, counts, bootstrap) -> list[st
     return notes
 
 
-def _optimal_by_n(data: pd.DataFrame) -> dict[int, float]:
+def _optimal_by_n(data: pd.DataFrame) -> tuple[dict[int, float], bool]:
+    """N -> the optimal value of its rows (their mean where they differ), and whether any N's
+    rows differ."""
     if "optimal_value" not in data.columns:
-        return {}
-    opt = data.groupby("n")["optimal_value"].mean()
-    return {int(n): float(v) for n, v in opt.items() if not math.isnan(v)}
+        return {}, False
+    opt = data.groupby("n")["optimal_value"].agg(["mean", "min", "max"])
+    opt = opt[opt["mean"].notna()]
+    by_n = {
+        int(n): float(r["min"] if r["max"] == r["min"] else r["mean"]) for n, r in opt.iterrows()
+    }
+    return by_n, bool(((opt["max"] - opt["min"]).abs() > 1e-12).any())
 
 
 def _unresolved_note(unresolved: list, metric: str, alpha: float, correction: str) -> str:
