@@ -16,7 +16,6 @@ import pytest
 
 from orl_cli.estimators import parse_method
 from orl_cli.estimators.memory import fit_bytes, fit_peak_bytes
-from orl_cli.utils.limits import dataset_peak_bytes, world_peak_bytes
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "benchmarks" / "results.json"
@@ -38,17 +37,24 @@ def test_the_benchmark_covers_every_method_and_size_within_the_target():
         assert 0.8 <= r["estimate_bytes"] / r["peak_bytes"] <= 3, r
 
 
+def _benchmark():
+    """benchmarks/memory_estimates.py as a module: its ``estimate`` is the one definition of
+    a row's estimate by this checkout's formulas."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "memory_estimates", RESULTS.parent / "memory_estimates.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_the_benchmark_rows_are_this_codes_estimates():
     """Change a formula and the stored ratios no longer hold: rerun the benchmark."""
+    estimate = _benchmark().estimate
     for r in _rows():
-        dims = {k: r[k] for k in ("n_states", "n_regions", "n_tasks", "obs_dim", "n")}
-        if r["what"] == "orl world show":
-            est = world_peak_bytes(r["size"] ** 2)
-        elif r["what"] == "orl data":
-            est = dataset_peak_bytes(dims["n_states"], r["n"], dims["n_regions"], r["obs_dim"])
-        else:
-            method = parse_method(r["what"].removeprefix("orl fit "))
-            est = fit_peak_bytes(method, **dims, levels=0)
+        est = estimate({k: v for k, v in r.items() if k != "estimate_bytes"})["estimate_bytes"]
         assert est == r["estimate_bytes"], r
 
 
