@@ -3,13 +3,13 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-WARM := $(VENV)/.em-compiled
+EMLOOP := $(VENV)/.em-built
 JOBS ?= 2
 RESULTS ?= results/paper
 
 .PHONY: install test test-slow test-all lint format reproduce beyond calibrate calibrate-heldout online ties bench bench-online clean
 
-install: $(STAMP) $(WARM)
+install: $(STAMP) $(EMLOOP)
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -17,13 +17,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
 
-# The compiled EM loop (orl_cli/estimators/em_compiled.py) compiled once into numba's cache
-# (beside the module, in __pycache__), so that the workers of `make reproduce` load it
-# (about 1 s of CPU each) instead of each compiling it (35 s of CPU on this project's machine:
-# docs/performance.md); again whenever the module changes.
-$(WARM): $(STAMP) orl_cli/estimators/em_compiled.py
+# The compiled EM loop is a C extension (orl_cli/estimators/_emloop.c), built by the pip
+# install above (about 5 s of CPU); rebuilt here when its sources change after that install.
+# The check prints whether it is built: without a C compiler em_fit runs its NumPy loop.
+EMLOOP_SRC := orl_cli/estimators/_emloop.c orl_cli/estimators/_emloop_core.h
+$(EMLOOP): $(STAMP) $(EMLOOP_SRC)
+	@(for f in $(EMLOOP_SRC); do test $(STAMP) -nt $$f || exit 1; done) \
+		|| $(BIN)/pip install --no-deps --no-build-isolation -q -e .
 	$(BIN)/python -m orl_cli.estimators.em_compiled
-	touch $(WARM)
+	touch $(EMLOOP)
 
 # test: the default suite (slow cases left out, pyproject.toml's addopts) on TEST_JOBS
 # processes (pytest-xdist, a test file to a process, so each file's tests keep their order;

@@ -1,12 +1,12 @@
 """One `orl fit` on NumPy's EM loop against the compiled one, whole processes side by side.
 
-A process that fits once pays the compiled loop's load from numba's cache (about 1.1 s of
-CPU) before its first fit; below some number of regions the NumPy loop has finished by then.
-This times `orl fit DIR --method "Comp(CV)"` with ORL_EM=numpy and ORL_EM=compiled, the
-order alternating per round, on datasets of the default world (168 regions) and of seeded
-random worlds of 30x30 (784) and 50x50 (2304) with 2 transitions per cell, and prints the
-median CPU time (min-max) of each; `orl fit` itself uses NumPy below
-SINGLE_FIT_COMPILED_FROM regions (orl_cli/estimators/components.py).
+When the compiled loop was numba's, a process that fitted once paid its load from numba's
+cache (about 1.1 s of CPU) before the first fit, so `orl fit` ran NumPy's loop below 1500
+regions; the C extension loads in milliseconds, so `orl fit` now runs the compiled loop at
+every size. This times `orl fit DIR --method "Comp(CV)"` with ORL_EM=numpy and
+ORL_EM=compiled, the order alternating per round, on datasets of the default world (168
+regions) and of seeded random worlds of 30x30 (784) and 50x50 (2304) with 2 transitions per
+cell, and prints the median CPU time (min-max) of each.
 
     .venv/bin/python benchmarks/single_fit_engine.py [--rounds 3]
 """
@@ -42,10 +42,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
-    from orl_cli.estimators.components import SINGLE_FIT_COMPILED_FROM
-
-    print(f"CPU: {platform.processor() or platform.machine()}; {os.cpu_count()} cores; "
-          f"orl fit uses NumPy below {SINGLE_FIT_COMPILED_FROM} regions")  # fmt: skip
+    print(f"CPU: {platform.processor() or platform.machine()}; {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         for name, world in CASES:
             d = Path(tmp) / name.replace(" ", "-")

@@ -6,6 +6,7 @@ folds are KFold's."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -91,16 +92,20 @@ def test_commands_reach_their_work_without_the_heavy_libraries(name, dataset_dir
     assert not [h for h in heavy if h in loaded], sorted(loaded)
 
 
-def test_help_does_not_load_numba():
-    """numba (~0.5 s with the compiled EM loop's cache) loads only when a softmax EM fit runs."""
+def test_an_em_fit_runs_the_c_loop_without_numba():
+    """The compiled EM loop is a C extension (em_compiled.py): a softmax EM fit loads it and
+    never numba or llvmlite (whose import and cache load cost every process about 1 s)."""
     code = (
-        "import sys; from typer.testing import CliRunner; import orl_cli.cli as cli; "
-        "res = CliRunner().invoke(cli.app, ['--help']); assert res.exit_code == 0, res.output; "
-        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite')))"
+        "import sys, numpy as np; from orl_cli.estimators.components import em_fit; "
+        "rng = np.random.default_rng(0); c = rng.integers(0, 3, (1, 8, 36)).astype(float); "
+        "em_fit(c, rng.normal(size=(8, 2)), 2, [1.0], seed=0); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'llvmlite') "
+        "or m.endswith('_emloop')))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    env = {k: v for k, v in os.environ.items() if k != "ORL_EM"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    assert out.stdout.strip().splitlines()[-1] == "['orl_cli.estimators._emloop']"
 
 
 @pytest.mark.parametrize("n, k", [(10, 2), (23, 5), (200, 5), (7, 7)])

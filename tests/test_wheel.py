@@ -53,10 +53,7 @@ def wheel_env(tmp_path_factory):
 
 
 def _orl(venv: Path, work: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    # the wheel's compiled EM loop has no numba cache yet: compiling it would cost ~30 s of
-    # the test, which is about the package data; the engines' equality is tested elsewhere
-    env["ORL_EM"] = "numpy"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "ORL_EM")}
     return subprocess.run(
         [str(venv / "bin" / "orl"), *args], cwd=work, capture_output=True, text=True, env=env
     )
@@ -71,6 +68,24 @@ def test_wheel_ships_the_package_data(wheel_env):
         "orl_cli/data/paper/published_tables.csv",
     ):
         assert name in names
+
+
+def test_wheel_ships_the_compiled_em_loop(wheel_env):
+    """The C extension is built into the wheel and the installed copy loads it (its own, not
+    the checkout's)."""
+    wheel, venv, work = wheel_env
+    names = zipfile.ZipFile(wheel).namelist()
+    assert [n for n in names if n.startswith("orl_cli/estimators/_emloop") and n.endswith(".so")]
+    code = "from orl_cli.estimators import em_compiled as E; print(E._emloop.__file__)"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    out = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", code],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert out.returncode == 0 and str(venv) in out.stdout, out.stdout + out.stderr
 
 
 def test_installed_wheel_runs_outside_the_checkout(wheel_env):

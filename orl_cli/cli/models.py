@@ -270,7 +270,6 @@ def fit(
     from orl_cli.datasets.dataset import load_dataset
     from orl_cli.datasets.modelfile import write_model
     from orl_cli.estimators import fit_dataset, fit_summary, parse_method
-    from orl_cli.estimators.components import engine_for_one_fit
 
     check_seed(seed, "--seed")
     if len(methods) > 1:
@@ -282,11 +281,7 @@ def fit(
     ds = load_dataset(directory)
     check_writable(out_file, "model file")  # before the fit
     t0 = time.perf_counter()
-    with (
-        recorded_warnings() as caught,
-        busy(err, ds.world, f"fitting {m.label}"),
-        engine_for_one_fit(ds.regions.n_tasks),
-    ):
+    with recorded_warnings() as caught, busy(err, ds.world, f"fitting {m.label}"):
         probs, est = fit_dataset(ds, m, seed=seed)
     seconds = time.perf_counter() - t0
     params = est.chosen_params()

@@ -17,8 +17,6 @@ The default ``tol`` (1e-5 per transition) is 100 times stricter than scikit-lear
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import copy
 import inspect
 import math
@@ -143,9 +141,9 @@ def em_fit(
     init : start every (fold, grid point) from these parameters (a warm start: one problem
         each, no random restarts) instead of ``n_init`` random responsibilities.
     n_outcomes : K, the outcomes of each action (a grid world's 9 displacements).
-    engine : 'compiled' (numba, ``em_compiled.py``: softmax gating only) or 'numpy' (the
-        reference loop below); by default the environment variable ``ORL_EM``, else
-        'compiled' where it applies (numba importable, softmax gating, smoothing > 0).
+    engine : 'compiled' (the C loop of ``em_compiled.py``: softmax gating only) or 'numpy'
+        (the reference loop below); by default the environment variable ``ORL_EM``, else
+        'compiled' where it applies (the extension built, softmax gating, smoothing > 0).
 
     Every (fold, grid point, restart) is one problem on a shared leading axis; a converged
     problem is frozen, and the working arrays shrink as problems finish, so the result of
@@ -208,39 +206,19 @@ def em_fit(
 
 
 ENGINES = ("compiled", "numpy")
-# a process that fits once: below this many regions the NumPy loop finishes before the compiled
-# one is loaded (~1.1 s of CPU from numba's cache); benchmarks/single_fit_engine.py
-SINGLE_FIT_COMPILED_FROM = 1500
-_DEFAULT_ENGINE: contextvars.ContextVar[str] = contextvars.ContextVar("engine", default="compiled")
-
-
-@contextlib.contextmanager
-def engine_for_one_fit(n_regions: int):
-    """Within: em_fit's default engine for a process that fits once (``orl fit``): NumPy on
-    fewer than SINGLE_FIT_COMPILED_FROM regions, the compiled loop on more (a sweep, ``orl
-    compare`` and ``orl learn`` fit many times and keep the compiled one); ``ORL_EM`` and an
-    ``engine`` argument still decide first."""
-    token = _DEFAULT_ENGINE.set("numpy" if n_regions < SINGLE_FIT_COMPILED_FROM else "compiled")
-    try:
-        yield
-    finally:
-        _DEFAULT_ENGINE.reset(token)
 
 
 def use_compiled(engine, cls, lam) -> bool:
-    """Whether em_fit runs the compiled loop: ``engine`` (else ``ORL_EM``, else the default,
-    'compiled' but within ``engine_for_one_fit``) asks for it, the gating is softmax and
-    numba imports."""
-    engine = engine or os.environ.get("ORL_EM") or _DEFAULT_ENGINE.get()
+    """Whether em_fit runs the compiled loop: ``engine`` (else ``ORL_EM``, else 'compiled')
+    asks for it, the gating is softmax, smoothing is positive and the extension was built."""
+    engine = engine or os.environ.get("ORL_EM") or "compiled"
     if engine not in ENGINES:
         raise OrlError(f"unknown EM engine {engine!r}: use {' or '.join(ENGINES)}")
     if engine == "numpy" or cls is not SoftmaxGating or not lam > 0:
         return False
-    try:
-        from . import em_compiled  # noqa: F401  (numba: imported here, only when it runs)
-    except ImportError:  # numba not installed: the NumPy loop
-        return False
-    return True
+    from . import em_compiled
+
+    return em_compiled.available()
 
 
 def _em_fit_compiled(cT, obs, rows, gate, fold, R0, init, tol_abs, lam, MK, shape, max_iter,

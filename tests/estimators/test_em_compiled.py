@@ -15,11 +15,9 @@ from orl_cli.errors import OrlError
 from orl_cli.estimators import ComponentCV, ComponentModel, parse_method
 from orl_cli.estimators import components as C
 from orl_cli.estimators.components import em_fit
+from orl_cli.estimators.em_compiled import available, vexp
 from orl_cli.planning.metrics import kl_divergence
 from orl_cli.world.files import load_world
-
-pytest.importorskip("numba")
-from orl_cli.estimators.em_compiled import vexp  # noqa: E402
 
 TOL = 1e-10
 
@@ -266,8 +264,7 @@ def test_vexp_is_libm_exp_to_rounding():
         ]
     )
     out = np.empty_like(x)
-    tb, sb = np.empty(len(x), np.int64), np.empty(len(x), np.int64)
-    vexp(x, out, tb, sb, len(x))
+    vexp(x, out)
     want = np.exp(x)
     normal = want > np.finfo(float).tiny
     np.testing.assert_allclose(out[normal], want[normal], rtol=1e-15, atol=0)
@@ -323,25 +320,42 @@ def test_the_performance_page_quotes_the_stored_measurements():
     assert [w for w in want if w not in doc] == []
 
 
-def test_one_fit_of_few_regions_runs_on_numpy_and_the_rest_as_asked(monkeypatch):
-    """``orl fit`` (engine_for_one_fit): NumPy below SINGLE_FIT_COMPILED_FROM regions, the
-    compiled loop from there on; ORL_EM and an engine argument decide first; outside, the
-    default stays the compiled loop (sweeps, orl compare, orl learn)."""
-    from orl_cli.estimators.components import (
-        SINGLE_FIT_COMPILED_FROM,
-        engine_for_one_fit,
-        use_compiled,
-    )
+def test_the_extension_is_built_and_is_the_default(monkeypatch):
+    """make install builds the C loop (a compiler is on every machine the project runs on):
+    without it em_fit would quietly fall back to the NumPy loop, 2-3x slower, so a missing
+    build fails here instead of skipping; it runs the widest instruction set the CPU has."""
+    from orl_cli.estimators import em_compiled
+    from orl_cli.estimators.components import use_compiled
     from orl_cli.estimators.gating import SoftmaxGating
 
+    assert available()
+    assert em_compiled._emloop.isa() in ("avx512", "avx2", "baseline")
+    flags = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    if " avx512dq " in flags and " avx512vl " in flags and " avx512bw " in flags:
+        assert em_compiled._emloop.isa() == "avx512"
     monkeypatch.delenv("ORL_EM", raising=False)
     assert use_compiled(None, SoftmaxGating, 0.25)
-    with engine_for_one_fit(SINGLE_FIT_COMPILED_FROM - 1):
-        assert not use_compiled(None, SoftmaxGating, 0.25)
-        assert use_compiled("compiled", SoftmaxGating, 0.25)
-        monkeypatch.setenv("ORL_EM", "compiled")
-        assert use_compiled(None, SoftmaxGating, 0.25)
-        monkeypatch.delenv("ORL_EM")
-    with engine_for_one_fit(SINGLE_FIT_COMPILED_FROM):
-        assert use_compiled(None, SoftmaxGating, 0.25)
-    assert use_compiled(None, SoftmaxGating, 0.25)  # reset on the way out
+    assert not use_compiled("numpy", SoftmaxGating, 0.25)
+    monkeypatch.setattr(em_compiled, "_emloop", None)  # not built: the NumPy loop
+    assert not use_compiled(None, SoftmaxGating, 0.25)
+
+
+def test_bad_buffers_are_refused_before_any_work():
+    """The C loop checks every array's size against the shapes it is given."""
+    from orl_cli.estimators import em_compiled
+
+    rng = np.random.default_rng(0)
+    U, M, d = 6, 2, 3
+    cT = rng.integers(0, 3, size=(1, U, 36)).astype(float)
+    X = np.hstack([np.ones((U, 1)), rng.normal(size=(U, d - 1))])
+    R0 = rng.dirichlet(np.ones(M), size=(2, U)).swapaxes(-1, -2)
+    steps = np.tile(np.eye(d), (2, 1, 1))
+    args = (cT, np.ones((1, U)), X, np.zeros(2, int), np.ones(2), steps, np.full(2, 1e-5))
+    beta, *_ = em_compiled.run(*args, 0.25, 4, M, 36, 20, R0=R0)
+    np.testing.assert_allclose(beta.reshape(2, M, 4, 9).sum(-1), 1.0)
+    with pytest.raises(ValueError, match="steps holds"):
+        em_compiled.run(*args[:5], steps[:1], args[6], 0.25, 4, M, 36, 20, R0=R0)
+    with pytest.raises(ValueError, match="fold out of range"):
+        em_compiled.run(*args[:3], np.array([0, 1]), *args[4:], 0.25, 4, M, 36, 20, R0=R0)
+    with pytest.raises(ValueError, match="impossible shapes"):
+        em_compiled.run(*args, 0.25, 5, M, 36, 20, R0=R0)  # 36 cells are not 5 actions
