@@ -96,15 +96,22 @@ static fit_fn fit_problems = fit_problems_base;
 static vexp_fn vexp = vexp_base;
 static const char *isa_name = "baseline";
 
+/* the widest copy the CPU runs; ORL_EM_ISA=avx2 or baseline asks for a narrower one (the
+ * tests run every copy on this machine's CPU, the benchmarks compare them) */
 static void pick_isa(void) {
 #ifdef MULTI_ISA
     __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw") &&
-        __builtin_cpu_supports("bmi2")) {
+    int avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+               __builtin_cpu_supports("bmi2");
+    int avx512 = avx2 && __builtin_cpu_supports("avx512f") &&
+                 __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
+                 __builtin_cpu_supports("avx512bw");
+    const char *ask = getenv("ORL_EM_ISA");
+    if (ask != NULL && strcmp(ask, "baseline") == 0) avx2 = avx512 = 0;
+    if (ask != NULL && strcmp(ask, "avx2") == 0) avx512 = 0;
+    if (avx512) {
         fit_problems = fit_problems_avx512, vexp = vexp_avx512, isa_name = "avx512";
-    } else if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
-               __builtin_cpu_supports("bmi2")) {
+    } else if (avx2) {
         fit_problems = fit_problems_avx2, vexp = vexp_avx2, isa_name = "avx2";
     }
 #endif

@@ -359,3 +359,44 @@ def test_bad_buffers_are_refused_before_any_work():
         em_compiled.run(*args[:3], np.array([0, 1]), *args[4:], 0.25, 4, M, 36, 20, R0=R0)
     with pytest.raises(ValueError, match="impossible shapes"):
         em_compiled.run(*args, 0.25, 5, M, 36, 20, R0=R0)  # 36 cells are not 5 actions
+
+
+ISA_PROBE = """
+import json, os, sys
+import numpy as np
+from orl_cli.datasets.dataset import sample_dataset
+from orl_cli.estimators import ComponentCV
+from orl_cli.estimators.em_compiled import _emloop
+from orl_cli.world.files import load_world
+ds = sample_dataset(load_world(), 200, 1, obs_dim=int(sys.argv[1]))
+fits = []
+for engine in ("numpy", "compiled"):
+    os.environ["ORL_EM"] = engine
+    est = ComponentCV(observations=ds.observations, n_tasks=ds.regions.n_tasks, random_state=1)
+    est.fit(ds.X, ds.y)
+    fits.append((est.chosen_params(), int(est.n_iter_), est.table_))
+(pa, na, ta), (pb, nb, tb) = fits
+print(json.dumps([_emloop.isa(), pa == pb, na == nb, float(np.abs(ta - tb).max())]))
+"""
+
+
+@pytest.mark.parametrize("isa", ["avx2", "baseline"])
+def test_every_instruction_set_copy_is_the_numpy_fit(isa):
+    """The AVX2 and baseline copies of the C loop (what machines without AVX-512 run) fit as
+    the NumPy loop does, run here through ORL_EM_ISA (where this CPU has AVX2)."""
+    import json
+    import subprocess
+    import sys
+
+    flags = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    if isa == "avx2" and " avx2 " not in flags:
+        pytest.skip("this CPU has no AVX2")
+    for dim in (2, 10):
+        env = {**__import__("os").environ, "ORL_EM_ISA": isa}
+        out = subprocess.run(
+            [sys.executable, "-c", ISA_PROBE, str(dim)], capture_output=True, text=True, env=env
+        )
+        assert out.returncode == 0, out.stderr
+        ran, same_params, same_n_iter, diff = json.loads(out.stdout.strip().splitlines()[-1])
+        assert (ran, same_params, same_n_iter) == (isa, True, True)
+        assert diff <= TOL
