@@ -15,9 +15,9 @@ the same time); another commit runs from a temporary ``git worktree`` with this 
 
 ``--em ENGINE`` (repeatable) runs this checkout once per EM engine (``ORL_EM``, inherited by
 every worker) instead of once, and says whether their report.md files are byte-identical (or
-how many lines differ). ``--cold-cache`` empties numba's cache of the compiled loop before
-each compiled run and times its compile (``make install``'s warm step) with it, as on a fresh
-clone.
+how many lines differ). ``--cold-cache`` builds the compiled loop's C extension afresh
+before each compiled run (setuptools' build_ext, forced, in place: what ``pip install`` does on
+a fresh clone) and times the build with it.
 
 Results go to ``benchmarks/results.json`` (key ``reproduce``).
 """
@@ -54,14 +54,11 @@ def timed(cmd, env=None, cwd=ROOT) -> float:
     return time.perf_counter() - t0
 
 
-CACHE = ROOT / "orl_cli" / "estimators" / "__pycache__"
-
-
 def compile_cold() -> float:
-    """Empty numba's cache of the compiled loop, then compile it as ``make install`` does."""
-    for f in list(CACHE.glob("em_compiled.*.nbi")) + list(CACHE.glob("em_compiled.*.nbc")):
-        f.unlink()
-    return timed([sys.executable, "-m", "orl_cli.estimators.em_compiled"])
+    """Build the compiled loop's C extension afresh, in place, as ``pip install`` does."""
+    build = "from setuptools import setup; setup()"
+    cmd = [sys.executable, "-c", build, "build_ext", "--inplace", "--force", "-q"]
+    return timed(cmd)
 
 
 def ours(store: Path, engine: str | None = None, cold: bool = False) -> dict:
