@@ -13,8 +13,9 @@ from helpers import ok, run
 from orl_cli.datasets.dataset import load_dataset, sample_dataset, save_dataset
 from orl_cli.errors import OrlError
 from orl_cli.estimators import fit_dataset
+from orl_cli.planning import solve
 from orl_cli.planning.metrics import optimal_value
-from orl_cli.planning.solve import sparse_model
+from orl_cli.planning.solve import policy_iteration, sparse_model
 from orl_cli.utils.resources import data_path
 from orl_cli.world.files import load_world, world_from_dict
 from orl_cli.world.observations import GaussianClasses
@@ -47,7 +48,13 @@ def test_the_papers_world_is_bit_identical_to_before_terrains(default_world):
     assert _h(ds.observations, ds.states, ds.next_states) == "4cc85b9eced5eeea"
     m = sparse_model(w, w.true_outcome_probs)
     assert _h(m.P.data, m.P.indices, m.P.indptr, m.r) == "ae4a4d9db4a94a62"
-    assert optimal_value(w) == 0.7975431066293079
+    # the sparse path's exact solve (SuperLU) as before; the small worlds' banded LU since
+    # issue 21 (planning/padded.py) ends 2 ulp away
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(solve, "PADDED_MAX_STATES", 0)
+        sparse = sparse_model(w, w.true_outcome_probs)
+        assert float(policy_iteration(sparse)[0][sparse.start]) == 0.7975431066293079
+    assert optimal_value(w) == 0.7975431066293077
 
 
 def _toml(tmp_path, body: str, layout: str, name="w.toml"):
