@@ -102,8 +102,9 @@ bench-online: install
 
 # The estimators against straightforward implementations, EM against this machine's
 # arithmetic limit (em_limit.py), the compiled EM loop against the NumPy one (em_engines.py),
-# then scale (planning against
-# QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak memory, start-up); for the
+# the small worlds' padded planning path against the sparse one (small_world_planning.py),
+# then scale (planning against QuantEcon, Sim(CV)/Comp(CV) on 15x15 and 100x100 with peak
+# memory, start-up); for the
 # 200x200 cases: make bench SCALE=--full (and SCALE="--full --compare": orl compare, N = 1e6).
 # Then every memory estimate against the peak it prices (memory_estimates.py: each method at
 # 15x15, 100x100 and 200x200 under /usr/bin/time -v; ~15 min).
@@ -115,6 +116,7 @@ bench: install
 	$(BIN)/python benchmarks/em_limit.py
 	$(BIN)/python benchmarks/em_engines.py
 	$(BIN)/python benchmarks/single_fit_engine.py
+	$(BIN)/python benchmarks/small_world_planning.py
 	$(BIN)/python benchmarks/scale.py $(SCALE)
 	ulimit -v 16000000; $(BIN)/python benchmarks/memory_estimates.py
 
