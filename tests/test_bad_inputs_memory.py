@@ -213,24 +213,32 @@ def test_class7_a_1400x1400_terrain_world_is_refused_under_7_gb(tmp_path):
 
 def test_class7_superlu_out_of_memory_is_one_line_with_the_limit(tmp_path, monkeypatch):
     """Should an exact solve still run out of memory (SuperLU's gstrf fails with SystemError,
-    its allocations with MemoryError), the command ends in one line naming the limit."""
+    its allocations and the small worlds' banded LU with MemoryError), the command ends in
+    one line naming the limit."""
     import scipy.sparse.linalg as sla
 
     def broken(*args, **kwargs):
         raise SystemError("gstrf was called with invalid arguments")
 
+    def no_room(*args, **kwargs):
+        raise MemoryError("Unable to allocate 52.5 KiB for an array")
+
     from collections import OrderedDict
 
-    from orl_cli.planning import metrics
+    from orl_cli.planning import metrics, solve
 
     monkeypatch.setattr(sla, "splu", broken)
     monkeypatch.setattr(sla, "spsolve", broken)
+    monkeypatch.setattr(solve, "solve_banded", no_room)
     # plans are kept by content: one made by an earlier test in this process needs no solve
     monkeypatch.setattr(metrics, "_plans", OrderedDict())
     monkeypatch.setenv(MEMORY_ENV, LIMIT)
-    for args in (["world", "show"], ["world", "show", "--random-size", "40"]):
+    for args, why in (
+        (["world", "show"], "banded LU: MemoryError Unable to allocate"),
+        (["world", "show", "--random-size", "40"], "SuperLU: SystemError gstrf"),
+    ):
         line = check_clean_error(tmp_path, args, "ran out of memory")
-        assert "gstrf" in line and "2.0 GB" in line, line
+        assert why in line and "2.0 GB" in line, line
 
 
 def test_class7_a_step_of_minutes_says_so_where_no_spinner_shows():

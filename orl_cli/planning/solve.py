@@ -265,25 +265,33 @@ def evaluate_policy(model: SparseModel, policy: np.ndarray) -> np.ndarray:
     ``model.order``)."""
     n = model.n_states
     rows = np.arange(n) * model.n_actions + np.asarray(policy)
-    if model.small:
-        V = solve_banded(model.padded, rows, model.r[rows], model.gamma)
-        if V is not None:
-            return V
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
+    solver = "banded LU"
     try:
-        A = sp.identity(n, format="csc") - model.gamma * model.P[rows].tocsc()
-        if model.order is None:
-            return np.asarray(spsolve(A, model.r[rows]))
-        return _solve_in_order(A, model.r[rows], model.order)
+        if model.small:
+            V = solve_banded(model.padded, rows, model.r[rows], model.gamma)
+            if V is not None:
+                return V
+        solver = "SuperLU"
+        return _solve_sparse(model, rows)
     except (MemoryError, SystemError) as exc:  # SuperLU's gstrf out of room: SystemError
         raise OrlError(
             f"the exact solve of a policy's values on {n} states ran out of memory "
-            f"(SuperLU: {type(exc).__name__} {exc}) within the "
+            f"({solver}: {type(exc).__name__} {exc}) within the "
             f"{format_bytes(memory_limit())} the memory checks allowed: plan a smaller world, "
             "or free memory (or raise ulimit -v) and retry"
         ) from None
+
+
+def _solve_sparse(model: SparseModel, rows: np.ndarray) -> np.ndarray:
+    """SuperLU's solve of (I - gamma P_pi) V = r_pi, P_pi the rows ``rows`` of ``P`` (in
+    ``model.order`` where the model has one)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    A = sp.identity(model.n_states, format="csc") - model.gamma * model.P[rows].tocsc()
+    if model.order is None:
+        return np.asarray(spsolve(A, model.r[rows]))
+    return _solve_in_order(A, model.r[rows], model.order)
 
 
 def _solve_in_order(A: sp.csc_matrix, b: np.ndarray, order: np.ndarray) -> np.ndarray:
