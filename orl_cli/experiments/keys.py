@@ -6,6 +6,8 @@ preamble (unknown keys, missing keys, defaults, the name rule), the world and ob
 from __future__ import annotations
 
 import dataclasses
+import stat
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,22 +100,34 @@ class WorldKeys:
     def world(self) -> World:
         """The world of these keys: layout or world_file (searched beside ``source``), or
         random_size with layout_seed; gamma and fail_* None mean the world's own; a
-        ``dataset`` spec's world is the dataset's."""
+        ``dataset`` spec's world is the dataset's.
+
+        Kept per process by what decides it (``_kept_world``): a sweep's tasks, its
+        fingerprint and its checks share one world and the tables it derives once."""
         if self.dataset:
             from .userdata import user_data
 
             return user_data(self.dataset)[0].world
+        numbers = (self.gamma, self.fail_slippery, self.fail_normal)
         if self.random_size is not None:
-            rows = random_layout(self.random_size, self.layout_seed)
-            g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
-            return World(
-                rows,
-                0.99 if g is None else g,
-                0.8 if fs is None else fs,
-                0.15 if fn is None else fn,
-            )
+            key = ("random", self.random_size, self.layout_seed, *map(repr, numbers))
+            return _kept_world(key, lambda: self._random_world())
         path = layout_path(self.world_file or self.layout, self.source)
-        return load_world(path, self.gamma, self.fail_slippery, self.fail_normal)
+        content = _small_file_bytes(path)
+        if content is None:  # not a small regular file: load_world gives its error
+            return load_world(path, *numbers)
+        key = ("file", str(path), content, *map(repr, numbers))
+        return _kept_world(key, lambda: load_world(path, *numbers))
+
+    def _random_world(self) -> World:
+        rows = random_layout(self.random_size, self.layout_seed)
+        g, fs, fn = self.gamma, self.fail_slippery, self.fail_normal
+        return World(
+            rows,
+            0.99 if g is None else g,
+            0.8 if fs is None else fs,
+            0.15 if fn is None else fn,
+        )
 
     # --- what orl run may override; for the specs (offline, online) that have the fields
     def with_runs(self, runs: int | None):
@@ -130,6 +144,38 @@ class WorldKeys:
         if ties is None:
             return self
         return dataclasses.replace(self, ties=check_ties(ties))
+
+
+WORLDS_KEPT = 8  # worlds of the specs a process runs (orl run: one or a few)
+WORLD_FILE_KEPT_BYTES = 1 << 22  # world files up to 4 MiB are kept by their bytes
+_worlds: OrderedDict = OrderedDict()
+
+
+def _kept_world(key: tuple, build) -> World:
+    """The world of ``key``, built once per process (the last WORLDS_KEPT kept): a world
+    file's key holds its path and bytes, so an edited file is read again. A world is
+    immutable (a frozen dataclass whose tables are derived on first use), so sharing it
+    changes no number; a sweep task no longer reads and checks its world three times, and
+    every task reuses its derived tables (outcomes, true model, fingerprint)."""
+    if key in _worlds:
+        _worlds.move_to_end(key)
+        return _worlds[key]
+    world = _worlds[key] = build()
+    while len(_worlds) > WORLDS_KEPT:
+        _worlds.popitem(last=False)
+    return world
+
+
+def _small_file_bytes(path: Path) -> bytes | None:
+    """The bytes of a regular file up to WORLD_FILE_KEPT_BYTES, else None (nothing is read
+    from a FIFO or a device, nor a large file before ``load_world`` checks its size)."""
+    try:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode) or st.st_size > WORLD_FILE_KEPT_BYTES:
+            return None
+        return path.read_bytes()
+    except OSError:
+        return None
 
 
 def layout_path(layout: str, source: str) -> Path:

@@ -492,3 +492,32 @@ def test_written_files_get_the_umask_permissions(spec_file, tmp_path, umask_027)
     assert len(written) == 5
     for path in written:
         assert path.stat().st_mode & 0o777 == umask_027, path
+
+
+SMALL_WORLD = "#######\n#.....#\n#.~~G.#\n#S....#\n#######\n"
+
+
+def test_a_specs_world_is_read_once_until_its_file_changes(tmp_path):
+    """Tasks share their spec's world (read and checked once per process); a world file
+    edited in place, even to the same size at once, is read again."""
+    import dataclasses
+
+    (tmp_path / "small.txt").write_text(SMALL_WORLD)
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text(FAST_SPEC + 'layout = "small.txt"\n')
+    spec = load_spec(spec_path)
+    world = spec.world()
+    assert spec.world() is world and load_spec(spec_path).world() is world
+    assert spec.with_runs(1).world() is world  # the same world keys: the same world
+    assert dataclasses.replace(spec, gamma=0.9).world().gamma == 0.9
+    assert world.layout[2] == "#.~~G.#"
+    before = load_spec(spec_path).fingerprint
+    (tmp_path / "small.txt").write_text(SMALL_WORLD.replace("#.~~G.#", "#..~G.#"))
+    edited = spec.world()
+    assert edited is not world and edited.layout[2] == "#..~G.#"
+    assert edited.fingerprint != world.fingerprint
+    assert load_spec(spec_path).fingerprint != before
+    (tmp_path / "small.txt").unlink()
+    with pytest.raises(OrlError, match="small"):  # load_world's own error, nothing kept
+        spec.world()
+
