@@ -521,3 +521,16 @@ def test_a_specs_world_is_read_once_until_its_file_changes(tmp_path):
     with pytest.raises(OrlError, match="small"):  # load_world's own error, nothing kept
         spec.world()
 
+
+def test_the_optimal_value_is_kept_per_world_and_truth():
+    from orl_cli.experiments import sweep
+    from orl_cli.planning.metrics import optimal_value
+
+    world = load_specs("paper-2d")[0].world()
+    truth = world.true_outcome_probs
+    assert sweep._optimal_value(world, truth) == optimal_value(world, truth=truth)
+    stay = truth.copy()
+    stay[:] = 0.0
+    stay[:, :, 4] = 1.0  # every move stays: S never reaches G
+    assert sweep._optimal_value(world, stay) == optimal_value(world, truth=stay)
+    assert sweep._optimal_value(world, stay) != sweep._optimal_value(world, truth)
