@@ -23,7 +23,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -46,6 +45,8 @@ from .taskfiles import (
 )
 
 if TYPE_CHECKING:  # a spec of experiments/, the room above: only its attributes are used
+    import pandas as pd
+
     from orl_cli.experiments.offline import Spec
 
 STORE_VERSION = 2  # 1: one fingerprint per spec; 2: per setting, rows per method (growth.py)
