@@ -16,9 +16,11 @@ written or deleted through a symbolic link that leads out of the store.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
+import stat
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -65,6 +67,10 @@ class ResultStore:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        # (path, kind of task file) -> (digest of the file's bytes, its checked rows): a task
+        # file is parsed and checked once while its bytes stay the same, so ``orl run``
+        # decodes each one once, not in check() and again in open()
+        self._tables: dict[tuple[str, str], tuple[bytes, pa.Table]] = {}
 
     @property
     def manifest_path(self) -> Path:
@@ -195,9 +201,10 @@ class ResultStore:
         """The methods stored per task key; a file that cannot be read whole, or whose rows
         are of another setting, is a one-line error.
 
-        Every file is read completely (about 2 ms each), so a damaged task stops the run before
-        it computes anything rather than surfacing later in ``orl report``; it is never
-        recomputed over, since that would delete the user's file.
+        Every file is read completely (about 0.6 ms each; decoded once per ResultStore while
+        its bytes stay the same, so ``open`` after ``check`` costs little), so a damaged task
+        stops the run before it computes anything rather than surfacing later in ``orl
+        report``; it is never recomputed over, since that would delete the user's file.
         """
         out, files, legacy = {}, files_of(spec), {}
         self._check_links(spec.name, run_id)
@@ -293,12 +300,27 @@ class ResultStore:
         return df.sort_values(list(kind.sort_keys), kind="stable").reset_index(drop=True)
 
     def _read_task(self, path: Path, files: TaskFiles = OFFLINE) -> pa.Table:
-        """A task file's rows: readable, inside the store, and the task its name says."""
+        """A task file's rows: readable, inside the store, and the task its name says. Its
+        bytes are read each time, but decoded and checked again only once they change."""
         if not _inside(path.resolve(), self.root):
             raise OrlError(
                 bad_file_message(path, "a symbolic link that leads out of the result store")
             )
-        table = _read_task_file(path, files.schema)
+        data = _small_file_bytes(path)
+        if data is None:  # not a small regular file: read (and refused) from the path
+            return self._checked_task(path, files)
+        key, digest = (str(path), files.template), hashlib.blake2b(data, digest_size=16).digest()
+        kept = self._tables.get(key)
+        if kept is not None and kept[0] == digest:
+            return kept[1]
+        table = self._checked_task(path, files, data)
+        self._tables[key] = (digest, table)
+        return table
+
+    def _checked_task(self, path: Path, files: TaskFiles, data: bytes | None = None):
+        """A task file's rows (from ``data``, its bytes, where given), checked against its
+        name and directory."""
+        table = _read_task_file(path, files.schema, data)
         expect = {"experiment": path.parent.parent.name, "run_id": path.parent.name}
         key = files.key(path.name)
         expect.update((c, v) for c, v in zip(files.key_columns, key, strict=False) if c)
@@ -343,7 +365,16 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
     try:
         schema = pq.read_schema(path)
     except READ_ERRORS:
-        return "corrupt (not readable Parquet)"
+        return FOOTER_UNREADABLE
+    return _schema_problem(schema, expected)
+
+
+FOOTER_UNREADABLE = "corrupt (not readable Parquet)"
+
+
+def _schema_problem(schema: pa.Schema, expected: pa.Schema) -> str | None:
+    """What is wrong with a task file's columns (``expected`` ones missing or of another
+    type), or None."""
     for field in expected:
         i = schema.get_field_index(field.name)  # -1 if missing or duplicated
         if i < 0 and field.name in ADDED_COLUMNS and field.name not in schema.names:
@@ -356,16 +387,37 @@ def _footer_problem(path: Path, expected: pa.Schema = SCHEMA) -> str | None:
     return None
 
 
-def _read_task_file(path: Path, schema: pa.Schema = SCHEMA) -> pa.Table:
-    """A task file's rows; any Arrow or OS error is a one-line OrlError naming file and fix."""
-    problem = _footer_problem(path, schema)
-    if problem is None:
+def _read_task_file(path: Path, schema: pa.Schema = SCHEMA, data: bytes | None = None):
+    """A task file's rows (from ``data``, its bytes, where given); any Arrow or OS error is a
+    one-line OrlError naming file and fix.
+
+    The file is opened once: its footer checked (``_schema_problem``), then its data read
+    whole. A file of ``schema``'s columns as orl writes them is read as it is (0.6 ms here
+    against 2 ms through ``pq.read_table``, which also imports pandas); any other (columns
+    added since it was written, extra ones, another order) as ``pq.read_table`` reads it to
+    ``schema``. Either way the table is the same: ``schema``'s columns, without the file's
+    metadata."""
+    try:
+        f = pq.ParquetFile(path if data is None else pa.BufferReader(data))
+    except READ_ERRORS:
+        raise OrlError(bad_file_message(path, FOOTER_UNREADABLE)) from None
+    with f:
         try:
-            table = pq.read_table(path, schema=schema)
-            table.validate(full=True)  # bad offsets or UTF-8 would only fail later, in pandas
-            return table
+            problem = _schema_problem(f.schema_arrow, schema)
         except READ_ERRORS:
-            problem = "damaged (its data cannot be read)"
+            problem = FOOTER_UNREADABLE
+        if problem is None:
+            try:
+                # one thread: Arrow's pool costs more than it saves on a few rows (0.9 ms
+                # against 0.4 ms here); read() reads the files on threads of its own
+                table = f.read(use_threads=False).replace_schema_metadata(schema.metadata)
+                if not table.schema.equals(schema, check_metadata=True):
+                    source = path if data is None else pa.BufferReader(data)
+                    table = pq.read_table(source, schema=schema)
+                table.validate(full=True)  # bad offsets or UTF-8 would only fail later, in pandas
+                return table
+            except READ_ERRORS:
+                problem = "damaged (its data cannot be read)"
     raise OrlError(bad_file_message(path, problem))
 
 
@@ -441,6 +493,28 @@ def _distinct_files(paths, known: set[str]) -> list[Path]:
                 continue
         real[target] = p
     return sorted(real.values())
+
+
+KEPT_FILE_BYTES = 1 << 24  # task files are a few kB; larger ones are read from the file
+
+
+def _small_file_bytes(path: Path) -> bytes | None:
+    """A regular file's bytes, up to KEPT_FILE_BYTES; None for anything else (a FIFO is
+    opened without waiting for a writer and not read; a large file is left to pyarrow)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > KEPT_FILE_BYTES:
+            return None
+        with open(fd, "rb", buffering=0, closefd=False) as fh:
+            return fh.read()
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
 
 
 def _inside(path: Path, root: Path) -> bool:
