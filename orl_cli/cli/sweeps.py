@@ -268,7 +268,7 @@ def report_cmd(
     Example: orl report results/paper --correction holm --aggregate --format md
     """
     from orl_cli.report.render import FORMATS, format_of, render, terminal_renderables
-    from orl_cli.report.section import claims_text
+    from orl_cli.report.section import claims_section
     from orl_cli.report.tables import report_bundle
 
     if fmt is not None and fmt not in FORMATS:
@@ -295,8 +295,10 @@ def report_cmd(
         print(json_text(blob))
         return
 
+    section = claims_section(df, manifest, published, alpha, test)  # tested once
+
     def extra(f: str) -> str:
-        text = claims_text(df, manifest, published, f, alpha, test)
+        text = section(f)
         return "\n" + text if text else ""
 
     for out_file in out_files:

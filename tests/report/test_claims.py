@@ -215,3 +215,23 @@ def test_claim7_significantly_only_at_n100():
     # Sim ahead at N = 100: not held
     back = {**vals, ("Sim(CV)", 100): 0.71}
     assert _claims(_exact("paper-10d", 10, "value", back, 0.8, spread))[7].held is False
+
+
+def test_the_section_is_tested_once_for_every_format(monkeypatch):
+    """``orl report --out md --out tex --show`` renders the claims three times from one test
+    of them (issue 21), each as ``claims_text`` renders it."""
+    from orl_cli.report import section
+
+    rows = pd.DataFrame(_rows("paper-2d", 2, "kl", _table1()))
+    manifest, published = {"experiments": {}}, load_published()
+    expected = {
+        f: section.claims_text(rows, manifest, published, f, 0.001, "paired")
+        for f in ("md", "latex", "terminal")
+    }
+    calls = []
+    monkeypatch.setattr(
+        section, "evaluate_claims", lambda *a: calls.append(a) or evaluate_claims(*a)
+    )
+    rendered = section.claims_section(rows, manifest, published, 0.001, "paired")
+    assert {f: rendered(f) for f in expected} == expected and len(calls) == 1
+    assert "**held**" in expected["md"] and "\\begin{itemize}" in expected["latex"]
