@@ -49,12 +49,15 @@ def method_colour(label: str) -> str:
 
 def mean_band(std, count, level: float = 0.95) -> np.ndarray:
     """Half-width of the ``level`` confidence interval of a mean over ``count`` runs,
-    t_{(1 + level) / 2, count - 1} * std / sqrt(count) (0 where count < 2)."""
-    from scipy import stats
+    t_{(1 + level) / 2, count - 1} * std / sqrt(count) (0 where count < 2).
+
+    The t quantile is ``scipy.special.stdtrit``, what ``scipy.stats.t.ppf`` computes (the
+    same numbers; importing scipy.stats takes about 0.7 s more)."""
+    from scipy.special import stdtrit
 
     std, count = np.asarray(std, dtype=float), np.asarray(count, dtype=float)
     ok = count >= 2
-    t = stats.t.ppf((1 + level) / 2, np.where(ok, count - 1, 1))
+    t = stdtrit(np.where(ok, count - 1, 1), (1 + level) / 2)
     return np.where(ok, t * np.nan_to_num(std) / np.sqrt(np.where(ok, count, 1)), 0.0)
 
 

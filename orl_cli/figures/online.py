@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from orl_cli.report.online import with_shortfall
 from orl_cli.report.ordering import order_methods
 
 from .common import mean_band, method_colour, plt, save
@@ -167,8 +166,12 @@ def online_figures(store, out: Path, fmt: str, notes: list[str]) -> list[Path]:
     from orl_cli.store.taskfiles import ONLINE_FILES
 
     df = store.read(kind=ONLINE_FILES, empty_ok=True)
+    if df.empty:  # an offline store: nothing of the online report is loaded (SciPy's stats)
+        return []
+    from orl_cli.report.online import with_shortfall
+
     written = []
-    specs = store.manifest()["experiments"] if not df.empty else {}
+    specs = store.manifest()["experiments"]
     for exp, d in df.groupby("experiment", sort=True):
         ids = sorted(d["run_id"].unique(), key=lambda r: (r != "main", r))
         if len(ids) > 1:

@@ -156,3 +156,37 @@ def test_sweep_figure_title_names_the_observation_dimension(dim):
     )
     fig = sweep_figure(df, "reg", log_x=True, title="Figure 3(a)", xlabel="reg")
     assert f"\n{dim}-D observations, mean ± std over 1 run" in fig.axes[0].get_title()
+
+
+def test_the_band_is_the_t_quantile_of_scipy_stats():
+    """``mean_band`` takes its quantile from scipy.special (scipy.stats costs about 0.7 s to
+    import): the same numbers as ``scipy.stats.t.ppf``, to the bit."""
+    from scipy import stats
+
+    from orl_cli.figures.common import mean_band
+
+    count = np.array([0, 1, 2, 3, 5, 10, 20, 50, 51, 200, 1000])
+    std = np.linspace(0.0, 2.0, len(count))
+    ok = count >= 2
+    t = stats.t.ppf(0.975, np.where(ok, count - 1, 1))
+    want = np.where(ok, t * std / np.sqrt(np.where(ok, count, 1)), 0.0)
+    assert mean_band(std, count).tobytes() == want.tobytes()
+    t90 = stats.t.ppf(0.95, np.where(ok, count - 1, 1))
+    want90 = np.where(ok, t90 * std / np.sqrt(np.where(ok, count, 1)), 0.0)
+    assert mean_band(std, count, level=0.9).tobytes() == want90.tobytes()
+
+
+def test_figures_of_an_offline_store_do_not_load_scipy_stats(fig_store, tmp_path):
+    """Nothing of the online report (and so of scipy.stats) is imported for a store without
+    online rows (issue 21: about 0.7 s of each ``orl figures``)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from orl_cli.figures.paper import make_figures; "
+        f"make_figures({str(fig_store)!r}, {str(tmp_path / 'figs')!r}); "
+        "print(sorted(m for m in sys.modules if m.startswith(('scipy.stats', 'orl_cli.online'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
