@@ -9,7 +9,6 @@ from orl_cli.errors import OrlError
 
 from .keys import number_key, read_toml
 from .offline import Spec, build_spec
-from .online import load_online_spec
 
 VARY_KEYS = {"obs_std": "std", "fail_slippery": "fs", "fail_normal": "fn", "gamma": "gamma"}
 
@@ -19,7 +18,9 @@ def load_specs(spec: str | Path) -> list[Spec]:
     {obs_std = [0.5, 1.0]}`` gives experiments NAME-std0.5 and NAME-std1, each with that value)."""
     path, raw = read_toml(spec)
     kind = raw.pop("kind", "offline")
-    if kind == "online":  # an agent learning online (``online.py``)
+    if kind == "online":  # an agent learning online (``online.py``, imported for it alone:
+        from .online import load_online_spec  # its agents load scipy.sparse, ~0.25 s)
+
         return [load_online_spec(path, raw)]
     if kind != "offline":
         raise OrlError(f"{path}: 'kind' must be offline (the default) or online, not {kind!r}")

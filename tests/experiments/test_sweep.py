@@ -534,3 +534,16 @@ def test_the_optimal_value_is_kept_per_world_and_truth():
     stay[:, :, 4] = 1.0  # every move stays: S never reaches G
     assert sweep._optimal_value(world, stay) == optimal_value(world, truth=stay)
     assert sweep._optimal_value(world, stay) != sweep._optimal_value(world, truth)
+
+
+def test_offline_specs_load_without_the_online_agents():
+    """``orl run`` of offline specs loads neither the online agents nor scipy.sparse, which
+    they import (about 0.25 s of its start-up, issue 21)."""
+    code = (
+        "import sys; from orl_cli.experiments.specs import load_specs; "
+        "[load_specs(n) for n in ('paper-2d', 'paper-10d', 'fig3a', 'fig3b')]; "
+        "print(sorted(m for m in sys.modules if m.startswith(('orl_cli.online', 'scipy'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
