@@ -251,7 +251,7 @@ class ResultStore:
                 # fsynced before the rename, so an OS crash never leaves an empty task file
                 # under its name; the directory is not synced: a lost rename is only a task
                 # computed again on resume (it halves the cost, benchmarks/fsync_cost.py)
-                write_parquet_atomic(table, path, "results", sync_dir=False)
+                write_parquet_atomic(table, path, "results", sync_dir=False, in_memory=True)
             finally:
                 self.release(spec, run_id, key)
         except OSError as exc:

@@ -36,24 +36,44 @@ def table_with_meta(table: pa.Table, kind: str) -> pa.Table:
 
 
 def write_parquet_atomic(
-    table: pa.Table, path: Path, kind: str, meta: dict | None = None, sync_dir: bool = True
+    table: pa.Table,
+    path: Path,
+    kind: str,
+    meta: dict | None = None,
+    sync_dir: bool = True,
+    in_memory: bool = False,
 ):
     """Write a Parquet file through a temporary file in the same directory and os.replace;
     ``meta`` adds schema metadata (bytes keys and values); ``sync_dir`` off skips the fsync
-    of the directory after the rename (for files whose lost rename costs only a redo)."""
+    of the directory after the rename (for files whose lost rename costs only a redo).
+    ``in_memory``: the file is made in memory, then written through the temporary file's
+    descriptor (the same bytes; for small files, such as a store's task files, about 1 ms
+    less than pyarrow opening the temporary file by its path; a large file would be held in
+    memory twice)."""
     path = Path(path)
     fd, tmp = mkstemp_beside(path)
     try:
         table = table_with_meta(table, kind)
         if meta:
             table = table.replace_schema_metadata({**table.schema.metadata, **meta})
-        pq.write_table(table, tmp)
+        if in_memory:
+            sink = pa.BufferOutputStream()
+            pq.write_table(table, sink)
+            _write_all(fd, sink.getvalue())
+        else:
+            pq.write_table(table, tmp)
         replace_durably(fd, tmp, path, sync_dir)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     finally:
         os.close(fd)
+
+
+def _write_all(fd: int, data) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
 
 
 def read_parquet(path: str | Path) -> pa.Table:

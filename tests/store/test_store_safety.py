@@ -181,6 +181,11 @@ def test_files_are_fsynced_before_they_replace_the_real_name(tmp_path, monkeypat
     calls.clear()
     datasets.write_parquet_atomic(table, tmp_path / "g", "x")
     assert [c[0] for c in calls] == ["fsync", "replace", "fsync"]
+    calls.clear()  # made in memory (a store's task files): the same bytes, the same order
+    datasets.write_parquet_atomic(table, tmp_path / "h", "x", in_memory=True)
+    assert [c[0] for c in calls] == ["fsync", "replace", "fsync"] and calls[0][1] == "file"
+    assert (tmp_path / "h").read_bytes() == (tmp_path / "g").read_bytes()
+    assert not list(tmp_path.glob(".*.tmp"))
 
 
 def _what(fd):
