@@ -281,39 +281,42 @@ def test_the_performance_page_quotes_the_stored_measurements():
     doc = (root / "docs" / "performance.md").read_text()
     doc = doc[doc.index("## The compiled EM loop") : doc.index("## What bounds")]
     eng = res["em_engines"]
-    want = [f"{eng['fresh_process']['extra_cpu_s']:.2f} s CPU"]
-    for n in ("2000", "1000000"):
-        want += [f"{eng['exp'][f'{e}_exp_ns_{n}']:.2f}" for e in ("numpy", "compiled")]
+    fp, cc = eng["fresh_process"], eng["compile"]
+    want = [f"{fp[e]['extra_cpu_s']:.2f} s CPU" for e in ("compiled", "numba")]
+    want += [f"{cc[f'{e}_cpu_s']:.1f} s CPU" for e in ("compiled", "numba")]
+    for e in ("numpy", "compiled"):
+        want.append(
+            f"{eng['exp'][f'{e}_exp_ns_2000']:.2f} / {eng['exp'][f'{e}_exp_ns_1000000']:.2f}"
+        )
     for r in eng["rows"]:
-        assert r["same_choices_and_n_iter"] == r["datasets"] == 5
-        n, c = r["numpy_cpu_ms"], r["compiled_cpu_ms"]
+        assert r["same_choices_and_n_iter"] == r["numba_same_choices_and_n_iter"] == 5
+        assert r["datasets"] == 5
         want += [
-            f"{n['median']:.1f} ms ({n['min']:.1f}–{n['max']:.1f})",
-            f"{c['median']:.1f} ms ({c['min']:.1f}–{c['max']:.1f})",
-            f"{r['ratio_median']:.2f}× (per dataset {r['ratio_per_dataset_min']:.2f}–"
-            f"{r['ratio_per_dataset_max']:.2f})",
+            f"{r[f'{e}_cpu_ms']['median']:.1f} ms ({r[f'{e}_cpu_ms']['min']:.1f}–"
+            f"{r[f'{e}_cpu_ms']['max']:.1f})"
+            for e in ("numpy", "compiled", "numba")
         ]
-    assert max(r["max_table_diff"] for r in eng["rows"]) <= 2.5e-13
+        want.append(
+            f"{r['ratio_median']:.2f}× (per dataset {r['ratio_per_dataset_min']:.2f}–"
+            f"{r['ratio_per_dataset_max']:.2f}) | {r['numba_over_compiled']:.2f} |"
+        )
+    assert max(r["max_table_diff"] for r in eng["rows"]) <= TOL
     lim = {(r["obs_dim"], r["method"], r["engine"]): r["ratio"] for r in res["em_limit"]["rows"]}
     for d, m in [(2, "Comp(CV)"), (10, "Comp(CV)"), (2, "Comp(2)"), (10, "Comp(2)")]:
         want.append(f"{lim[d, m, 'numpy']:.1f}× → {lim[d, m, 'compiled']:.1f}×")
-    rep = res["reproduce_engines"]["versions"]
+    rep = res["reproduce_engines"]
+    assert rep["cold"]
     for k in ("total_s", "cpu_s", "run_s"):
         for e in ("numpy", "compiled"):
-            x = rep[f"HEAD:{e}"][k]
+            x = rep["versions"][f"HEAD:{e}"][k]
             want.append(f"{x['median']:.1f} s ({x['min']:.1f}–{x['max']:.1f})")
-        ratio = rep["HEAD:compiled"][k]["median"] / rep["HEAD:numpy"][k]["median"]
+        ratio = (
+            rep["versions"]["HEAD:compiled"][k]["median"]
+            / rep["versions"]["HEAD:numpy"][k]["median"]
+        )
         want.append(f"{ratio:.2f}×")
-    warm = res["reproduce_engines_warm"]["versions"]
-    for k in ("total_s", "cpu_s", "run_s"):
-        want += [f"{warm[f'HEAD:{e}'][k]['median']:.1f} s |" for e in ("numpy", "compiled")]
-        ratio = warm["HEAD:compiled"][k]["median"] / warm["HEAD:numpy"][k]["median"]
-        want.append(f"{ratio:.2f}× |")
-    for key in ("reproduce_engines", "reproduce_engines_warm"):
-        assert all(all(v) for v in res[key]["report_md_identical"].values())
-    rows = res["reproduce_engines"]["rows"]["HEAD:compiled"]
-    rows += res["reproduce_engines_warm"]["rows"]["HEAD:compiled"]
-    for r in rows:
+    assert all(all(v) for v in rep["report_md_identical"].values())
+    for r in rep["rows"]["HEAD:compiled"]:
         assert r["rows"] == 5100 and r["value_differ"] == 0
         assert r["params_differ"] == r["n_iter_differ"] == r["converged_differ"] == 0
         assert r["kl_max_abs_diff"] < 3e-7
