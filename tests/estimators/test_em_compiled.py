@@ -316,6 +316,11 @@ def test_the_performance_page_quotes_the_stored_measurements():
         )
         want.append(f"{ratio:.2f}×")
     assert all(all(v) for v in rep["report_md_identical"].values())
+    then = res["reproduce_vs_filing"]["versions"]
+    for k in ("total_s", "cpu_s", "run_s"):
+        o, c = then["987eda9"][k], then["HEAD:compiled"][k]
+        want += [f"{x['median']:.1f} s ({x['min']:.1f}–{x['max']:.1f})" for x in (o, c)]
+        want.append(f"{c['median'] / o['median']:.2f}× |")
     for r in rep["rows"]["HEAD:compiled"]:
         assert r["rows"] == 5100 and r["value_differ"] == 0
         assert r["params_differ"] == r["n_iter_differ"] == r["converged_differ"] == 0
