@@ -236,3 +236,26 @@ def test_large_worlds_keep_the_sparse_path():
     w = World(random_layout(40, 3))
     m = sparse_model(w, w.true_outcome_probs)
     assert not m.small and m.order is not None and "padded" not in m.__dict__
+
+
+def test_the_performance_page_quotes_the_small_world_benchmark():
+    """docs/performance.md's small-world planning table is benchmarks/results.json's
+    ``small_world_planning`` (plan + evaluation to 3 digits, one solve to 2 decimals, ms)."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    rows = json.loads((root / "benchmarks" / "results.json").read_text())
+    rows = rows["small_world_planning"]["rows"]
+    doc = (root / "docs" / "performance.md").read_text()
+    doc = doc[doc.index("## Small worlds' planning") : doc.index("## The compiled EM loop")]
+
+    def cells(key, fmt):
+        return [
+            " / ".join(fmt(r[path][key]["median"] * 1e3) for r in rows) + " ms"
+            for path in ("padded", "sparse")
+        ]
+
+    want = cells("plan_eval", lambda x: f"{x:.3g}" if x >= 10 else f"{x:.2f}")
+    want += cells("eval", lambda x: f"{x:.2f}")
+    assert [w for w in want if w not in doc] == []
