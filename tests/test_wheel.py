@@ -19,6 +19,13 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _clean_env() -> dict:
+    """The caller's environment without what would point the wheel's venv back at the
+    checkout (a PYTHONPATH makes pip see the checkout's orl as installed, and orl_cli import
+    from it)."""
+    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "ORL_EM")}
+
+
 @pytest.fixture(scope="module")
 def wheel_env(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
@@ -38,6 +45,7 @@ def wheel_env(tmp_path_factory):
         capture_output=True,
         text=True,
         check=True,
+        env=_clean_env(),
     ).stdout.strip()
     # dependencies from the test environment, as a path entry only (no .pth processing)
     Path(purelib, "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
@@ -46,6 +54,7 @@ def wheel_env(tmp_path_factory):
         + [str(wheel)],
         check=True,
         capture_output=True,
+        env=_clean_env(),
     )
     work = tmp / "elsewhere"
     work.mkdir()
@@ -53,9 +62,12 @@ def wheel_env(tmp_path_factory):
 
 
 def _orl(venv: Path, work: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "ORL_EM")}
     return subprocess.run(
-        [str(venv / "bin" / "orl"), *args], cwd=work, capture_output=True, text=True, env=env
+        [str(venv / "bin" / "orl"), *args],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        env=_clean_env(),
     )
 
 
@@ -95,6 +107,7 @@ def test_installed_wheel_runs_outside_the_checkout(wheel_env):
         cwd=work,
         capture_output=True,
         text=True,
+        env=_clean_env(),
     )
     assert str(venv) in where.stdout, where.stdout + where.stderr
     shown = _orl(venv, work, "world", "show")
