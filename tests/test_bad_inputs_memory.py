@@ -230,8 +230,10 @@ def test_class7_superlu_out_of_memory_is_one_line_with_the_limit(tmp_path, monke
     monkeypatch.setattr(sla, "splu", broken)
     monkeypatch.setattr(sla, "spsolve", broken)
     monkeypatch.setattr(solve, "solve_banded", no_room)
-    # plans are kept by content: one made by an earlier test in this process needs no solve
+    # plans and optima are kept by content: one made by an earlier test in this process needs
+    # no solve
     monkeypatch.setattr(metrics, "_plans", OrderedDict())
+    monkeypatch.setattr(metrics, "_optima", OrderedDict())
     monkeypatch.setenv(MEMORY_ENV, LIMIT)
     for args, why in (
         (["world", "show"], "banded LU: MemoryError Unable to allocate"),

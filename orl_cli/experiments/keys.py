@@ -13,6 +13,7 @@ from pathlib import Path
 
 from orl_cli.errors import OrlError
 from orl_cli.planning.solve import check_ties
+from orl_cli.utils.kept import kept
 from orl_cli.utils.limits import check_seed, is_int
 from orl_cli.utils.plaintext import check_name_bytes, is_valid_name
 from orl_cli.utils.resources import data_path
@@ -111,7 +112,7 @@ class WorldKeys:
         numbers = (self.gamma, self.fail_slippery, self.fail_normal)
         if self.random_size is not None:
             key = ("random", self.random_size, self.layout_seed, *map(repr, numbers))
-            return _kept_world(key, lambda: self._random_world())
+            return _kept_world(key, self._random_world)
         path = layout_path(self.world_file or self.layout, self.source)
         content = _small_file_bytes(path)
         if content is None:  # not a small regular file: load_world gives its error
@@ -157,13 +158,7 @@ def _kept_world(key: tuple, build) -> World:
     immutable (a frozen dataclass whose tables are derived on first use), so sharing it
     changes no number; a sweep task no longer reads and checks its world three times, and
     every task reuses its derived tables (outcomes, true model, fingerprint)."""
-    if key in _worlds:
-        _worlds.move_to_end(key)
-        return _worlds[key]
-    world = _worlds[key] = build()
-    while len(_worlds) > WORLDS_KEPT:
-        _worlds.popitem(last=False)
-    return world
+    return kept(_worlds, key, build, WORLDS_KEPT)
 
 
 def _small_file_bytes(path: Path) -> bytes | None:

@@ -17,7 +17,6 @@ stopped, and the report says which signal ended the sweep.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import math
 import os
@@ -26,11 +25,8 @@ import signal
 import sys
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-
-import numpy as np
 
 from orl_cli.errors import OrlError, Terminated
 from orl_cli.estimators import MethodFits, parse_method
@@ -75,7 +71,7 @@ def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
     ds, truth = spec.task_data(obs_dim, n, run)
     rewards = rewards_for(ds, spec.rewards)
     seed = method_seed(spec, n, run)
-    opt = _optimal_value(world, truth) if "value" in spec.metrics else None
+    opt = optimal_value(world, truth=truth) if "value" in spec.metrics else None
     ties = {"ties": spec.ties, "tie_seed": spec.tie_seed(n, run)}
     # a reg path is fitted over the spec's whole list (estimators/batch.py), so the rows a
     # grown task adds are those of a run of the grown spec in one go, to the bit
@@ -118,26 +114,6 @@ def _run_task(spec: Spec, key: tuple[int, int, int], methods) -> list[dict]:
             }
         )
     return rows
-
-
-OPTIMA_KEPT = 8
-_optima: OrderedDict = OrderedDict()
-
-
-def _optimal_value(world, truth) -> float:
-    """``optimal_value(world, truth=truth)``, kept per process by the world's fingerprint and
-    the truth's bytes: every task of a spec drawn from its world has the same truth, whose
-    plan the planning module no longer holds by the next task (it keeps the last two)."""
-    probs = np.ascontiguousarray(truth, dtype=float)
-    digest = hashlib.blake2b(probs.tobytes(), digest_size=16).digest()
-    key = (world.fingerprint, probs.shape, digest)
-    if key in _optima:
-        _optima.move_to_end(key)
-        return _optima[key]
-    value = _optima[key] = optimal_value(world, truth=truth)
-    while len(_optima) > OPTIMA_KEPT:
-        _optima.popitem(last=False)
-    return value
 
 
 def _check_not_nan(spec: Spec, key, label: str, **metrics) -> None:

@@ -7,13 +7,16 @@ from collections import OrderedDict
 
 import numpy as np
 
+from orl_cli.utils.kept import kept
 from orl_cli.world.worlds import World
 
 from .solve import PLANNERS, SparseModel, check_ties, evaluate_policy, sparse_model
 
 KEPT_PLANS = 2  # a model's and the truth's: what eval and compare ask for again
+KEPT_OPTIMA = 8  # the optimum of each truth a process plans on (a sweep: one per spec)
 _plans: OrderedDict = OrderedDict()
 _true_models: OrderedDict = OrderedDict()
+_optima: OrderedDict = OrderedDict()
 
 
 def kl_divergence(p_true: np.ndarray, p_hat: np.ndarray, world: World | None = None) -> float:
@@ -56,17 +59,15 @@ def planned(
     check_ties(ties)
     seed = None if ties == "first" else (0 if tie_seed is None else int(tie_seed))
     key = (world.fingerprint, planner, _digest(outcome_probs), _digest(rewards), ties, seed)
-    if key in _plans:
-        _plans.move_to_end(key)
-        return _plans[key]
-    model = sparse_model(world, outcome_probs, rewards)
-    V, policy = PLANNERS[planner](model, ties=ties, rng=seed)
-    if planner != "policy-iteration":  # policy iteration's V is already the exact value
-        V = evaluate_policy(model, policy)
-    _plans[key] = (model, V, policy)
-    while len(_plans) > KEPT_PLANS:
-        _plans.popitem(last=False)
-    return _plans[key]
+
+    def build():
+        model = sparse_model(world, outcome_probs, rewards)
+        V, policy = PLANNERS[planner](model, ties=ties, rng=seed)
+        if planner != "policy-iteration":  # policy iteration's V is already the exact value
+            V = evaluate_policy(model, policy)
+        return model, V, policy
+
+    return kept(_plans, key, build, KEPT_PLANS)
 
 
 def _digest(a) -> str:
@@ -78,8 +79,14 @@ def _digest(a) -> str:
 
 def optimal_value(world: World, planner: str = "policy-iteration", truth=None) -> float:
     """Value from S of the optimal policy of the true model (``truth``: a (n_learnable, 4, 9)
-    true model other than the world's own, e.g. a dataset's truth.parquet)."""
-    return model_value(world, world.true_outcome_probs if truth is None else truth, planner)
+    true model other than the world's own, e.g. a dataset's truth.parquet).
+
+    Kept per process by world, planner and the truth's content (the last KEPT_OPTIMA): every
+    task of a sweep asks for its truth's optimum, whose plan ``planned`` no longer holds by
+    then (it keeps the last KEPT_PLANS)."""
+    probs = world.true_outcome_probs if truth is None else truth
+    key = (world.fingerprint, planner, _digest(probs))
+    return kept(_optima, key, lambda: model_value(world, probs, planner), KEPT_OPTIMA)
 
 
 def policy_value(
@@ -105,13 +112,7 @@ def true_model(world: World, truth=None) -> SparseModel:
     policy of every method on one truth (the same arrays: the same numbers)."""
     probs = world.true_outcome_probs if truth is None else truth
     key = (world.fingerprint, _digest(probs))
-    if key in _true_models:
-        _true_models.move_to_end(key)
-        return _true_models[key]
-    _true_models[key] = sparse_model(world, probs)
-    while len(_true_models) > KEPT_PLANS:
-        _true_models.popitem(last=False)
-    return _true_models[key]
+    return kept(_true_models, key, lambda: sparse_model(world, probs), KEPT_PLANS)
 
 
 def model_value(

@@ -523,17 +523,18 @@ def test_a_specs_world_is_read_once_until_its_file_changes(tmp_path):
 
 
 def test_the_optimal_value_is_kept_per_world_and_truth():
-    from orl_cli.experiments import sweep
-    from orl_cli.planning.metrics import optimal_value
+    """optimal_value keeps each truth's optimum (planning.metrics): kept or computed afresh
+    (model_value plans again), one number per truth."""
+    from orl_cli.planning.metrics import model_value, optimal_value
 
     world = load_specs("paper-2d")[0].world()
     truth = world.true_outcome_probs
-    assert sweep._optimal_value(world, truth) == optimal_value(world, truth=truth)
+    assert optimal_value(world, truth=truth) == model_value(world, truth)
     stay = truth.copy()
     stay[:] = 0.0
     stay[:, :, 4] = 1.0  # every move stays: S never reaches G
-    assert sweep._optimal_value(world, stay) == optimal_value(world, truth=stay)
-    assert sweep._optimal_value(world, stay) != sweep._optimal_value(world, truth)
+    assert optimal_value(world, truth=stay) == model_value(world, stay)
+    assert optimal_value(world, truth=stay) != optimal_value(world, truth=truth)
 
 
 def test_offline_specs_load_without_the_online_agents():

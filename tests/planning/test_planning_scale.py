@@ -191,12 +191,14 @@ def test_metrics_plan_each_model_once_and_by_content(default_world, monkeypatch)
     w = default_world
     probs = np.random.default_rng(5).dirichlet(np.ones(9), size=(w.n_learnable, 4))
     metrics._plans.clear()
+    metrics._optima.clear()
     fresh = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
     calls = []
     real = metrics.PLANNERS["policy-iteration"]
     count = lambda m, **kw: calls.append(1) or real(m, **kw)  # noqa: E731
     monkeypatch.setitem(metrics.PLANNERS, "policy-iteration", count)
     metrics._plans.clear()
+    metrics._optima.clear()
     again = metrics.evaluate_model(w, probs), metrics.model_value(w, probs)
     assert again == fresh and len(calls) == 2  # the model's plan and the truth's, once each
     probs[0, 0] = probs[0, 0][::-1]  # the same array, other numbers: planned again
